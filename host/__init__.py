@@ -1,0 +1,1 @@
+"""adahost host side: the CLI, configuration, jobs, the daemon and its HTTP API."""

@@ -1,0 +1,93 @@
+"""The `adahost` command. Each group of commands lives in its own `cli_*` module.
+
+Command modules import only typer and the standard library at module level; numpy, trimesh,
+shapely and pyserial are imported inside the commands so `adahost --help` stays instant.
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+import typer
+
+from host import exitcodes
+
+app = typer.Typer(
+    name="adahost",
+    help="Adaptive slicing and Marlin streaming for Raspberry Pi print stations.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+)
+
+COMMAND_MODULES = ("cli_slice", "cli_print", "cli_simulate", "cli_estimate", "cli_daemon")
+
+
+def _register_commands() -> None:
+    import importlib
+
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(f"host.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"host.{name}":
+                continue  # that group of commands is not built yet
+            raise
+        module.register(app)
+
+
+def fail(message: str, code: int = exitcodes.BAD_INPUT) -> "typer.Exit":
+    """Print one line to stderr and return the Exit to raise."""
+    print(f"adahost: error: {message}", file=sys.stderr)
+    return typer.Exit(code)
+
+
+def _exit_code_for(exc: BaseException) -> int | None:
+    """The exit code for an exception that is the user's or the printer's, not a bug."""
+    from pydantic import ValidationError
+
+    from drivers.errors import ConnectionLost, DriverError, FirmwareError, PrinterReset
+    from host.config import ConfigError
+    from slicer.errors import SliceError
+
+    if isinstance(exc, (SliceError, ConfigError, ValidationError)):
+        return exitcodes.BAD_INPUT
+    if isinstance(exc, ConnectionLost):
+        return exitcodes.CONNECTION_LOST
+    if isinstance(exc, (FirmwareError, PrinterReset, DriverError)):
+        return exitcodes.PRINTER_ERROR
+    if isinstance(exc, OSError):
+        return exitcodes.IO_ERROR
+    return None
+
+
+def _one_line(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.strerror:
+        where = f"{exc.filename}: " if exc.filename else ""
+        return f"{where}{exc.strerror}"
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
+
+
+def main() -> None:
+    _register_commands()
+    try:
+        app()
+    except KeyboardInterrupt:
+        print("adahost: interrupted", file=sys.stderr)
+        raise SystemExit(exitcodes.CANCELLED) from None
+    except Exception as exc:  # the last line of defence: one line, never a traceback
+        if os.environ.get("ADAHOST_DEBUG"):
+            raise
+        code = _exit_code_for(exc)
+        if code is None:
+            print(f"adahost: internal error: {type(exc).__name__}: {_one_line(exc)} "
+                  "(set ADAHOST_DEBUG=1 for the traceback)", file=sys.stderr)
+            raise SystemExit(exitcodes.INTERNAL) from None
+        print(f"adahost: error: {_one_line(exc)}", file=sys.stderr)
+        raise SystemExit(code) from None
+
+
+if __name__ == "__main__":
+    main()

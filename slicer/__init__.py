@@ -1,0 +1,1 @@
+"""adahost slicer: STL to G-code, adaptively. Pure: no serial, no HTTP."""

@@ -1,0 +1,135 @@
+"""What the slicer is told: the slicing preset and the machine it slices for.
+
+Plain validated data, no behaviour. Every model forbids unknown keys so a typo in a preset or
+an override (`--set infil_density=0.2`) is an error at start-up, not a silent default.
+Defaults are the paper's (Table 4 and section 5: delta 4.5 %, 0.05-0.2 mm, nozzle 0.4,
+10 % infill, 0/90 raster, 1 mm shell, 200/60 C, 60 mm/s).
+"""
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+Axis = Literal["x", "y", "z"]
+Strategy = Literal["uniform", "paper", "cusp", "combined"]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True)
+
+
+class ToleranceRegion(_Strict):
+    """A Z range (optionally an XY box) with its own adaptive limits; None keeps the global value."""
+
+    z_min: float
+    z_max: float
+    xy_box: tuple[float, float, float, float] | None = None  # x0, y0, x1, y1 (bed coordinates)
+    delta: float | None = Field(None, gt=0, le=1)
+    max_cusp: float | None = Field(None, gt=0)
+    th_min: float | None = Field(None, gt=0)
+    th_max: float | None = Field(None, gt=0)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "ToleranceRegion":
+        if self.z_max <= self.z_min:
+            raise ValueError(f"region z range {self.z_min}:{self.z_max} is empty")
+        return self
+
+
+class SliceSettings(_Strict):
+    """The slicing preset. Thicknesses and lengths in mm, speeds in mm/s, temperatures in C."""
+
+    # orientation (paper 4.1: build axis among the part's axes and a rotation about it)
+    axis: Axis = "z"
+    rotate_deg: float = 0.0
+
+    # layer schedule
+    adaptive: bool = True
+    strategy: Strategy = "paper"
+    layer_height: float = Field(0.2, gt=0, le=1.0)  # uniform schedule thickness
+    first_layer_height: float | None = Field(None, gt=0, le=1.0)  # None: as the schedule says
+    th_min: float = Field(0.05, gt=0)
+    th_max: float = Field(0.2, gt=0)
+    delta: float = Field(0.045, gt=0, le=1)  # max relative area deviation |S_i-S_i+1|/S_i+1
+    cusp_min: float | None = None  # paper's cusp range; None means [th_min, th_max]
+    cusp_max: float | None = None
+    max_cusp: float = Field(0.05, gt=0)  # the cusp strategy's allowed cusp height
+    regions: tuple[ToleranceRegion, ...] = ()
+
+    # extrusion widths and shells
+    nozzle_diameter: float = Field(0.4, gt=0)
+    line_width: float | None = Field(None, gt=0)  # None: the nozzle diameter
+    wall_thickness: float = Field(1.0, ge=0)  # the paper's 1 mm shell
+    top_thickness: float = Field(1.0, ge=0)  # solid skin, mm (stays right with mixed layers)
+    bottom_thickness: float = Field(1.0, ge=0)
+    infill_density: float = Field(0.10, ge=0, le=1)
+    infill_angles: tuple[float, ...] = (0.0, 90.0)  # raster angle alternates layer by layer
+    infill_overlap: float = Field(0.15, ge=0, le=1)  # fraction of line width into the walls
+    extrusion_multiplier: float = Field(1.0, gt=0, le=2)
+
+    # temperatures
+    hotend_temp: float = Field(200.0, ge=0)
+    bed_temp: float = Field(60.0, ge=0)
+    fan_percent: float = Field(100.0, ge=0, le=100)
+
+    # speeds
+    print_speed: float = Field(60.0, gt=0)
+    first_layer_speed: float = Field(20.0, gt=0)
+    travel_speed: float = Field(120.0, gt=0)
+    skirt_loops: int = Field(1, ge=0)
+
+    # material and the paper's cost model (Eq. 4-6, Table 8)
+    material_density: float = Field(1.24, gt=0)  # g/cm^3, PLA
+    filament_cost_per_kg: float = Field(78.08, ge=0)
+    equipment_cost: float = Field(6795.0, ge=0)
+    yearly_hours: float = Field(2400.0, gt=0)
+    labour_cost_per_hour: float = Field(0.363, ge=0)
+    setup_minutes: float = Field(14.52, ge=0)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "SliceSettings":
+        if self.th_min > self.th_max:
+            raise ValueError(f"th_min {self.th_min} is above th_max {self.th_max}")
+        if not self.infill_angles:
+            raise ValueError("infill_angles needs at least one angle")
+        return self
+
+    @property
+    def extrusion_width(self) -> float:
+        return self.line_width if self.line_width is not None else self.nozzle_diameter
+
+    @property
+    def cusp_range(self) -> tuple[float, float]:
+        lo = self.cusp_min if self.cusp_min is not None else self.th_min
+        hi = self.cusp_max if self.cusp_max is not None else self.th_max
+        return lo, hi
+
+
+class MachineSpec(_Strict):
+    """What the slicer and the estimator need to know of a printer (from its profile)."""
+
+    bed_x: float = Field(gt=0)
+    bed_y: float = Field(gt=0)
+    max_z: float = Field(gt=0)
+    origin_at_center: bool = False
+    filament_diameter: float = Field(gt=0)
+    nozzle_diameter: float = Field(0.4, gt=0)
+    hotend_max_temp: float = Field(gt=0)
+    bed_max_temp: float = Field(gt=0)
+    # motion limits, as the firmware's planner uses them
+    max_feedrate: tuple[float, float, float, float] = (300.0, 300.0, 5.0, 25.0)  # X Y Z E mm/s
+    max_acceleration: tuple[float, float, float, float] = (3000.0, 3000.0, 100.0, 10000.0)
+    acceleration: float = Field(3000.0, gt=0)  # print moves, mm/s^2 (M204 P)
+    travel_acceleration: float = Field(3000.0, gt=0)  # M204 T
+    retract_acceleration: float = Field(3000.0, gt=0)  # M204 R
+    junction_deviation: float | None = Field(0.013, gt=0)  # Marlin 2 default; None: classic jerk
+    jerk: tuple[float, float, float] = (10.0, 0.3, 5.0)  # XY Z E mm/s, classic jerk firmware
+    minimum_planner_speed: float = Field(0.05, ge=0)
+    # retraction
+    retract_length: float = Field(1.0, ge=0)
+    retract_speed: float = Field(35.0, gt=0)
+    retract_lift: float = Field(0.0, ge=0)
+    # G-code templates: {hotend_temp} {bed_temp} {bed_x} {bed_y} {max_z} {filament_diameter}
+    start_gcode: str = ""
+    end_gcode: str = ""
