@@ -21,7 +21,8 @@ app = typer.Typer(
     rich_markup_mode=None,
 )
 
-COMMAND_MODULES = ("cli_slice", "cli_print", "cli_simulate", "cli_estimate", "cli_daemon")
+COMMAND_MODULES = ("cli_slice", "cli_layers", "cli_print", "cli_simulate", "cli_estimate",
+                   "cli_daemon")
 
 
 def _register_commands() -> None:
