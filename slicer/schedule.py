@@ -1,0 +1,84 @@
+"""The layer schedule: where each layer's bottom and top lie, and why.
+
+`build_schedule` is the entry point the pipeline calls. With `settings.adaptive` False it gives
+the conventional uniform schedule; otherwise the strategy named by `settings.strategy`:
+
+- "paper": the area-deviation + cusp-range method of the paper (slicer/adaptive.py);
+- "cusp": thickness from the allowed cusp height and the local facet slope (slicer/cusp.py);
+- "combined": the thinner of both at every height.
+
+Uniform schedule: layers of `layer_height` from the bed. When `first_layer_height` is set the
+first layer has that thickness (reason "first"). The last layer ends exactly at the top of the
+part: a remainder of at least half a layer becomes one thinner top layer; a smaller remainder is
+shared by the last two layers, so no layer is thicker than `layer_height` nor thinner than half
+of it (reason "top" for the layers so adjusted).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from slicer.errors import SliceError
+from slicer.layers import Layer
+from slicer.settings import SliceSettings
+
+# Heights closer than this are the same height (1 nm): float noise in boundaries, never a layer.
+Z_EPS = 1e-6
+
+
+def part_z_range(mesh) -> tuple[float, float]:
+    """The bottom and top z of an oriented, placed mesh."""
+    bounds = np.asarray(mesh.bounds, dtype=float)
+    z0, z1 = float(bounds[0, 2]), float(bounds[1, 2])
+    if not math.isfinite(z0) or not math.isfinite(z1) or z1 - z0 <= Z_EPS:
+        raise SliceError(f"the part has no height to slice (z from {z0:g} to {z1:g} mm)")
+    return z0, z1
+
+
+def uniform_schedule(height: float, settings: SliceSettings, bottom: float = 0.0) -> list[Layer]:
+    """Constant-thickness layers from `bottom` to `bottom + height` (see the module docstring)."""
+    if not height > Z_EPS:
+        raise SliceError(f"the part has no height to slice ({height:g} mm)")
+    h = settings.layer_height
+    top = bottom + height
+    layers: list[Layer] = []
+    z = bottom
+    first = settings.first_layer_height
+    if first is not None:
+        z = min(bottom + first, top)
+        layers.append(Layer(bottom, z, "first"))
+    rest = top - z
+    if rest <= Z_EPS:
+        return _end_at(layers, top)
+    full = int(math.floor(rest / h + 1e-9))
+    remainder = rest - full * h
+    tops = z + h * np.arange(1, full + 1)
+    layers.extend(Layer(float(b), float(t), "uniform")
+                  for b, t in zip(np.concatenate(([z], tops[:-1])), tops))
+    if remainder > Z_EPS:
+        if remainder >= 0.5 * h or full == 0:
+            layers.append(Layer(layers[-1].top if layers else z, top, "top"))
+        else:
+            last = layers.pop()
+            mid = 0.5 * (last.bottom + top)
+            layers += [Layer(last.bottom, mid, "top"), Layer(mid, top, "top")]
+    return _end_at(layers, top)
+
+
+def _end_at(layers: list[Layer], top: float) -> list[Layer]:
+    """Snap the last top to the part's top exactly (no float drift from repeated sums)."""
+    if layers and layers[-1].top != top:
+        last = layers[-1]
+        layers[-1] = Layer(last.bottom, top, last.reason)
+    return layers
+
+
+def build_schedule(mesh, settings: SliceSettings) -> list[Layer]:
+    """The layer schedule for an oriented, placed mesh (z from 0 to its height)."""
+    z0, z1 = part_z_range(mesh)
+    if not settings.adaptive or settings.strategy == "uniform":
+        return uniform_schedule(z1 - z0, settings, bottom=z0)
+    from slicer.adaptive import adaptive_schedule
+
+    return adaptive_schedule(mesh, settings)
