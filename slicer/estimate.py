@@ -1,0 +1,208 @@
+"""Print time from the move array with the motion model of Marlin's planner.
+
+Each row is a planner block: a trapezoid (accelerate, cruise, decelerate) whose nominal speed is
+the commanded feed rate cut to the per-axis maximum feed rates, whose acceleration is the
+print / travel / retract acceleration cut to the per-axis maxima, and whose entry speed is capped
+by the junction with the previous block: junction deviation (Marlin 2, with its small-segment arc
+limit) or classic jerk (the Marlin 1.0 formula the Ultimaker 2 firmware keeps). The backward and
+forward passes run in v^2 space as running minima (see `_plan_speeds`), so a million moves take
+a handful of numpy calls and no Python loop per move.
+
+Not modelled, because nothing in the move array says when they happen: heating and other waits,
+G4 dwells (the G-code reader counts those separately), the planner running dry when the host
+cannot stream fast enough, Marlin's minimum segment time slow-down (it only acts when the block
+buffer is nearly empty), and the lookahead being limited to the firmware's block buffer (16
+blocks; at print speeds the stopping distance, v^2/2a = 0.6 mm at 60 mm/s and 3000 mm/s^2, is far
+shorter than 16 segments, so the full-lookahead answer is within a fraction of a percent).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from slicer.moves import MOVE_DTYPE
+from slicer.settings import MachineSpec
+
+_AXES = ("x", "y", "z", "e")
+_MIN_LENGTH = 1e-9  # mm; Marlin drops moves shorter than a step, these take no time
+
+
+@dataclass(frozen=True)
+class MotionPlan:
+    """The planned speed profile of every block (rows of zero length get zeros)."""
+
+    length: np.ndarray  # mm along the block (XYZ, or E for a retract-only move)
+    nominal: np.ndarray  # mm/s, cruise speed after the per-axis feed rate limits
+    accel: np.ndarray  # mm/s^2, after the per-axis acceleration limits
+    entry: np.ndarray  # mm/s at the start of the block
+    exit: np.ndarray  # mm/s at the end of the block
+    times: np.ndarray  # s per row
+
+    @property
+    def total(self) -> float:
+        return float(self.times.sum())
+
+
+def move_times(moves: np.ndarray, machine: MachineSpec,
+               start: tuple[float, float, float, float] | None = None) -> np.ndarray:
+    """Seconds each row of the move array takes on `machine`.
+
+    `start` is the (x, y, z, e) position before the first row; None takes the first row as the
+    starting position, so that row takes no time.
+    """
+    return plan_moves(moves, machine, start).times
+
+
+def total_time(moves: np.ndarray, machine: MachineSpec) -> float:
+    return float(move_times(moves, machine).sum())
+
+
+def plan_moves(moves: np.ndarray, machine: MachineSpec,
+               start: tuple[float, float, float, float] | None = None,
+               stops: np.ndarray | None = None) -> MotionPlan:
+    """The full speed profile of `moves` (see `move_times`).
+
+    `stops` is an optional boolean per row: True where the planner runs empty before that row
+    (a dwell, a heat-up wait, homing), so the previous move comes to a halt.
+    """
+    if moves.dtype != MOVE_DTYPE:
+        raise TypeError(f"expected the slicer.moves array, got dtype {moves.dtype}")
+    n = len(moves)
+    zeros = np.zeros(n)
+    if n == 0:
+        return MotionPlan(zeros, zeros, zeros, zeros, zeros, zeros)
+
+    end = np.column_stack([moves[a] for a in _AXES])
+    first = end[:1] if start is None else np.asarray(start, dtype=float).reshape(1, 4)
+    delta = np.diff(end, axis=0, prepend=first)
+    xyz_len = np.sqrt((delta[:, :3] ** 2).sum(axis=1))
+    e_only = xyz_len < _MIN_LENGTH
+    length = np.where(e_only, np.abs(delta[:, 3]), xyz_len)
+    real = length >= _MIN_LENGTH
+    if stops is not None:
+        # a stop before a dropped row still applies to the next real row
+        carried = np.maximum.accumulate(np.where(stops, np.arange(n), -1))
+        last_real = np.maximum.accumulate(np.where(real, np.arange(n), -1))
+        stop_real = (carried > np.r_[-1, last_real[:-1]]) & real
+    else:
+        stop_real = np.zeros(n, dtype=bool)
+
+    idx = np.flatnonzero(real)
+    out = [zeros.copy() for _ in range(5)]
+    if len(idx):
+        d = delta[idx]
+        L = length[idx]
+        plan = _plan_blocks(d, L, e_only[idx], moves["f"][idx], stop_real[idx], machine)
+        for arr, values in zip(out, plan):
+            arr[idx] = values
+    nominal, accel, entry, exit_, times = out
+    return MotionPlan(length * real, nominal, accel, entry, exit_, times)
+
+
+def _plan_blocks(delta: np.ndarray, length: np.ndarray, e_only: np.ndarray, feed: np.ndarray,
+                 stop: np.ndarray, m: MachineSpec):
+    """nominal, accel, entry, exit and time of each real block (rows of `delta`)."""
+    absd = np.abs(delta)
+    max_fr = np.asarray(m.max_feedrate, dtype=float)
+    max_acc = np.asarray(m.max_acceleration, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # an axis moving |d_i| of L mm runs at v |d_i| / L: cap v so every axis is within limits
+        per_axis_v = np.where(absd > 0, max_fr * length[:, None] / absd, np.inf)
+        per_axis_a = np.where(absd > 0, max_acc * length[:, None] / absd, np.inf)
+    nominal = np.minimum(np.maximum(feed, 1e-3), per_axis_v.min(axis=1))
+    extruding = absd[:, 3] > 0
+    base_accel = np.where(e_only, m.retract_acceleration,
+                          np.where(extruding, m.acceleration, m.travel_acceleration))
+    accel = np.minimum(base_accel, per_axis_a.min(axis=1))
+
+    unit = delta / np.sqrt((delta ** 2).sum(axis=1))[:, None]  # XYZE, as Marlin 2 normalises
+    vmin2 = m.minimum_planner_speed ** 2
+    if m.junction_deviation is not None:
+        junction = _junction_deviation_sqr(unit, nominal, accel, length, m, max_acc)
+    else:
+        junction = _classic_jerk_sqr(unit, nominal, m)
+    junction = np.where(stop, 0.0, junction)
+
+    v2 = _plan_speeds(junction, 2.0 * accel * length, vmin2)
+    entry2, exit2 = v2[:-1], v2[1:]
+    times = _trapezoid_times(length, nominal, accel, entry2, exit2)
+    return nominal, accel, np.sqrt(entry2), np.sqrt(exit2), times
+
+
+def _junction_deviation_sqr(unit, nominal, accel, length, m: MachineSpec, max_acc):
+    """Max entry speed^2 of each block from Marlin 2's junction deviation; 0 for the first."""
+    prev, cur = unit[:-1], unit[1:]
+    cos_theta = -(prev * cur).sum(axis=1)  # Marlin's sign: 1 is a full reversal
+    cos_theta = np.clip(cos_theta, -0.999999, 1.0)
+    sin_half = np.sqrt(0.5 * (1.0 - cos_theta))
+    ju = cur - prev
+    ju_len = np.sqrt((ju ** 2).sum(axis=1))
+    ju = np.divide(ju, ju_len[:, None], out=np.zeros_like(ju), where=ju_len[:, None] > 0)
+    with np.errstate(divide="ignore"):
+        axis_cap = np.where(np.abs(ju) > 0, max_acc / np.abs(ju), np.inf).min(axis=1)
+    j_accel = np.minimum(accel[1:], axis_cap)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v2 = j_accel * m.junction_deviation * sin_half / (1.0 - sin_half)
+        # short segments of a curve: the speed of the arc they approximate (JD_HANDLE_SMALL_SEGMENTS)
+        theta = np.arccos(np.clip(-cos_theta, -1.0, 1.0))
+        arc = (length[1:] < 1.0) & (cos_theta < -0.7071067812)
+        v2 = np.where(arc, np.minimum(v2, length[1:] * j_accel / theta), v2)
+    v2 = np.where(cos_theta > 0.999999 - 1e-12, m.minimum_planner_speed ** 2, v2)
+    v2 = np.minimum(v2, np.minimum(nominal[1:], nominal[:-1]) ** 2)
+    return np.concatenate([[0.0], v2])
+
+
+def _classic_jerk_sqr(unit, nominal, m: MachineSpec):
+    """Max entry speed^2 from classic jerk as Marlin 1.0 (Ultimaker2Marlin) computes it.
+
+    The velocity jump is taken between the two blocks' nominal velocities; the first block
+    starts at the "safe speed" (half the jerk of each moving axis).
+    """
+    xy_jerk, z_jerk, e_jerk = m.jerk
+    vel = unit * nominal[:, None]
+    safe = np.minimum(nominal, xy_jerk / 2)
+    safe = np.where(np.abs(vel[:, 2]) > z_jerk / 2, np.minimum(safe, z_jerk / 2), safe)
+    safe = np.where(np.abs(vel[:, 3]) > e_jerk / 2, np.minimum(safe, e_jerk / 2), safe)
+    jump = vel[1:] - vel[:-1]
+    xy = np.hypot(jump[:, 0], jump[:, 1])
+    with np.errstate(divide="ignore"):
+        factor = np.minimum.reduce([
+            np.ones(len(jump)),
+            np.where(xy > xy_jerk, xy_jerk / xy, 1.0),
+            np.where(np.abs(jump[:, 2]) > z_jerk, z_jerk / np.abs(jump[:, 2]), 1.0),
+            np.where(np.abs(jump[:, 3]) > e_jerk, e_jerk / np.abs(jump[:, 3]), 1.0),
+        ])
+    v = np.minimum(nominal[:-1], nominal[1:] * factor)
+    return np.concatenate([safe[:1], v]) ** 2
+
+
+def _plan_speeds(junction2: np.ndarray, reach2: np.ndarray, final2: float) -> np.ndarray:
+    """Entry speed^2 of every block and the final exit speed^2 (N + 1 values).
+
+    Backward pass: u[i] = min(J[i], u[i+1] + 2 a_i d_i). With P the prefix sums of 2 a d this
+    unrolls to u[i] = min over k >= i of (J[k] + P[k]) - P[i], a reverse running minimum.
+    Forward pass: w[i] = min(u[i], w[i-1] + 2 a_{i-1} d_{i-1}) = min over k <= i of
+    (u[k] - P[k]) + P[i], a running minimum. Together they give the planner's final profile.
+    """
+    limit = np.concatenate([junction2, [final2]])
+    prefix = np.concatenate([[0.0], np.cumsum(reach2)])
+    backward = np.minimum.accumulate((limit + prefix)[::-1])[::-1] - prefix
+    forward = np.minimum.accumulate(backward - prefix) + prefix
+    return np.maximum(np.minimum(forward, backward), 0.0)
+
+
+def _trapezoid_times(length, nominal, accel, entry2, exit2) -> np.ndarray:
+    nominal2 = nominal ** 2
+    entry2 = np.minimum(entry2, nominal2)
+    exit2 = np.minimum(exit2, nominal2)
+    accel_d = (nominal2 - entry2) / (2 * accel)
+    decel_d = (nominal2 - exit2) / (2 * accel)
+    cruise_d = length - accel_d - decel_d
+    peak2 = np.where(cruise_d >= 0, nominal2,
+                     np.clip(0.5 * (2 * accel * length + entry2 + exit2), np.maximum(entry2, exit2),
+                             nominal2))
+    peak = np.sqrt(peak2)
+    ramps = (2 * peak - np.sqrt(entry2) - np.sqrt(exit2)) / accel
+    cruise = np.maximum(cruise_d, 0.0) / nominal
+    return ramps + cruise
