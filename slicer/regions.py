@@ -1,0 +1,92 @@
+"""The region stages end to end: sections and the layer schedule in, LayerPaths out.
+
+walls (slicer/perimeters.py) -> inner regions -> solid skin regions (slicer/skins.py) ->
+raster lines for the skin and the sparse infill (slicer/infill.py). Each stage runs over all
+layers at once; `plan_regions` only wires them together, and `RegionStages` keeps the steps apart
+so the benchmark can time each one.
+
+Infill and skin are clipped to the inner region grown by `infill_overlap` line widths into the
+last wall, so they bond with it. The skin area grows by the same overlap into the sparse infill
+next to it. Thin layers are not combined for sparse infill: every layer gets its own lines,
+at its own thickness (the toolpath stage extrudes for each layer's thickness).
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from slicer.errors import SliceError
+from slicer.infill import infill_spacing, layer_angle, raster
+from slicer.layers import Layer
+from slicer.paths import LayerPaths
+from slicer.perimeters import LayerWalls, offset_regions, plan_walls
+from slicer.settings import SliceSettings
+from slicer.skins import solid_regions
+
+# Raster pieces shorter than this fraction of a line width are dropped: printed, they are blobs.
+MIN_SEGMENT_WIDTHS = 0.5
+# Skin narrower than this fraction of a line width is section noise along steep walls.
+MIN_SKIN_WIDTHS = 0.5
+
+
+@dataclass
+class RegionStages:
+    """The intermediate results of the region stages, for tests and the benchmark."""
+
+    sections: Sequence
+    layers: Sequence[Layer]
+    settings: SliceSettings
+    walls: list[LayerWalls] | None = None
+    skin_area: np.ndarray | None = None  # where solid lines go, per layer
+    sparse_area: np.ndarray | None = None  # where sparse infill goes, per layer
+    skin: list[np.ndarray] | None = None
+    infill: list[np.ndarray] | None = None
+
+    def plan_walls(self) -> None:
+        self.walls = plan_walls(self.sections, self.settings)
+
+    def plan_skin_areas(self) -> None:
+        s = self.settings
+        w = s.extrusion_width
+        inner = np.empty(len(self.walls), dtype=object)
+        inner[:] = [lw.inner for lw in self.walls]
+        solid = solid_regions(inner, self.layers, s.bottom_thickness, s.top_thickness,
+                              min_width=MIN_SKIN_WIDTHS * w)
+        overlap = s.infill_overlap * w
+        grown = offset_regions(inner, overlap) if overlap > 0 else inner
+        self.skin_area = shapely.intersection(offset_regions(solid, overlap), grown) \
+            if overlap > 0 else solid
+        self.sparse_area = shapely.difference(grown, solid)
+
+    def plan_lines(self) -> None:
+        s = self.settings
+        w = s.extrusion_width
+        angles = [layer_angle(i, s) for i in range(len(self.layers))]
+        min_length = MIN_SEGMENT_WIDTHS * w
+        self.skin = raster(self.skin_area, angles, w, min_length)
+        spacing = infill_spacing(s)
+        if spacing is None:
+            self.infill = [np.zeros((0, 2, 2)) for _ in self.layers]
+        else:
+            self.infill = raster(self.sparse_area, angles, spacing, min_length)
+
+    def result(self) -> list[LayerPaths]:
+        return [LayerPaths(index=i, layer=layer, walls=self.walls[i].loops,
+                           infill=self.infill[i], skin=self.skin[i],
+                           infill_angle=layer_angle(i, self.settings))
+                for i, layer in enumerate(self.layers)]
+
+
+def plan_regions(sections: Sequence, layers: Sequence[Layer],
+                 settings: SliceSettings) -> list[LayerPaths]:
+    """Walls, skin and infill of every layer from its section ((Multi)Polygon, bed mm)."""
+    if len(sections) != len(layers):
+        raise SliceError(f"region stages got {len(sections)} sections for {len(layers)} layers")
+    stages = RegionStages(sections, layers, settings)
+    stages.plan_walls()
+    stages.plan_skin_areas()
+    stages.plan_lines()
+    return stages.result()

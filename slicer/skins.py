@@ -1,0 +1,106 @@
+"""Skins: where each layer must be solid because empty space is near above or below.
+
+A point of layer i's inner region is sparse only when every layer whose z range reaches into the
+`bottom_thickness` mm below layer i's bottom, and every layer reaching into the `top_thickness`
+mm above its top, has inner region there too; everything else is solid skin. The bands are
+measured in mm over the layers' actual bottoms and tops, so a schedule of 0.05 mm layers gets
+four times as many skin layers as one of 0.2 mm and the skin stays as thick. Below the first
+layer is the bed and above the last is air: a band reaching past either end makes the whole layer
+solid. Using the neighbours' inner regions (not their outlines) puts skin where a sloped wall
+leaves the inside of the layer above exposed, as CuraEngine does.
+
+The bands are runs of consecutive layers, so their intersection is a range query: a sparse table
+of intersections (levels of 1, 2, 4, ... layers, each level one vectorised shapely call over all
+layers) answers any band with two lookups, instead of intersecting band-length layers per layer.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import shapely
+
+from slicer.layers import Layer
+
+# Heights closer than this are the same height: a band ending within it of a layer boundary
+# does not reach the next layer.
+Z_EPS = 1e-6
+
+
+def skin_bands(layers: Sequence[Layer], bottom_thickness: float, top_thickness: float):
+    """Per layer, the inclusive index ranges of the layers below and above it that its skin
+    bands reach into, and whether a band runs past the bed or the top of the stack.
+
+    Returns (below_lo, above_hi, solid): the band below layer i is layers below_lo[i] .. i-1,
+    the band above is i+1 .. above_hi[i] (either may be empty), and solid[i] is True when a band
+    passes the first or the last layer, i.e. meets the bed or the air above the part.
+    """
+    bottoms = np.array([layer.bottom for layer in layers], dtype=float)
+    tops = np.array([layer.top for layer in layers], dtype=float)
+    if len(layers) == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty, np.zeros(0, dtype=bool)
+    # the lowest layer whose top rises above (bottom_i - T) reaches into the band below ...
+    below_lo = np.searchsorted(tops, bottoms - bottom_thickness + Z_EPS, side="right")
+    # ... and the highest layer whose bottom lies under (top_i + T) reaches into the band above
+    above_hi = np.searchsorted(bottoms, tops + top_thickness - Z_EPS, side="left") - 1
+    solid = np.zeros(len(layers), dtype=bool)
+    if bottom_thickness > 0:
+        solid |= bottoms - bottom_thickness < bottoms[0] - Z_EPS
+    if top_thickness > 0:
+        solid |= tops + top_thickness > tops[-1] + Z_EPS
+    index = np.arange(len(layers))
+    return np.minimum(below_lo, index), np.maximum(above_hi, index), solid
+
+
+def solid_regions(inner: Sequence, layers: Sequence[Layer], bottom_thickness: float,
+                  top_thickness: float, min_width: float = 0.0) -> np.ndarray:
+    """The solid (skin) part of each layer's inner region, as an object array of geometries.
+
+    Skin narrower than `min_width` is dropped (a morphological opening): a hairline of skin
+    along a nearly vertical wall is noise of the sections, not a surface to close.
+    """
+    n = len(layers)
+    if len(inner) != n:
+        raise ValueError(f"{len(inner)} inner regions for {n} layers")
+    regions = np.empty(n, dtype=object)
+    regions[:] = list(inner)
+    below_lo, above_hi, solid = skin_bands(layers, bottom_thickness, top_thickness)
+    index = np.arange(n)
+    table = _IntersectionTable(regions, max(int((index - below_lo).max(initial=0)),
+                                            int((above_hi - index).max(initial=0))))
+    covered = regions.copy()  # the part of each layer with material all through both bands
+    for lo, hi in ((below_lo, index - 1), (index + 1, above_hi)):
+        has_band = hi >= lo
+        covered[has_band] = shapely.intersection(covered[has_band],
+                                                 table.query(lo[has_band], hi[has_band]))
+    skin = shapely.difference(regions, covered)
+    skin[solid] = regions[solid]
+    if min_width > 0:
+        opened = shapely.buffer(shapely.buffer(skin[~solid], -0.5 * min_width), 0.5 * min_width)
+        # the opening rounds corners outward of the original; clip it back
+        skin[~solid] = shapely.intersection(opened, skin[~solid])
+    return skin
+
+
+class _IntersectionTable:
+    """Sparse table: level j, entry i is the intersection of regions i .. i + 2**j - 1."""
+
+    def __init__(self, regions: np.ndarray, max_run: int):
+        self.levels = [regions]
+        span = 1
+        while 2 * span <= max_run:
+            prev = self.levels[-1]
+            self.levels.append(shapely.intersection(prev[:len(prev) - span], prev[span:]))
+            span *= 2
+
+    def query(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """Intersection of regions lo .. hi (inclusive, hi >= lo) for each pair, vectorised."""
+        out = np.empty(len(lo), dtype=object)
+        level = np.floor(np.log2(hi - lo + 1)).astype(np.int64)
+        for j in np.unique(level):
+            at = level == j
+            table = self.levels[j]
+            # two overlapping runs of 2**j cover lo .. hi; intersection does not mind the overlap
+            out[at] = shapely.intersection(table[lo[at]], table[hi[at] - 2 ** j + 1])
+        return out
