@@ -1,0 +1,213 @@
+"""G-code text: the move array written as Marlin-flavour G-code, a layer at a time.
+
+`gcode_lines` is a generator, so a 100 MB job is never held in memory. Formatting is the hot
+loop on a Pi, so each layer's moves become text in one vectorised pass: every row is laid out as
+a fixed-width byte matrix (command, then F X Y Z E fields with their digits computed by integer
+arithmetic), fields that did not change and padding are blanked, and the blanks are dropped.
+Numbers are compact: 3 decimals for F X Y Z and 5 for E, trailing zeros stripped.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from slicer import moves as mv
+from slicer.errors import SliceError
+from slicer.jobstats import JobStats, job_stats
+from slicer.layers import Layer
+from slicer.settings import MachineSpec, SliceSettings
+
+_PAD = 0  # a byte that never appears in G-code; dropped at the end
+_TYPE_NAMES = {mv.WALL_OUTER: "WALL-OUTER", mv.WALL_INNER: "WALL-INNER", mv.INFILL: "FILL",
+               mv.SKIN: "SKIN", mv.SKIRT: "SKIRT"}
+# field letter, move-array column, scale to mm/min or mm, integer digits, decimals
+_FIELDS = (("F", "f", 60.0, 6, 1), ("X", "x", 1.0, 4, 3), ("Y", "y", 1.0, 4, 3),
+           ("Z", "z", 1.0, 4, 3), ("E", "e", 1.0, 7, 5))
+
+
+def gcode_lines(moves: np.ndarray, layer_starts: np.ndarray, layers: Sequence[Layer],
+                settings: SliceSettings, machine: MachineSpec,
+                meta: Mapping[str, Any] | None = None) -> Iterator[str]:
+    """Lines (without newline) of the whole job: header, start template, layers, end template.
+
+    `meta` may hold `move_times` (seconds per row, from slicer.estimate), `stats` (a JobStats)
+    and `source` (the STL's name).
+    """
+    for block in gcode_blocks(moves, layer_starts, layers, settings, machine, meta):
+        yield from block.splitlines()
+
+
+def gcode_blocks(moves: np.ndarray, layer_starts: np.ndarray, layers: Sequence[Layer],
+                 settings: SliceSettings, machine: MachineSpec,
+                 meta: Mapping[str, Any] | None = None) -> Iterator[str]:
+    """The same text as `gcode_lines`, as newline-terminated blocks (a layer each): the fast
+    path for writing a file."""
+    meta = dict(meta or {})
+    times = meta.get("move_times")
+    stats = meta.get("stats") or job_stats(moves, layers, settings, machine, times)
+    if len(layer_starts) != len(layers) + 1:
+        raise ValueError(f"{len(layer_starts)} layer starts for {len(layers)} layers")
+    yield "\n".join(header_lines(stats, meta.get("source"))) + "\n"
+    yield _template(machine.start_gcode, "start_gcode", settings, machine)
+    yield "M107\n"
+    elapsed = np.concatenate([[0.0], np.cumsum(times)]) if times is not None else None
+    total = stats.time_s
+    last = _FieldState()
+    for n, layer in enumerate(layers):
+        lo, hi = int(layer_starts[n]), int(layer_starts[n + 1])
+        before = float(elapsed[lo]) if elapsed is not None else total * n / max(len(layers), 1)
+        head = [f";LAYER:{n}", f";Z:{_num(layer.top)}", f";HEIGHT:{_num(layer.thickness)}",
+                f"M73 P{_percent(before, total)} R{_minutes_left(before, total)}"]
+        if n == 1 and settings.fan_percent > 0:
+            head.append(f"M106 S{round(255 * settings.fan_percent / 100)}")
+        yield "\n".join(head) + "\n" + format_moves(moves[lo:hi], last)
+    yield "M73 P100 R0\nM107\n"
+    yield _template(machine.end_gcode, "end_gcode", settings, machine)
+
+
+def header_lines(stats: JobStats, source: str | None = None) -> list[str]:
+    lo, hi = stats.bounds_min, stats.bounds_max
+    lines = [";FLAVOR:Marlin", f";TIME:{math.ceil(stats.time_s)}",
+             f";Filament used: {stats.filament_mm / 1000:.5f}m",
+             f";Filament weight: {stats.filament_g:.2f}g",
+             f";Layer height: {_num(stats.thickness_min)}-{_num(stats.thickness_max)}",
+             f";LAYER_COUNT:{stats.layer_count}"]
+    lines += [f";MIN{a}:{_num(v)}" for a, v in zip("XYZ", lo)]
+    lines += [f";MAX{a}:{_num(v)}" for a, v in zip("XYZ", hi)]
+    lines.append(";Generated with adahost")
+    if source:
+        lines.append(f";Source: {source}")
+    return lines
+
+
+class _FieldState:
+    """The last value written for each field, carried from layer to layer (None: unknown, so
+    the first move of the job states every axis)."""
+
+    def __init__(self) -> None:
+        self.values: dict[str, int | None] = {name: None for name, *_ in _FIELDS}
+        self.values["E"] = 0  # the start template ends with G92 E0
+        self.kind: int | None = None
+
+
+def format_moves(rows: np.ndarray, state: _FieldState | None = None) -> str:
+    """G-code for consecutive rows of the move array, newline-terminated (empty for none)."""
+    state = state or _FieldState()
+    n = len(rows)
+    if n == 0:
+        return ""
+    blocks = [_command_block(rows["kind"])]
+    any_change = np.zeros(n, bool)
+    for letter, column, scale, int_digits, decimals in _FIELDS:
+        q = np.rint(rows[column] * (scale * 10 ** decimals)).astype(np.int64)
+        prev = np.empty(n, np.int64)
+        prev[1:] = q[:-1]
+        first_known = state.values[letter]
+        changed = q != prev
+        changed[0] = first_known is None or q[0] != first_known
+        state.values[letter] = int(q[-1])
+        any_change |= changed
+        block = _number_block(q, int_digits, decimals, letter)
+        block[~changed] = _PAD
+        blocks.append(block)
+    newline = np.full((n, 1), ord("\n"), np.uint8)
+    lines = np.concatenate(blocks + [newline], axis=1)
+    lines[~any_change] = _PAD  # a row that changes nothing is not sent
+    type_block, state.kind = _type_block(rows["kind"], state.kind)
+    if type_block is not None:
+        lines = np.concatenate([type_block, lines], axis=1)
+    flat = lines.ravel()
+    return flat[flat != _PAD].tobytes().decode("ascii")
+
+
+def _command_block(kinds: np.ndarray) -> np.ndarray:
+    block = np.empty((len(kinds), 2), np.uint8)
+    block[:, 0] = ord("G")
+    block[:, 1] = np.where(kinds == mv.TRAVEL, ord("0"), ord("1"))
+    return block
+
+
+def _number_block(q: np.ndarray, int_digits: int, decimals: int, letter: str) -> np.ndarray:
+    """' <letter><number>' per row as bytes: sign, integer digits without leading zeros, the
+    fraction without trailing zeros (no point when it is whole)."""
+    n = len(q)
+    a = np.abs(q)
+    if a.size and a.max() >= 10 ** (int_digits + decimals):
+        raise SliceError(f"G-code {letter} value {a.max() / 10 ** decimals:g} is out of range")
+    powers = 10 ** np.arange(int_digits + decimals - 1, -1, -1, dtype=np.int64)
+    digits = (a[:, None] // powers) % 10
+    chars = (digits + ord("0")).astype(np.uint8)
+    whole, frac = digits[:, :int_digits], digits[:, int_digits:]
+    leading = np.cumsum(whole != 0, axis=1) == 0
+    leading[:, -1] = False  # keep one digit before the point
+    trailing = np.cumsum((frac != 0)[:, ::-1], axis=1)[:, ::-1] == 0
+    out = np.empty((n, 3 + int_digits + 1 + decimals), np.uint8)
+    out[:, 0] = ord(" ")
+    out[:, 1] = ord(letter)
+    out[:, 2] = np.where(q < 0, ord("-"), _PAD)
+    out[:, 3:3 + int_digits] = np.where(leading, _PAD, chars[:, :int_digits])
+    out[:, 3 + int_digits] = np.where(trailing[:, 0], _PAD, ord("."))
+    out[:, 4 + int_digits:] = np.where(trailing, _PAD, chars[:, int_digits:])
+    return out
+
+
+_TYPE_WIDTH = max(len(f";TYPE:{name}\n") for name in _TYPE_NAMES.values())
+_TYPE_TABLE = np.zeros((256, _TYPE_WIDTH), np.uint8)
+for _kind, _name in _TYPE_NAMES.items():
+    _text = f";TYPE:{_name}\n".encode()
+    _TYPE_TABLE[_kind, :len(_text)] = np.frombuffer(_text, np.uint8)
+
+
+def _type_block(kinds: np.ndarray, last_kind: int | None) -> tuple[np.ndarray | None, int | None]:
+    """A `;TYPE:` comment line before each row that starts a new kind of extrusion."""
+    extruding = np.isin(kinds, mv.EXTRUDING_KINDS)
+    if not extruding.any():
+        return None, last_kind
+    at = np.flatnonzero(extruding)
+    ext_kinds = kinds[at].astype(np.int64)
+    previous = np.concatenate([[-1 if last_kind is None else last_kind], ext_kinds[:-1]])
+    block = np.zeros((len(kinds), _TYPE_WIDTH), np.uint8)
+    starts = at[ext_kinds != previous]
+    block[starts] = _TYPE_TABLE[kinds[starts]]
+    return block, int(ext_kinds[-1])
+
+
+class _Compact(float):
+    """A float that prints without trailing zeros in templates (`S200`, not `S200.0`) but still
+    honours an explicit format spec (`{bed_x:.1f}`)."""
+
+    def __format__(self, spec: str) -> str:
+        return format(float(self), spec) if spec else _num(self)
+
+
+def _template(text: str, name: str, settings: SliceSettings, machine: MachineSpec) -> str:
+    values = dict(hotend_temp=settings.hotend_temp, bed_temp=settings.bed_temp,
+                  bed_x=machine.bed_x, bed_y=machine.bed_y, max_z=machine.max_z,
+                  filament_diameter=machine.filament_diameter)
+    try:
+        out = text.format(**{k: _Compact(v) for k, v in values.items()})
+    except (KeyError, IndexError) as exc:
+        known = ", ".join(values)
+        raise SliceError(f"printer profile {name}: unknown placeholder {{{exc.args[0]}}} "
+                         f"(known: {known})") from None
+    except ValueError as exc:
+        raise SliceError(f"printer profile {name}: {exc} (write a literal brace as {{{{ }}}})"
+                         ) from None
+    out = out.strip("\n")
+    return out + "\n" if out else ""
+
+
+def _num(value: float, decimals: int = 3) -> str:
+    text = f"{value:.{decimals}f}".rstrip("0").rstrip(".")
+    return "0" if text in ("", "-0") else text
+
+
+def _percent(done: float, total: float) -> int:
+    return min(100, int(100 * done / total)) if total > 0 else 0
+
+
+def _minutes_left(done: float, total: float) -> int:
+    return max(0, math.ceil((total - done) / 60))

@@ -1,0 +1,304 @@
+"""Toolpath: each layer's walls, skins and infill put in printing order as rows of the move array.
+
+Per layer: a Z move to `layer.top`; on layer 0 the skirt; the walls island by island, nearest
+island first, inner walls before the outer one (Cura's default), each loop starting at the vertex
+nearest the nozzle; then the skin, then the infill, as raster chains in boustrophedon order.
+Extrusion per row is `width x layer.thickness x length / filament area x multiplier`, so a layer
+of any thickness gets the right amount.
+
+Retraction rule: a travel retracts (and lifts by `machine.retract_lift`) when it is longer than
+RETRACT_MIN_TRAVEL and its straight line leaves the layer's section (crosses a hole or the
+outside, where the nozzle would string); a travel that stays inside the section is left
+unretracted, as Cura's combing does. Without sections every travel over RETRACT_MIN_TRAVEL
+retracts.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import shapely
+
+from slicer import moves as mv
+from slicer.paths import LayerPaths, Loop
+from slicer.settings import MachineSpec, SliceSettings
+
+RETRACT_MIN_TRAVEL = 2.0  # mm; shorter travels ooze too little to matter
+SKIRT_GAP = 3.0  # mm between the part's first layer and the innermost skirt loop
+_SAME_LINE = 1e-3  # mm; raster segments this close in offset lie on one scan line
+
+# the rows one travel expands into, in this order (sort keys within a point)
+_RETRACT, _LIFT, _MAIN, _LOWER, _UNRETRACT = range(5)
+
+
+def bed_bounds(machine: MachineSpec) -> tuple[float, float, float, float]:
+    """x0, y0, x1, y1 of the bed in machine coordinates."""
+    if machine.origin_at_center:
+        return -machine.bed_x / 2, -machine.bed_y / 2, machine.bed_x / 2, machine.bed_y / 2
+    return 0.0, 0.0, machine.bed_x, machine.bed_y
+
+
+def plan_moves(layer_paths: Sequence[LayerPaths], settings: SliceSettings, machine: MachineSpec,
+               sections: Sequence | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The move array of the whole job and where each layer starts in it.
+
+    `sections` (a shapely geometry per layer, aligned with `layer_paths`) lets travels that stay
+    inside the part skip retraction. Returns `(moves, layer_starts)`: `layer_starts` has one
+    entry per layer plus a final `len(moves)`, so layer i is `moves[starts[i]:starts[i + 1]]`.
+    """
+    if sections is not None and len(sections) != len(layer_paths):
+        raise ValueError(f"{len(sections)} sections for {len(layer_paths)} layers")
+    state = _State()
+    chunks: list[np.ndarray] = []
+    starts = [0]
+    for n, paths in enumerate(layer_paths):
+        pts, kinds = _ordered_strokes(paths, settings, machine, state.xy, skirt=(n == 0))
+        section = sections[n] if sections is not None else None
+        rows = _layer_rows(pts, kinds, paths, section, settings, machine, state, first=(n == 0))
+        rows["layer"] = paths.index
+        chunks.append(rows)
+        starts.append(starts[-1] + len(rows))
+    moves = np.concatenate(chunks) if chunks else mv.empty()
+    return moves, np.asarray(starts, dtype=np.int64)
+
+
+class _State:
+    """Where the nozzle is between layers."""
+
+    def __init__(self) -> None:
+        self.xy: np.ndarray | None = None
+        self.z: float | None = None
+        self.e = 0.0
+
+
+def _ordered_strokes(paths: LayerPaths, settings: SliceSettings, machine: MachineSpec,
+                     start: np.ndarray | None, skirt: bool) -> tuple[np.ndarray, np.ndarray]:
+    """All points of the layer in printing order; kinds[i] is TRAVEL where a stroke begins."""
+    pos = start
+    parts: list[tuple[np.ndarray, np.ndarray]] = []
+    if skirt and settings.skirt_loops:
+        for loop in _skirt_loops(paths.walls, settings, machine):
+            pts = _closed_from_nearest(loop, pos)
+            parts.append((pts, _stroke_kinds(len(pts), mv.SKIRT)))
+            pos = pts[-1]
+    for loop in _wall_order(paths.walls, pos):
+        pts = _closed_from_nearest(loop.points, pos)
+        parts.append((pts, _stroke_kinds(len(pts), loop.kind)))
+        pos = pts[-1]
+    for segments, kind in ((paths.skin, mv.SKIN), (paths.infill, mv.INFILL)):
+        pts = order_raster(segments, pos)
+        if len(pts):
+            parts.append((pts, np.tile(np.array([mv.TRAVEL, kind], np.uint8), len(pts) // 2)))
+            pos = pts[-1]
+    if not parts:
+        return np.zeros((0, 2)), np.zeros(0, np.uint8)
+    return (np.concatenate([p for p, _ in parts]),
+            np.concatenate([k for _, k in parts]))
+
+
+def _stroke_kinds(n: int, kind: int) -> np.ndarray:
+    kinds = np.full(n, kind, np.uint8)
+    kinds[0] = mv.TRAVEL
+    return kinds
+
+
+def _closed_from_nearest(points: np.ndarray, pos: np.ndarray | None) -> np.ndarray:
+    """The loop rotated to start at the vertex nearest `pos`, closed (first point repeated)."""
+    points = np.asarray(points, dtype=float)
+    if pos is not None:
+        first = int(np.argmin(((points - pos) ** 2).sum(axis=1)))
+        points = np.roll(points, -first, axis=0)
+    return np.vstack([points, points[:1]])
+
+
+def _wall_order(walls: Sequence[Loop], start: np.ndarray | None) -> list[Loop]:
+    """Islands nearest first; in each, deeper (inner) loops first, nearest first among equals."""
+    loops = [w for w in walls if len(w.points) >= 2]
+    if not loops:
+        return []
+    pts = np.concatenate([np.asarray(w.points, float) for w in loops])
+    owner = np.repeat(np.arange(len(loops)), [len(w.points) for w in loops])
+    island = np.array([w.island for w in loops])[owner]
+    depth = np.array([w.depth for w in loops])[owner]
+    alive = np.ones(len(loops), bool)
+    pos = pts[0] if start is None else start
+    order: list[Loop] = []
+    current_island = None
+    while alive.any():
+        live = alive[owner]
+        if current_island is None or not (live & (island == current_island)).any():
+            d2 = np.where(live, ((pts - pos) ** 2).sum(axis=1), np.inf)
+            current_island = island[int(np.argmin(d2))]
+        here = live & (island == current_island)
+        here &= depth == depth[here].max()
+        d2 = np.where(here, ((pts - pos) ** 2).sum(axis=1), np.inf)
+        nearest = int(np.argmin(d2))
+        chosen = owner[nearest]
+        alive[chosen] = False
+        order.append(loops[chosen])
+        pos = pts[nearest]  # the loop starts and ends here
+    return order
+
+
+def order_raster(segments: np.ndarray, start: np.ndarray | None) -> np.ndarray:
+    """Raster segments (M, 2, 2) as 2M points in printing order: pairs (start, end).
+
+    Segments are grouped into chains (the k-th segment of consecutive scan lines, overlapping
+    along the line), printed back and forth; chains are visited nearest entry first.
+    """
+    segs = np.asarray(segments, dtype=float).reshape(-1, 2, 2)
+    m = len(segs)
+    if m == 0:
+        return np.zeros((0, 2))
+    chains = _chains(segs)
+    entries, exits = _chain_ends(segs, chains)
+    pos = segs[0, 0] if start is None else np.asarray(start, float)
+    alive = np.ones(len(chains), bool)
+    picks = []
+    for _ in range(len(chains)):
+        d2 = ((entries - pos) ** 2).sum(axis=2)
+        d2[~alive] = np.inf
+        c, option = divmod(int(np.argmin(d2)), 4)
+        alive[c] = False
+        picks.append((c, option))
+        pos = exits[c, option]
+    seq, flips = [], []
+    for c, option in picks:
+        ids = chains[c] if option < 2 else chains[c][::-1]
+        seq.append(ids)
+        flips.append((np.arange(len(ids)) + option) % 2 == 1)
+    ids, flip = np.concatenate(seq), np.concatenate(flips)
+    ordered = segs[ids]
+    ordered[flip] = ordered[flip][:, ::-1]
+    return ordered.reshape(-1, 2)
+
+
+def _chains(segs: np.ndarray) -> list[np.ndarray]:
+    """Segment indices grouped into back-and-forth chains, each in scan-line order."""
+    d = segs[:, 1] - segs[:, 0]
+    length = np.hypot(d[:, 0], d[:, 1])
+    u = d[int(np.argmax(length))] / max(float(length.max()), 1e-12)
+    normal = np.array([-u[1], u[0]])
+    along = np.sort(segs @ u, axis=1)  # (M, 2) extent along the scan direction
+    offset = segs.mean(axis=1) @ normal
+    by_line = np.lexsort((along[:, 0], offset))
+    new_line = np.diff(offset[by_line]) > _SAME_LINE
+    line = np.concatenate([[0], np.cumsum(new_line)])
+    line_first = np.concatenate([[0], np.flatnonzero(new_line) + 1])
+    column = np.arange(len(segs)) - line_first[line]
+    gaps = np.diff(offset[by_line][line_first]) if len(line_first) > 1 else np.zeros(0)
+    spacing = float(np.median(gaps)) if len(gaps) else 0.0
+    by_chain = np.lexsort((line, column))
+    seq = by_line[by_chain]
+    ln, col, lo, hi, off = line[by_chain], column[by_chain], along[seq, 0], along[seq, 1], \
+        offset[seq]
+    cut = ((col[1:] != col[:-1]) | (ln[1:] != ln[:-1] + 1) | (lo[1:] > hi[:-1])
+           | (hi[1:] < lo[:-1]) | (off[1:] - off[:-1] > 2 * spacing + _SAME_LINE))
+    return np.split(seq, np.flatnonzero(cut) + 1)
+
+
+def _chain_ends(segs: np.ndarray, chains: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Entry and exit point of each chain for its 4 ways of printing it.
+
+    Option 0/1: in scan-line order, first segment printed from its end 0/1; option 2/3: in
+    reverse order, last segment printed from its end 0/1. Segments alternate direction.
+    """
+    first = np.array([c[0] for c in chains])
+    last = np.array([c[-1] for c in chains])
+    even = np.array([len(c) % 2 == 0 for c in chains])  # the final segment runs backwards
+    entries = np.stack([segs[first, 0], segs[first, 1], segs[last, 0], segs[last, 1]], axis=1)
+    # a segment entered at end j leaves at end 1 - j; with an even count the final one flips
+    end_fwd0 = np.where(even[:, None], segs[last, 0], segs[last, 1])
+    end_fwd1 = np.where(even[:, None], segs[last, 1], segs[last, 0])
+    end_rev0 = np.where(even[:, None], segs[first, 0], segs[first, 1])
+    end_rev1 = np.where(even[:, None], segs[first, 1], segs[first, 0])
+    exits = np.stack([end_fwd0, end_fwd1, end_rev0, end_rev1], axis=1)
+    return entries, exits
+
+
+def _skirt_loops(walls: Sequence[Loop], settings: SliceSettings,
+                 machine: MachineSpec) -> list[np.ndarray]:
+    """Skirt loops around the first layer's convex hull, outermost first, those on the bed."""
+    if not walls:
+        return []
+    hull = shapely.MultiPoint(np.concatenate([np.asarray(w.points, float) for w in walls]))
+    hull = hull.convex_hull
+    width = settings.extrusion_width
+    x0, y0, x1, y1 = bed_bounds(machine)
+    loops = []
+    for k in reversed(range(settings.skirt_loops)):
+        ring = hull.buffer(SKIRT_GAP + k * width, quad_segs=4)
+        if ring.geom_type != "Polygon" or ring.is_empty:
+            continue
+        coords = np.asarray(ring.exterior.coords)[:-1]
+        if (coords[:, 0].min() >= x0 and coords[:, 1].min() >= y0
+                and coords[:, 0].max() <= x1 and coords[:, 1].max() <= y1):
+            loops.append(coords)
+    return loops
+
+
+def extrusion_per_mm(settings: SliceSettings, machine: MachineSpec, thickness: float) -> float:
+    """mm of filament per mm of path for a line of the layer's thickness."""
+    filament_area = math.pi * machine.filament_diameter ** 2 / 4
+    return (settings.extrusion_width * thickness / filament_area
+            * settings.extrusion_multiplier)
+
+
+def _layer_rows(pts: np.ndarray, kinds: np.ndarray, paths: LayerPaths, section,
+                settings: SliceSettings, machine: MachineSpec, state: _State,
+                first: bool) -> np.ndarray:
+    """Rows of one layer: a row per point, travels expanded with Z change and retraction."""
+    n = len(pts)
+    if n == 0:
+        return mv.empty()
+    z = paths.layer.top
+    prev_xy = np.vstack([pts[:1] if state.xy is None else state.xy[None], pts[:-1]])
+    prev_z = np.full(n, z)
+    if state.z is not None:
+        prev_z[0] = state.z
+    length = np.hypot(*(pts - prev_xy).T)
+    travel = kinds == mv.TRAVEL
+    event = travel & (length > RETRACT_MIN_TRAVEL)
+    if section is not None and event.any():
+        at = np.flatnonzero(event)
+        lines = shapely.linestrings(np.stack([prev_xy[at], pts[at]], axis=1))
+        shapely.prepare(section)
+        event[at[shapely.covers(section, lines)]] = False
+    lift, retract = machine.retract_lift, machine.retract_length
+    lifted = event & (lift > 0)
+    z_speed = min(settings.travel_speed, machine.max_feedrate[2])
+    speed = settings.first_layer_speed if first else settings.print_speed
+    idx = np.arange(n)
+
+    keys, cols = [], []
+
+    def add(sub, where, xy, zz, de, f, kind):
+        keys.append(idx[where] * 5 + sub)
+        cols.append((xy[where], np.broadcast_to(zz, n)[where], np.broadcast_to(de, n)[where],
+                     np.broadcast_to(f, n)[where], np.broadcast_to(kind, n)[where]))
+
+    main_z = np.where(lifted, z + lift, z)
+    de_main = np.where(travel, 0.0, length * extrusion_per_mm(settings, machine, paths.layer
+                                                                .thickness))
+    add(_MAIN, np.ones(n, bool), pts, main_z, de_main,
+        np.where(travel, settings.travel_speed, speed), kinds)
+    if retract > 0:
+        add(_RETRACT, event, prev_xy, prev_z, -retract, machine.retract_speed, mv.RETRACT)
+        add(_UNRETRACT, event, pts, z, retract, machine.retract_speed, mv.UNRETRACT)
+    if lift > 0:
+        add(_LIFT, lifted, prev_xy, np.maximum(prev_z, z) + lift, 0.0, z_speed, mv.TRAVEL)
+        add(_LOWER, lifted, pts, z, 0.0, z_speed, mv.TRAVEL)
+    if state.z is not None and state.z != z and not lifted[0]:
+        add(_LIFT, idx == 0, prev_xy, z, 0.0, z_speed, mv.TRAVEL)  # the layer change
+
+    order = np.argsort(np.concatenate(keys), kind="stable")
+    rows = mv.empty(len(order))
+    rows["x"] = np.concatenate([c[0][:, 0] for c in cols])[order]
+    rows["y"] = np.concatenate([c[0][:, 1] for c in cols])[order]
+    rows["z"] = np.concatenate([c[1] for c in cols])[order]
+    rows["e"] = state.e + np.cumsum(np.concatenate([c[2] for c in cols])[order])
+    rows["f"] = np.concatenate([c[3] for c in cols])[order]
+    rows["kind"] = np.concatenate([c[4] for c in cols])[order]
+    state.xy, state.z, state.e = pts[-1].copy(), float(rows["z"][-1]), float(rows["e"][-1])
+    return rows
