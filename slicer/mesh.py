@@ -1,0 +1,134 @@
+"""The part as an indexed, closed, outward-wound triangle mesh; reading, orienting, placing.
+
+Paper 4.1: read the STL (ASCII or binary), check it is a closed surface with a known inside,
+choose the build axis among the part's axes with a rotation about it, then put it on the bed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+
+from slicer.errors import SliceError
+from slicer.meshrepair import repair, signed_volume
+from slicer.settings import MachineSpec
+from slicer.stl import read_stl
+
+if TYPE_CHECKING:
+    import trimesh
+
+# the cyclic permutation that brings each part axis to +Z (a proper rotation: windings stay outward)
+_AXIS_TO_Z = {"x": (1, 2, 0), "y": (2, 0, 1), "z": (0, 1, 2)}
+
+
+@dataclass(frozen=True)
+class Mesh:
+    vertices: np.ndarray  # (V, 3) float64, merged (shared vertices), mm
+    faces: np.ndarray  # (F, 3) int64 indices, consistently wound, outward normals
+    name: str  # file stem
+    source_format: str  # "ascii" | "binary" | "generated"
+    repairs: tuple[str, ...] = ()  # one short phrase per repair done
+
+    @cached_property
+    def triangles(self) -> np.ndarray:
+        """(F, 3, 3) corner coordinates."""
+        return self.vertices[self.faces]
+
+    @cached_property
+    def normals(self) -> np.ndarray:
+        """(F, 3) unit outward normals from the winding (zero for zero-area facets)."""
+        t = self.triangles
+        n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        length = np.linalg.norm(n, axis=1, keepdims=True)
+        return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+
+    @cached_property
+    def bounds(self) -> np.ndarray:
+        """(2, 3): min corner, max corner."""
+        return np.array([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+
+    @property
+    def extents(self) -> np.ndarray:
+        return self.bounds[1] - self.bounds[0]
+
+    @property
+    def facet_count(self) -> int:
+        return len(self.faces)
+
+    @cached_property
+    def volume(self) -> float:
+        """mm^3, positive for the outward winding every Mesh has."""
+        return signed_volume(self.vertices, self.faces)
+
+    @cached_property
+    def face_edges(self) -> np.ndarray:
+        """(F, 3) id of the unique undirected edge from corner k to corner k+1 of each facet.
+
+        The contour stage names crossing points by these ids, so chaining never compares floats.
+        """
+        u = self.faces
+        v = np.roll(self.faces, -1, axis=1)
+        key = np.minimum(u, v) * np.int64(len(self.vertices)) + np.maximum(u, v)
+        _, inverse = np.unique(key.ravel(), return_inverse=True)
+        return inverse.reshape(-1, 3)
+
+    def to_trimesh(self) -> "trimesh.Trimesh":
+        import trimesh
+
+        return trimesh.Trimesh(self.vertices.copy(), self.faces.copy(), process=False)
+
+    def moved(self, vertices: np.ndarray) -> "Mesh":
+        """The same surface with its vertices moved by a proper rigid motion."""
+        return Mesh(vertices, self.faces, self.name, self.source_format, self.repairs)
+
+
+def load_stl(path: str | Path) -> Mesh:
+    """Read, check and repair an STL; MeshError("<file>: <problem>") on bad input."""
+    path = Path(path)
+    triangles, fmt = read_stl(path)
+    vertices, faces, repairs = repair(str(path), triangles)
+    return Mesh(vertices, faces, path.stem, fmt, repairs)
+
+
+def mesh_from_triangles(triangles: np.ndarray, name: str = "generated") -> Mesh:
+    """A Mesh from an (F, 3, 3) triangle soup, checked and repaired like a file."""
+    vertices, faces, repairs = repair(name, np.asarray(triangles, dtype=np.float64))
+    return Mesh(vertices, faces, name, "generated", repairs)
+
+
+def mesh_from_trimesh(tm: "trimesh.Trimesh", name: str = "generated") -> Mesh:
+    """For tests and examples: any trimesh, checked and repaired like a file."""
+    return mesh_from_triangles(np.asarray(tm.triangles, dtype=np.float64), name)
+
+
+def orient(mesh: Mesh, axis: Literal["x", "y", "z"] = "z", rotate_deg: float = 0.0) -> Mesh:
+    """Paper 4.1: the part's `axis` becomes the build (+Z) axis, then a turn about it (CCW
+    seen from above)."""
+    if axis not in _AXIS_TO_Z:
+        raise SliceError(f"axis '{axis}': expected x, y or z")
+    vertices = mesh.vertices[:, _AXIS_TO_Z[axis]]
+    if rotate_deg % 360.0:
+        c, s = np.cos(np.radians(rotate_deg)), np.sin(np.radians(rotate_deg))
+        x, y = vertices[:, 0], vertices[:, 1]
+        vertices = np.column_stack([c * x - s * y, s * x + c * y, vertices[:, 2]])
+    elif axis == "z":
+        return mesh
+    return mesh.moved(np.ascontiguousarray(vertices))
+
+
+def place_on_bed(mesh: Mesh, machine: MachineSpec) -> Mesh:
+    """Lowest point at z = 0, XY centred on the bed; SliceError when it does not fit."""
+    size = mesh.extents
+    room = np.array([machine.bed_x, machine.bed_y, machine.max_z])
+    if (size > room + 1e-9).any():
+        raise SliceError(
+            f"part {mesh.name} is {size[0]:.1f} x {size[1]:.1f} x {size[2]:.1f} mm, larger than "
+            f"the build volume {room[0]:g} x {room[1]:g} x {room[2]:g} mm "
+            "(try another --axis or --rotate, or scale the part)")
+    centre = np.zeros(2) if machine.origin_at_center else 0.5 * room[:2]
+    lo, hi = mesh.bounds
+    shift = np.array([*(centre - 0.5 * (lo[:2] + hi[:2])), -lo[2]])
+    return mesh.moved(mesh.vertices + shift)

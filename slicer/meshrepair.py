@@ -1,0 +1,158 @@
+"""From a raw triangle soup to an indexed, closed, outward-wound surface — or a clear refusal.
+
+What is repaired is what cannot change the solid: exactly coincident vertices are merged,
+facets that collapse to an edge and exact duplicate facets are dropped (a facet and its reverse
+twin cancel, like an internal double wall), inconsistent winding is made consistent, an
+inside-out surface is turned outward, and one- or two-facet holes are filled. What remains
+open, flat or without volume is refused, since it cannot be sliced into closed loops.
+
+Zero-area facets whose three vertices are distinct stay: dropping one would open a sliver hole
+in the surface, and their crossing segments have zero length, which the contour stage drops.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from slicer.errors import MeshError
+
+
+def merge_vertices(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unique vertices and (F, 3) faces indexing them; coincident means bit-identical."""
+    points = triangles.reshape(-1, 3) + 0.0  # -0.0 becomes 0.0 so both merge
+    order = np.lexsort(points.T[::-1])
+    ranked = points[order]
+    starts = np.empty(len(ranked), dtype=bool)
+    starts[0] = True
+    np.any(ranked[1:] != ranked[:-1], axis=1, out=starts[1:])
+    ids = np.cumsum(starts) - 1
+    inverse = np.empty_like(ids)
+    inverse[order] = ids
+    return ranked[starts], inverse.reshape(-1, 3)
+
+
+def drop_collapsed(faces: np.ndarray) -> tuple[np.ndarray, int]:
+    """Facets with two equal vertex indices; their two real edges cancel, so removing is safe."""
+    keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
+    return faces[keep], int((~keep).sum())
+
+
+def drop_duplicates(faces: np.ndarray) -> tuple[np.ndarray, int]:
+    """One facet per vertex triple; a facet and its reverse twin cancel out entirely."""
+    rolled = _canonical_rotation(faces)
+    sign = np.where(rolled[:, 1] < rolled[:, 2], 1, -1)
+    _, inverse = np.unique(_triple_keys(np.sort(faces, axis=1)), axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    if inverse.max(initial=-1) + 1 == len(faces):
+        return faces, 0
+    net = np.bincount(inverse, weights=sign)
+    candidate = np.flatnonzero(sign == np.sign(net)[inverse])
+    _, first = np.unique(inverse[candidate], return_index=True)
+    kept = np.sort(candidate[first])
+    return faces[kept], len(faces) - len(kept)
+
+
+def _triple_keys(triples: np.ndarray) -> np.ndarray:
+    """One int64 per index triple when the indices fit in 21 bits, else the rows themselves."""
+    n = int(triples.max(initial=0)) + 1
+    if n < 1 << 21:
+        return (triples[:, 0] * n + triples[:, 1]) * n + triples[:, 2]
+    return triples
+
+
+def _canonical_rotation(faces: np.ndarray) -> np.ndarray:
+    """Each facet's indices rotated (winding kept) so the smallest comes first."""
+    shift = np.argmin(faces, axis=1)
+    cols = (shift[:, None] + np.arange(3)) % 3
+    return np.take_along_axis(faces, cols, axis=1)
+
+
+def directed_edge_balance(faces: np.ndarray, n_vertices: int) -> tuple[int, int]:
+    """(open edges, wrongly wound edges): undirected edges used an odd number of times, and
+    edges used evenly but not as often in each direction."""
+    u = faces.ravel()
+    v = np.roll(faces, -1, axis=1).ravel()
+    low, high = np.minimum(u, v), np.maximum(u, v)
+    key = low * np.int64(n_vertices) + high
+    sign = np.where(u < v, 1, -1)
+    uniq, inverse = np.unique(key, return_inverse=True)
+    uses = np.bincount(inverse, minlength=len(uniq))
+    net = np.bincount(inverse, weights=sign, minlength=len(uniq))
+    odd = uses % 2 == 1
+    return int(odd.sum()), int(((net != 0) & ~odd).sum())
+
+
+def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Volume by the divergence theorem, about the bounding-box centre for precision."""
+    centred = vertices - 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
+    a, b, c = (centred[faces[:, k]] for k in range(3))
+    return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)
+
+
+def repair(label: str, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
+    """Merged vertices, consistently outward faces, and the repairs done; MeshError otherwise.
+
+    `label` names the source (a file path) in every message.
+    """
+    if len(triangles) == 0:
+        raise MeshError(f"{label}: no facets")
+    if not np.isfinite(triangles).all():
+        raise MeshError(f"{label}: NaN or infinite coordinates")
+    repairs: list[str] = []
+    vertices, faces = merge_vertices(triangles)
+    merged = 3 * len(triangles) - len(vertices)
+    if merged:
+        repairs.append(f"merged {merged} duplicate vertices")
+    faces, collapsed = drop_collapsed(faces)
+    if collapsed:
+        repairs.append(f"dropped {collapsed} degenerate facets")
+    faces, duplicates = drop_duplicates(faces)
+    if duplicates:
+        repairs.append(f"dropped {duplicates} duplicate facets")
+    if len(faces) == 0:
+        raise MeshError(f"{label}: no facets with area (all {len(triangles)} are degenerate "
+                        "or cancel out)")
+    extent = np.ptp(vertices[np.unique(faces)], axis=0)
+    if (extent <= 1e-9 * max(float(extent.max()), 1e-300)).any():
+        axis = "xyz"[int(np.argmin(extent))]
+        raise MeshError(f"{label}: flat part: zero thickness along {axis} (extent "
+                        f"{extent[0]:.4g} x {extent[1]:.4g} x {extent[2]:.4g} mm), nothing to print")
+    open_edges, misoriented = directed_edge_balance(faces, len(vertices))
+    if open_edges:
+        faces, filled = _fill_small_holes(vertices, faces)
+        open_edges, misoriented = directed_edge_balance(faces, len(vertices))
+        if open_edges:
+            raise MeshError(f"{label}: not closed: {open_edges} open edges (holes in the "
+                            "surface), so its sections are not closed loops; repair it in a "
+                            "mesh tool first")
+        repairs.append(f"filled {filled} missing facets")
+    if misoriented:
+        faces = _fix_winding(vertices, faces)
+        if directed_edge_balance(faces, len(vertices))[1]:
+            raise MeshError(f"{label}: facet winding cannot be made consistent (the surface is "
+                            "not orientable)")
+        repairs.append(f"made facet winding consistent ({misoriented} edges disagreed)")
+    volume = signed_volume(vertices, faces)
+    if abs(volume) <= 1e-9 * float(np.prod(extent)):
+        raise MeshError(f"{label}: encloses no volume (zero-volume surface)")
+    if volume < 0:
+        faces = faces[:, ::-1].copy()
+        repairs.append("turned inside-out facets outward")
+    used, faces = np.unique(faces, return_inverse=True)
+    return vertices[used], faces.reshape(-1, 3).astype(np.int64), tuple(repairs)
+
+
+def _fill_small_holes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, int]:
+    import trimesh
+
+    tm = trimesh.Trimesh(vertices, faces, process=False, validate=False)
+    before = len(tm.faces)
+    trimesh.repair.fill_holes(tm)
+    return np.asarray(tm.faces, dtype=np.int64), len(tm.faces) - before
+
+
+def _fix_winding(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    import trimesh
+
+    tm = trimesh.Trimesh(vertices, faces, process=False, validate=False)
+    trimesh.repair.fix_winding(tm)
+    return np.asarray(tm.faces, dtype=np.int64)
