@@ -6,14 +6,14 @@ print / travel / retract acceleration cut to the per-axis maxima, and whose entr
 by the junction with the previous block: junction deviation (Marlin 2, with its small-segment arc
 limit) or classic jerk (the Marlin 1.0 formula the Ultimaker 2 firmware keeps). The backward and
 forward passes run in v^2 space as running minima (see `_plan_speeds`), so a million moves take
-a handful of numpy calls and no Python loop per move.
+a handful of numpy calls and no Python loop per move. The lookahead is the firmware's: a block's
+exit speed is settled when it starts to execute, knowing only the blocks in the planner buffer
+(BLOCK_BUFFER_SIZE, 16 in Marlin), the last of which must be able to stop.
 
 Not modelled, because nothing in the move array says when they happen: heating and other waits,
 G4 dwells (the G-code reader counts those separately), the planner running dry when the host
-cannot stream fast enough, Marlin's minimum segment time slow-down (it only acts when the block
-buffer is nearly empty), and the lookahead being limited to the firmware's block buffer (16
-blocks; at print speeds the stopping distance, v^2/2a = 0.6 mm at 60 mm/s and 3000 mm/s^2, is far
-shorter than 16 segments, so the full-lookahead answer is within a fraction of a percent).
+cannot stream fast enough, and Marlin's minimum segment time slow-down (it only acts when the
+block buffer is nearly empty).
 """
 from __future__ import annotations
 
@@ -26,6 +26,7 @@ from slicer.settings import MachineSpec
 
 _AXES = ("x", "y", "z", "e")
 _MIN_LENGTH = 1e-9  # mm; Marlin drops moves shorter than a step, these take no time
+BLOCK_BUFFER_SIZE = 16  # Marlin's planner queue: how far ahead it can see
 
 
 @dataclass(frozen=True)
@@ -45,13 +46,15 @@ class MotionPlan:
 
 
 def move_times(moves: np.ndarray, machine: MachineSpec,
-               start: tuple[float, float, float, float] | None = None) -> np.ndarray:
+               start: tuple[float, float, float, float] | None = None,
+               lookahead: int | None = BLOCK_BUFFER_SIZE) -> np.ndarray:
     """Seconds each row of the move array takes on `machine`.
 
     `start` is the (x, y, z, e) position before the first row; None takes the first row as the
-    starting position, so that row takes no time.
+    starting position, so that row takes no time. `lookahead` is the planner buffer in blocks
+    (None: unlimited, every junction at the speed the whole job allows).
     """
-    return plan_moves(moves, machine, start).times
+    return plan_moves(moves, machine, start, lookahead=lookahead).times
 
 
 def total_time(moves: np.ndarray, machine: MachineSpec) -> float:
@@ -60,12 +63,15 @@ def total_time(moves: np.ndarray, machine: MachineSpec) -> float:
 
 def plan_moves(moves: np.ndarray, machine: MachineSpec,
                start: tuple[float, float, float, float] | None = None,
-               stops: np.ndarray | None = None) -> MotionPlan:
+               stops: np.ndarray | None = None,
+               lookahead: int | None = BLOCK_BUFFER_SIZE) -> MotionPlan:
     """The full speed profile of `moves` (see `move_times`).
 
     `stops` is an optional boolean per row: True where the planner runs empty before that row
     (a dwell, a heat-up wait, homing), so the previous move comes to a halt.
     """
+    if lookahead is not None and lookahead < 2:
+        raise ValueError(f"lookahead {lookahead}: the planner needs at least 2 blocks")
     if moves.dtype != MOVE_DTYPE:
         raise TypeError(f"expected the slicer.moves array, got dtype {moves.dtype}")
     n = len(moves)
@@ -93,7 +99,8 @@ def plan_moves(moves: np.ndarray, machine: MachineSpec,
     if len(idx):
         d = delta[idx]
         L = length[idx]
-        plan = _plan_blocks(d, L, e_only[idx], moves["f"][idx], stop_real[idx], machine)
+        plan = _plan_blocks(d, L, e_only[idx], moves["f"][idx], stop_real[idx], machine,
+                            lookahead)
         for arr, values in zip(out, plan):
             arr[idx] = values
     nominal, accel, entry, exit_, times = out
@@ -101,7 +108,7 @@ def plan_moves(moves: np.ndarray, machine: MachineSpec,
 
 
 def _plan_blocks(delta: np.ndarray, length: np.ndarray, e_only: np.ndarray, feed: np.ndarray,
-                 stop: np.ndarray, m: MachineSpec):
+                 stop: np.ndarray, m: MachineSpec, lookahead: int | None):
     """nominal, accel, entry, exit and time of each real block (rows of `delta`)."""
     absd = np.abs(delta)
     max_fr = np.asarray(m.max_feedrate, dtype=float)
@@ -124,7 +131,7 @@ def _plan_blocks(delta: np.ndarray, length: np.ndarray, e_only: np.ndarray, feed
         junction = _classic_jerk_sqr(unit, nominal, m)
     junction = np.where(stop, 0.0, junction)
 
-    v2 = _plan_speeds(junction, 2.0 * accel * length, vmin2)
+    v2 = _plan_speeds(junction, 2.0 * accel * length, vmin2, lookahead)
     entry2, exit2 = v2[:-1], v2[1:]
     times = _trapezoid_times(length, nominal, accel, entry2, exit2)
     return nominal, accel, np.sqrt(entry2), np.sqrt(exit2), times
@@ -177,17 +184,32 @@ def _classic_jerk_sqr(unit, nominal, m: MachineSpec):
     return np.concatenate([safe[:1], v]) ** 2
 
 
-def _plan_speeds(junction2: np.ndarray, reach2: np.ndarray, final2: float) -> np.ndarray:
+def _plan_speeds(junction2: np.ndarray, reach2: np.ndarray, final2: float,
+                 lookahead: int | None) -> np.ndarray:
     """Entry speed^2 of every block and the final exit speed^2 (N + 1 values).
 
     Backward pass: u[i] = min(J[i], u[i+1] + 2 a_i d_i). With P the prefix sums of 2 a d this
     unrolls to u[i] = min over k >= i of (J[k] + P[k]) - P[i], a reverse running minimum.
+    With a buffer of W blocks, the speed at junction i is settled when block i-1 starts, seeing
+    blocks i-1 .. i+W-2, the last of which must stop at its end (junction i+W-1): the minimum is
+    over the sliding window k = i .. i+W-2 and the stop term P[i+W-1] + v_min^2.
     Forward pass: w[i] = min(u[i], w[i-1] + 2 a_{i-1} d_{i-1}) = min over k <= i of
     (u[k] - P[k]) + P[i], a running minimum. Together they give the planner's final profile.
     """
     limit = np.concatenate([junction2, [final2]])
     prefix = np.concatenate([[0.0], np.cumsum(reach2)])
-    backward = np.minimum.accumulate((limit + prefix)[::-1])[::-1] - prefix
+    reach = limit + prefix
+    n = len(reach)
+    if lookahead is None or lookahead - 1 >= n:
+        seen = np.minimum.accumulate(reach[::-1])[::-1]
+    else:
+        width = lookahead - 1
+        padded = np.concatenate([reach, np.full(width - 1, np.inf)])
+        seen = np.lib.stride_tricks.sliding_window_view(padded, width).min(axis=1)
+        stop = np.full(n, np.inf)
+        stop[: n - width] = prefix[width:] + final2
+        seen = np.minimum(seen, stop)
+    backward = seen - prefix
     forward = np.minimum.accumulate(backward - prefix) + prefix
     return np.maximum(np.minimum(forward, backward), 0.0)
 

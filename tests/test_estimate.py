@@ -125,8 +125,10 @@ def test_start_position_gives_the_first_row_its_time():
     assert t[0] == pytest.approx(100 / 50 + 50 / 3000)
 
 
-def _reference_plan(arr, m: MachineSpec) -> float:
-    """A per-move Python planner (junction deviation) with the classic iterative passes."""
+def _reference_plan(arr, m: MachineSpec, window: int | None = None) -> float:
+    """A per-move Python planner (junction deviation): the classic iterative passes, or with a
+    `window` of blocks, block by block as the firmware runs them (each block's exit settled
+    when it starts, seeing only the buffered blocks, the last of which must stop)."""
     pos = np.array([arr[0][a] for a in "xyze"])
     blocks = []
     for row in arr[1:]:
@@ -161,11 +163,22 @@ def _reference_plan(arr, m: MachineSpec) -> float:
                 j = min(j, L1 * ja / math.acos(-c))
         max_entry.append(min(j, v0 ** 2, v1 ** 2))
     n = len(blocks)
-    v2 = max_entry + [0.0]
-    for i in range(n - 1, -1, -1):
-        v2[i] = min(v2[i], v2[i + 1] + 2 * blocks[i][3] * blocks[i][1])
-    for i in range(1, n + 1):
-        v2[i] = min(v2[i], v2[i - 1] + 2 * blocks[i - 1][3] * blocks[i - 1][1])
+    reach = [2 * a * L for _, L, _, a in blocks]
+    if window is None:
+        v2 = max_entry + [0.0]
+        for i in range(n - 1, -1, -1):
+            v2[i] = min(v2[i], v2[i + 1] + reach[i])
+        for i in range(1, n + 1):
+            v2[i] = min(v2[i], v2[i - 1] + reach[i - 1])
+    else:
+        v2 = [0.0] * (n + 1)
+        v2[0] = max_entry[0]
+        for i in range(n):  # block i starts: buffer holds blocks i .. i+window-1
+            last = min(i + window - 1, n - 1)
+            u = 0.0
+            for j in range(last, i, -1):
+                u = min(max_entry[j], u + reach[j])
+            v2[i + 1] = min(u, v2[i] + reach[i]) if i + 1 < n else 0.0
     total = 0.0
     for i, (_, L, v, a) in enumerate(blocks):
         u, w = math.sqrt(v2[i]), math.sqrt(v2[i + 1])
@@ -178,7 +191,7 @@ def _reference_plan(arr, m: MachineSpec) -> float:
     return total
 
 
-def test_vectorised_passes_match_a_per_move_planner_on_a_random_walk():
+def _random_walk():
     rng = np.random.default_rng(7)
     n = 400
     steps = rng.normal(size=(n, 2)) * rng.choice([0.3, 2.0, 20.0], size=(n, 1))
@@ -189,4 +202,105 @@ def test_vectorised_passes_match_a_per_move_planner_on_a_random_walk():
     travel = rng.random(n) < 0.2
     arr["e"] = np.cumsum(np.where(travel, 0.0, np.r_[0, np.diff(arr["e"])]))
     m = machine(acceleration=1500.0, travel_acceleration=3000.0)
-    assert move_times(arr, m).sum() == pytest.approx(_reference_plan(arr, m), rel=1e-9)
+    return arr, m
+
+
+def test_vectorised_passes_match_a_per_move_planner_with_unlimited_lookahead():
+    arr, m = _random_walk()
+    full = move_times(arr, m, lookahead=None).sum()
+    assert full == pytest.approx(_reference_plan(arr, m), rel=1e-9)
+
+
+@pytest.mark.parametrize("window", [2, 4, 16])
+def test_sliding_window_lookahead_matches_a_block_by_block_planner(window):
+    arr, m = _random_walk()
+    t = move_times(arr, m, lookahead=window).sum()
+    assert t == pytest.approx(_reference_plan(arr, m, window), rel=1e-9)
+    # a shorter lookahead can only slow the job down
+    assert t >= move_times(arr, m, lookahead=None).sum() - 1e-9
+
+
+def test_lookahead_shorter_than_the_stopping_distance_slows_many_short_segments():
+    m = machine(acceleration=500.0)
+    line = path([(x, 0) for x in np.linspace(0, 50, 251)], 100.0, e_per_mm=0.03)  # 0.2 mm pieces
+    # stopping from 100 mm/s at 500 mm/s^2 takes 10 mm; with 16 blocks of 0.2 mm buffered the
+    # head may only go as fast as it can stop within the 15 blocks ahead: sqrt(2 a 15 d)
+    assert move_times(line, m, lookahead=None).sum() == pytest.approx(50 / 100 + 100 / 500)
+    capped = math.sqrt(2 * 500 * 15 * 0.2)
+    assert move_times(line, m, lookahead=16).sum() > 50 / capped
+
+
+# --- the G-code reader -----------------------------------------------------------------------
+
+from slicer.errors import SliceError  # noqa: E402
+from slicer.gcode_reader import read_moves  # noqa: E402
+
+
+def test_reader_absolute_and_relative_modes_and_g92():
+    lines = """;TIME:321
+G21
+G90
+M82
+G92 E0
+G1 X10 Y0 F6000 ; first move
+;LAYER:0
+;TYPE:WALL-OUTER
+G1 X20 E1.5 F1800
+G1 E0.5 F2100
+G92 E0
+G1 E1.0
+M83
+G1 X30 E0.25
+G91
+G1 X5 Y5
+G90
+G92 X0
+G1 X10
+""".splitlines()
+    moves, meta = read_moves(lines)
+    assert meta.header_time_s == 321.0
+    assert list(moves["x"]) == [0, 10, 20, 20, 20, 30, 35, 45]
+    assert list(moves["y"]) == [0, 0, 0, 0, 0, 0, 5, 5]
+    # e stays continuous across the G92 E0 and the switch to relative extrusion
+    assert moves["e"] == pytest.approx([0, 0, 1.5, 0.5, 1.5, 1.75, 1.75, 1.75])
+    assert list(moves["kind"]) == [M.TRAVEL, M.TRAVEL, M.WALL_OUTER, M.RETRACT, M.UNRETRACT,
+                                   M.WALL_OUTER, M.TRAVEL, M.TRAVEL]
+    assert moves["f"][1] == pytest.approx(100.0) and moves["f"][2] == pytest.approx(30.0)
+    assert list(moves["layer"][:2]) == [-1, -1] and moves["layer"][2] == 0
+    assert meta.row_line[2] == 9  # "G1 X20 E1.5" is the file's 9th line
+
+
+def test_reader_counts_dwells_heat_waits_and_marks_planner_stops():
+    moves, meta = read_moves(["M109 S200", "G28", "G1 X10 F600", "G4 P500", "G4 S2",
+                              "G1 X20", "M73 P50 R3"])
+    assert meta.dwell_s == pytest.approx(2.5)
+    assert meta.heat_waits == 1 and meta.homings == 1
+    assert list(meta.stops) == [False, True, True]
+    assert meta.m73 == [(3, 50.0, 3.0)]
+
+
+def test_reader_reads_a_file_in_inches_and_numbered_lines(tmp_path):
+    f = tmp_path / "part.gcode"
+    f.write_text("G20\nN3 G1 X1 F60*33\n")
+    moves, _ = read_moves(f)
+    assert moves["x"][-1] == pytest.approx(25.4)
+    assert moves["f"][-1] == pytest.approx(25.4)
+
+
+def test_reader_bad_number_is_one_line_error_naming_the_line(tmp_path):
+    f = tmp_path / "bad.gcode"
+    f.write_text("G1 X1\nG1 Xabc\n")
+    with pytest.raises(SliceError, match=r"bad.gcode: line 2"):
+        read_moves(f)
+    with pytest.raises(SliceError, match="no such G-code file"):
+        read_moves(tmp_path / "missing.gcode")
+
+
+def test_estimate_of_written_gcode_matches_the_move_array_it_came_from():
+    arr, m = _random_walk()
+    lines = ["G90", "M82"] + [f"G1 X{r['x']:.6f} Y{r['y']:.6f} Z{r['z']:.6f} E{r['e']:.6f} "
+                              f"F{r['f'] * 60:.4f}" for r in arr]
+    moves, _ = read_moves(lines)
+    # the reader's first row is the origin; start the array's estimate there too
+    direct = move_times(arr, m, start=(0.0, 0.0, 0.0, 0.0)).sum()
+    assert move_times(moves, m).sum() == pytest.approx(direct, rel=1e-6)
