@@ -94,33 +94,42 @@ class _FieldState:
 
 
 def format_moves(rows: np.ndarray, state: _FieldState | None = None) -> str:
-    """G-code for consecutive rows of the move array, newline-terminated (empty for none)."""
+    """G-code for consecutive rows of the move array, newline-terminated (empty for none).
+
+    A row that moves no axis at the written precision is not sent; F is written when it differs
+    from the last F sent.
+    """
     state = state or _FieldState()
-    n = len(rows)
-    if n == 0:
+    quantised = {letter: np.rint(rows[column] * (scale * 10 ** decimals)).astype(np.int64)
+                 for letter, column, scale, _, decimals in _FIELDS}
+    moving = np.zeros(len(rows), bool)
+    for letter in "XYZE":
+        moving |= _changed(quantised[letter], state.values[letter])
+    if not moving.any():
         return ""
-    blocks = [_command_block(rows["kind"])]
-    any_change = np.zeros(n, bool)
-    for letter, column, scale, int_digits, decimals in _FIELDS:
-        q = np.rint(rows[column] * (scale * 10 ** decimals)).astype(np.int64)
-        prev = np.empty(n, np.int64)
-        prev[1:] = q[:-1]
-        first_known = state.values[letter]
-        changed = q != prev
-        changed[0] = first_known is None or q[0] != first_known
-        state.values[letter] = int(q[-1])
-        any_change |= changed
+    kinds = rows["kind"][moving]
+    blocks = [_command_block(kinds)]
+    for letter, _, _, int_digits, decimals in _FIELDS:
+        q = quantised[letter][moving]
         block = _number_block(q, int_digits, decimals, letter)
-        block[~changed] = _PAD
+        block[~_changed(q, state.values[letter])] = _PAD
+        state.values[letter] = int(q[-1])
         blocks.append(block)
-    newline = np.full((n, 1), ord("\n"), np.uint8)
-    lines = np.concatenate(blocks + [newline], axis=1)
-    lines[~any_change] = _PAD  # a row that changes nothing is not sent
-    type_block, state.kind = _type_block(rows["kind"], state.kind)
+    blocks.append(np.full((len(kinds), 1), ord("\n"), np.uint8))
+    type_block, state.kind = _type_block(kinds, state.kind)
     if type_block is not None:
-        lines = np.concatenate([type_block, lines], axis=1)
-    flat = lines.ravel()
+        blocks.insert(0, type_block)
+    flat = np.concatenate(blocks, axis=1).ravel()
     return flat[flat != _PAD].tobytes().decode("ascii")
+
+
+def _changed(q: np.ndarray, before: int | None) -> np.ndarray:
+    """Where each value differs from the one before it (`before`: the last one written)."""
+    changed = np.empty(len(q), bool)
+    changed[1:] = q[1:] != q[:-1]
+    if len(q):
+        changed[0] = before is None or q[0] != before
+    return changed
 
 
 def _command_block(kinds: np.ndarray) -> np.ndarray:

@@ -151,7 +151,7 @@ def order_raster(segments: np.ndarray, start: np.ndarray | None) -> np.ndarray:
     m = len(segs)
     if m == 0:
         return np.zeros((0, 2))
-    chains = _chains(segs)
+    segs, chains = _chains(segs)
     entries, exits = _chain_ends(segs, chains)
     pos = segs[0, 0] if start is None else np.asarray(start, float)
     alive = np.ones(len(chains), bool)
@@ -174,13 +174,17 @@ def order_raster(segments: np.ndarray, start: np.ndarray | None) -> np.ndarray:
     return ordered.reshape(-1, 2)
 
 
-def _chains(segs: np.ndarray) -> list[np.ndarray]:
-    """Segment indices grouped into back-and-forth chains, each in scan-line order."""
+def _chains(segs: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The segments all pointing along the scan direction, and their indices grouped into
+    back-and-forth chains, each in scan-line order."""
     d = segs[:, 1] - segs[:, 0]
     length = np.hypot(d[:, 0], d[:, 1])
     u = d[int(np.argmax(length))] / max(float(length.max()), 1e-12)
     normal = np.array([-u[1], u[0]])
-    along = np.sort(segs @ u, axis=1)  # (M, 2) extent along the scan direction
+    along = segs @ u  # (M, 2) position of both ends along the scan direction
+    backwards = along[:, 0] > along[:, 1]
+    segs = np.where(backwards[:, None, None], segs[:, ::-1], segs)
+    along = np.sort(along, axis=1)
     offset = segs.mean(axis=1) @ normal
     by_line = np.lexsort((along[:, 0], offset))
     new_line = np.diff(offset[by_line]) > _SAME_LINE
@@ -195,7 +199,7 @@ def _chains(segs: np.ndarray) -> list[np.ndarray]:
         offset[seq]
     cut = ((col[1:] != col[:-1]) | (ln[1:] != ln[:-1] + 1) | (lo[1:] > hi[:-1])
            | (hi[1:] < lo[:-1]) | (off[1:] - off[:-1] > 2 * spacing + _SAME_LINE))
-    return np.split(seq, np.flatnonzero(cut) + 1)
+    return segs, np.split(seq, np.flatnonzero(cut) + 1)
 
 
 def _chain_ends(segs: np.ndarray, chains: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
