@@ -69,6 +69,11 @@ def raster(regions: Sequence, angles: Sequence[float], spacing: float,
     seg = np.stack([coords[first], coords[last]], axis=1)
     layer = present[part_grid]
     keep = np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1) >= max(min_length, 1e-9)
+    # a grid line that happens to run along the region's edge is clipped to that edge: it is
+    # no fill, and its midpoint is the only one not strictly inside
+    mid = 0.5 * (seg[:, 0] + seg[:, 1])
+    shapely.prepare(geoms)
+    keep &= shapely.contains_xy(geoms[layer], mid[:, 0], mid[:, 1])
     seg, layer = seg[keep], layer[keep]
     seg, layer = _zigzag(seg, layer, along, normal, spacing)
     bounds = np.searchsorted(layer, np.arange(n + 1))

@@ -123,11 +123,13 @@ def _ring_points(pieces: np.ndarray, piece_island: np.ndarray):
     oriented = shapely.orient_polygons(pieces, exterior_cw=False)
     rings, ring_piece = shapely.get_rings(oriented, return_index=True)
     coords, coord_ring = shapely.get_coordinates(rings, return_index=True)
+    if len(coords) == 0:
+        return
     ends = np.flatnonzero(np.r_[coord_ring[1:] != coord_ring[:-1], True]) + 1
     starts = np.r_[0, ends[:-1]]
-    for r, (s, e) in enumerate(zip(starts, ends)):
+    for s, e in zip(starts, ends):
         # a closed ring repeats its first point; the Loop contract leaves it off
-        yield coords[s:e - 1], piece_island[ring_piece[r]]
+        yield coords[s:e - 1], piece_island[ring_piece[coord_ring[s]]]
 
 
 def _group_multipolygons(parts: np.ndarray, group: np.ndarray, n: int) -> list:

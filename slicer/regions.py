@@ -24,7 +24,7 @@ from slicer.layers import Layer
 from slicer.paths import LayerPaths
 from slicer.perimeters import LayerWalls, offset_regions, plan_walls
 from slicer.settings import SliceSettings
-from slicer.skins import solid_regions
+from slicer.skins import drop_narrow, solid_regions
 
 # Raster pieces shorter than this fraction of a line width are dropped: printed, they are blobs.
 MIN_SEGMENT_WIDTHS = 0.5
@@ -56,10 +56,13 @@ class RegionStages:
         solid = solid_regions(inner, self.layers, s.bottom_thickness, s.top_thickness,
                               min_width=MIN_SKIN_WIDTHS * w)
         overlap = s.infill_overlap * w
-        grown = offset_regions(inner, overlap) if overlap > 0 else inner
-        self.skin_area = shapely.intersection(offset_regions(solid, overlap), grown) \
-            if overlap > 0 else solid
-        self.sparse_area = shapely.difference(grown, solid)
+        grown = offset_regions(inner, overlap)
+        self.skin_area = shapely.intersection(offset_regions(solid, overlap), grown)
+        # what is left between skin and walls may be a hairline; a raster line falling along it
+        # would be a long line of nothing, so sparse areas lose their narrow parts too
+        sparse = drop_narrow(shapely.difference(inner, solid), MIN_SKIN_WIDTHS * w,
+                             grow=overlap)
+        self.sparse_area = shapely.intersection(sparse, grown)
 
     def plan_lines(self) -> None:
         s = self.settings

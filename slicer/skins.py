@@ -77,10 +77,17 @@ def solid_regions(inner: Sequence, layers: Sequence[Layer], bottom_thickness: fl
     skin = shapely.difference(regions, covered)
     skin[solid] = regions[solid]
     if min_width > 0:
-        opened = shapely.buffer(shapely.buffer(skin[~solid], -0.5 * min_width), 0.5 * min_width)
-        # the opening rounds corners outward of the original; clip it back
-        skin[~solid] = shapely.intersection(opened, skin[~solid])
+        skin[~solid] = drop_narrow(skin[~solid], min_width)
     return skin
+
+
+def drop_narrow(regions: np.ndarray, min_width: float, grow: float = 0.0) -> np.ndarray:
+    """The regions without their parts narrower than `min_width` (a morphological opening),
+    then grown by `grow`. The opening rounds corners inward only and is clipped back inside."""
+    r = 0.5 * min_width
+    opened = shapely.buffer(shapely.buffer(regions, -r, join_style="mitre", mitre_limit=2.0),
+                            r + grow, join_style="mitre", mitre_limit=2.0)
+    return opened if grow > 0 else shapely.intersection(opened, regions)
 
 
 class _IntersectionTable:
