@@ -16,10 +16,12 @@ of it (reason "top" for the layers so adjusted).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from slicer.errors import SliceError
+from slicer.features import Merge
 from slicer.layers import Layer
 from slicer.settings import SliceSettings
 
@@ -74,11 +76,52 @@ def _end_at(layers: list[Layer], top: float) -> list[Layer]:
     return layers
 
 
+@dataclass(frozen=True)
+class SchedulePlan:
+    """A schedule and what was decided on the way (for `adahost layers` and the inspector)."""
+
+    layers: list[Layer]
+    strategy: str
+    boundaries: np.ndarray  # feature / region / first-layer heights every strategy honours
+    merges: list[Merge] = field(default_factory=list)  # feature heights that could not be kept
+
+
 def build_schedule(mesh, settings: SliceSettings) -> list[Layer]:
     """The layer schedule for an oriented, placed mesh (z from 0 to its height)."""
+    return plan_schedule(mesh, settings).layers
+
+
+def plan_schedule(mesh, settings: SliceSettings, section_areas=None) -> SchedulePlan:
+    """The schedule with its boundaries and merges; `section_areas` overrides slicer.contours'."""
     z0, z1 = part_z_range(mesh)
     if not settings.adaptive or settings.strategy == "uniform":
-        return uniform_schedule(z1 - z0, settings, bottom=z0)
-    from slicer.adaptive import adaptive_schedule
+        return SchedulePlan(uniform_schedule(z1 - z0, settings, bottom=z0), "uniform",
+                            np.array([z0, z1]))
+    from slicer.adaptive import Portion, paper_layers
+    from slicer.cusp import cusp_layers
+    from slicer.features import feature_heights, portion_boundaries
+    from slicer.layer_probe import Probes
+    from slicer.tolerance import limits_for, region_heights, strictest_th_min
 
-    return adaptive_schedule(mesh, settings)
+    first_top = None
+    if settings.first_layer_height is not None:
+        bottom_limits = limits_for(settings, z0, z0 + settings.first_layer_height)
+        first_top = z0 + float(np.clip(settings.first_layer_height, bottom_limits.th_min,
+                                       bottom_limits.th_max))
+    boundaries, merges = portion_boundaries(
+        z0, z1, strictest_th_min(settings), first_top=first_top,
+        features=feature_heights(mesh), soft=region_heights(settings))
+    portions = [Portion(float(lo), float(hi), limits_for(settings, float(lo), float(hi)),
+                        "first" if first_top is not None and lo == z0 and hi == first_top else None)
+                for lo, hi in zip(boundaries[:-1], boundaries[1:])]
+    probes = Probes(mesh, section_areas)
+    if settings.strategy == "paper":
+        layers = paper_layers(portions, probes)
+    elif settings.strategy == "cusp":
+        layers = cusp_layers(portions, probes)
+    elif settings.strategy == "combined":
+        layers = cusp_layers(portions, probes, cap=paper_layers(portions, probes))
+    else:
+        raise SliceError(f"unknown layer strategy '{settings.strategy}' "
+                         "(known: uniform, paper, cusp, combined)")
+    return SchedulePlan(_end_at(layers, z1), settings.strategy, boundaries, merges)
