@@ -1,0 +1,174 @@
+"""The one slicing orchestrator: STL to move array to G-code, each stage's value handed on.
+
+load -> orient (build axis, rotation, placed on the bed) -> schedule [Layer] -> sections
+[MultiPolygon] -> regions [LayerPaths] -> toolpath (move array) -> estimate (seconds per move)
+-> G-code text, generated lazily by `SliceResult.gcode_lines()` or written by `write_gcode`.
+No stage reaches back; the CLI, the daemon and the benchmark all run this.
+"""
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from slicer.errors import SliceError
+from slicer.jobstats import JobStats, job_stats
+from slicer.layers import Layer
+from slicer.mesh import Mesh
+from slicer.paths import LayerPaths
+from slicer.settings import MachineSpec, SliceSettings
+
+Progress = Callable[[str, float], None]
+
+# rough share of the slicing time each stage takes (measured on the shared models with
+# bench/bench_slice.py), so a progress bar moves evenly
+STAGE_WEIGHTS = {"load": 0.10, "orient": 0.01, "schedule": 0.09, "sections": 0.15,
+                 "regions": 0.40, "toolpath": 0.15, "estimate": 0.10}
+
+
+@dataclass
+class SliceResult:
+    mesh: Mesh  # as sliced: oriented and placed on the bed
+    settings: SliceSettings
+    machine: MachineSpec
+    layers: list[Layer]
+    sections: list  # a shapely MultiPolygon per layer
+    layer_paths: list[LayerPaths]
+    moves: np.ndarray  # slicer.moves.MOVE_DTYPE rows
+    layer_starts: np.ndarray  # layer i is moves[layer_starts[i]:layer_starts[i + 1]]
+    move_times: np.ndarray  # seconds per move (slicer.estimate)
+    stats: JobStats
+    timings: dict[str, float] = field(default_factory=dict)  # seconds per stage
+    source: str | None = None  # the STL's file name
+
+    def _meta(self) -> dict:
+        return {"move_times": self.move_times, "stats": self.stats, "source": self.source}
+
+    def gcode_lines(self) -> Iterator[str]:
+        """The job's G-code, a line at a time (a generator: nothing is held in memory)."""
+        from slicer.gcode import gcode_lines
+
+        return gcode_lines(self.moves, self.layer_starts, self.layers, self.settings,
+                           self.machine, self._meta())
+
+    def gcode_blocks(self) -> Iterator[str]:
+        """The same text in newline-terminated blocks of a layer each (fast for files)."""
+        from slicer.gcode import gcode_blocks
+
+        return gcode_blocks(self.moves, self.layer_starts, self.layers, self.settings,
+                            self.machine, self._meta())
+
+
+class _Stages:
+    """Times each stage and reports progress as the share of the work done before it."""
+
+    def __init__(self, progress: Progress | None, timings: dict[str, float]) -> None:
+        self.progress = progress
+        self.timings = timings
+        self.done = 0.0
+
+    def run(self, name: str, fn, *args, **kwargs):
+        if self.progress:
+            self.progress(name, min(self.done, 1.0))
+        t0 = time.perf_counter()
+        value = fn(*args, **kwargs)
+        self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - t0
+        self.done += STAGE_WEIGHTS.get(name, 0.0)
+        return value
+
+
+def slice_file(path: str | Path, settings: SliceSettings, machine: MachineSpec,
+               progress: Progress | None = None) -> SliceResult:
+    """Read an STL and slice it (MeshError naming the file when it is broken)."""
+    from slicer.mesh import load_stl
+
+    timings: dict[str, float] = {}
+    stages = _Stages(progress, timings)
+    mesh = stages.run("load", load_stl, path)
+    return _slice(mesh, settings, machine, stages, source=Path(path).name)
+
+
+def slice_mesh(mesh: Mesh, settings: SliceSettings, machine: MachineSpec,
+               progress: Progress | None = None) -> SliceResult:
+    """Slice an already loaded mesh (in its own coordinates; it is oriented and placed here)."""
+    stages = _Stages(progress, {})
+    stages.done = STAGE_WEIGHTS["load"]
+    return _slice(mesh, settings, machine, stages, source=None)
+
+
+def _slice(mesh: Mesh, settings: SliceSettings, machine: MachineSpec, stages: _Stages,
+           source: str | None) -> SliceResult:
+    from slicer.contours import slice_sections
+    from slicer.estimate import move_times
+    from slicer.mesh import orient, place_on_bed
+    from slicer.regions import plan_regions
+    from slicer.schedule import build_schedule
+    from slicer.toolpath import plan_moves
+
+    placed = stages.run("orient", lambda: place_on_bed(
+        orient(mesh, settings.axis, settings.rotate_deg), machine))
+    layers = stages.run("schedule", build_schedule, placed, settings)
+    if not layers:
+        raise SliceError(f"part {placed.name}: the schedule has no layers")
+    sections = stages.run("sections", slice_sections, placed,
+                          np.array([layer.slice_z for layer in layers]))
+    layer_paths = stages.run("regions", plan_regions, sections, layers, settings)
+    moves, starts = stages.run("toolpath", plan_moves, layer_paths, settings, machine,
+                               sections=sections)
+    check_inside_build_volume(moves, machine, placed.name)
+    times = stages.run("estimate", move_times, moves, machine)
+    stats = job_stats(moves, layers, settings, machine, times)
+    if stages.progress:
+        stages.progress("sliced", 1.0)
+    return SliceResult(mesh=placed, settings=settings, machine=machine, layers=list(layers),
+                       sections=list(sections), layer_paths=list(layer_paths), moves=moves,
+                       layer_starts=starts, move_times=times, stats=stats,
+                       timings=stages.timings, source=source)
+
+
+def check_inside_build_volume(moves: np.ndarray, machine: MachineSpec, name: str) -> None:
+    """SliceError naming the axis when a move would leave the printer's build volume."""
+    from slicer.toolpath import bed_bounds
+
+    if len(moves) == 0:
+        raise SliceError(f"part {name}: nothing to print (every section is empty)")
+    x0, y0, x1, y1 = bed_bounds(machine)
+    eps = 1e-6
+    for axis, lo, hi in (("x", x0, x1), ("y", y0, y1), ("z", 0.0, machine.max_z)):
+        low, high = float(moves[axis].min()), float(moves[axis].max())
+        if low < lo - eps or high > hi + eps:
+            raise SliceError(f"part {name}: the toolpath reaches {axis} = "
+                             f"{low if low < lo - eps else high:.2f} mm, outside the build "
+                             f"volume ({lo:g} to {hi:g} mm)")
+
+
+def write_gcode(result: SliceResult, path: str | Path,
+                progress: Callable[[float], None] | None = None) -> int:
+    """Write the job's G-code to `path` and return its line count.
+
+    The text goes to `<path>.tmp`, renamed over `path` only when complete, so a full disk or
+    an interrupted run never leaves a half file that looks like a finished one. OSError
+    propagates (after the partial file is removed).
+    """
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    t0 = time.perf_counter()
+    lines = 0
+    total = max(len(result.layers), 1)
+    try:
+        with open(tmp, "w", encoding="ascii", newline="\n") as fh:
+            for n, block in enumerate(result.gcode_blocks()):
+                fh.write(block)
+                lines += block.count("\n")
+                if progress:
+                    progress(min(n / (total + 4), 1.0))
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    result.timings["gcode"] = time.perf_counter() - t0
+    return lines
