@@ -1,0 +1,150 @@
+"""adahost's own REST API, under /api/v1/.
+
+    GET    /printers                   every printer: state, job, temperatures
+    GET    /printers/{name}?history=N  one printer with its last N temperature readings
+    POST   /printers/{name}/commands   {"commands": ["M105", ...]} sent between job lines
+    POST   /printers/{name}/reconnect  leave the error state / retry a port now
+    GET    /jobs?printer=&state=&limit=
+    POST   /jobs?printer=&filename=&preset=&set=k=v   body: the STL or G-code itself
+    GET    /jobs/{id}
+    POST   /jobs/{id}/cancel | pause | resume
+    DELETE /jobs/{id}
+    GET    /events                     server-sent events: printer, job, progress, temperature
+
+The upload is the raw request body (curl --data-binary @part.stl), so the file streams to
+disk as it arrives and the CLI needs no multipart encoder.
+"""
+from __future__ import annotations
+
+import asyncio
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Request, Response
+from fastapi.responses import StreamingResponse
+from pydantic import BaseModel, ConfigDict, Field
+
+from host.daemon.errors import BadRequest, Conflict
+from host.daemon.events import sse_frame
+from host.daemon.station import Station
+from host.daemon.store import STATES
+from host.daemon.uploads import kind_of, store_stream, unique_path, upload_path
+
+router = APIRouter()
+KEEPALIVE_S = 15.0
+
+
+def station_of(request: Request) -> Station:
+    return request.app.state.station
+
+
+class Commands(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    commands: list[Annotated[str, Field(min_length=1, max_length=200)]] = Field(min_length=1)
+
+
+@router.get("/printers")
+def printers(request: Request) -> list[dict]:
+    station = station_of(request)
+    return [station.printer_status(name, history=0) for name in station.workers]
+
+
+@router.get("/printers/{name}")
+def printer(request: Request, name: str, history: Annotated[int, Query(ge=0, le=1000)] = 60):
+    return station_of(request).printer_status(name, history=history)
+
+
+@router.post("/printers/{name}/commands", status_code=204)
+def commands(request: Request, name: str, body: Commands) -> Response:
+    if any("\n" in c or "\r" in c for c in body.commands):
+        raise BadRequest("one command per list entry; no line breaks inside a command")
+    if not station_of(request).worker(name).send_commands(body.commands):
+        raise Conflict(f"printer '{name}' is not connected")
+    return Response(status_code=204)
+
+
+@router.post("/printers/{name}/reconnect", status_code=202)
+def reconnect(request: Request, name: str) -> dict:
+    worker = station_of(request).worker(name)
+    worker.request_reconnect()
+    return {"printer": worker.name, "state": worker.link}
+
+
+@router.get("/jobs")
+def jobs(request: Request, printer: str | None = None, state: str | None = None,
+         limit: Annotated[int, Query(ge=1, le=1000)] = 100) -> list[dict]:
+    station = station_of(request)
+    if printer is not None:
+        station.worker(printer)
+    states = set(state.split(",")) if state else None
+    if states and not states <= set(STATES):
+        raise BadRequest(f"state must be among {', '.join(STATES)}")
+    return [j.as_dict() for j in station.store.list(printer, states, limit)]
+
+
+@router.post("/jobs", status_code=201)
+async def submit(request: Request, response: Response,
+                 filename: Annotated[str, Query(min_length=1, max_length=255)],
+                 printer: str | None = None, preset: str | None = None,
+                 overrides: Annotated[list[str] | None, Query(alias="set")] = None) -> dict:
+    station = station_of(request)
+    worker = station.worker(printer)
+    kind_of(filename)  # 415 before a byte is stored
+    target = unique_path(upload_path(station.upload_dir, filename))
+    size = await store_stream(request.stream(), target)
+    if size == 0:
+        target.unlink(missing_ok=True)
+        raise BadRequest("the request body (the file) is empty")
+    try:
+        job = await asyncio.to_thread(station.submit, worker.name, target, target.name,
+                                      preset, overrides)
+    except Exception:
+        target.unlink(missing_ok=True)
+        raise
+    response.headers["Location"] = f"/api/v1/jobs/{job.id}"
+    return job.as_dict()
+
+
+@router.get("/jobs/{job_id}")
+def job(request: Request, job_id: int) -> dict:
+    return station_of(request).job(job_id).as_dict()
+
+
+@router.post("/jobs/{job_id}/cancel")
+def cancel(request: Request, job_id: int) -> dict:
+    return station_of(request).cancel(job_id).as_dict()
+
+
+@router.post("/jobs/{job_id}/pause")
+def pause(request: Request, job_id: int) -> dict:
+    return station_of(request).pause(job_id).as_dict()
+
+
+@router.post("/jobs/{job_id}/resume")
+def resume(request: Request, job_id: int) -> dict:
+    return station_of(request).resume(job_id).as_dict()
+
+
+@router.delete("/jobs/{job_id}", status_code=204)
+def delete(request: Request, job_id: int) -> Response:
+    station_of(request).delete(job_id)
+    return Response(status_code=204)
+
+
+@router.get("/events")
+async def events(request: Request) -> StreamingResponse:
+    station = station_of(request)
+    snapshot = [station.printer_status(name, history=0) for name in station.workers]
+
+    async def stream():
+        async with station.hub.subscribe() as queue:
+            yield sse_frame({"type": "hello", "printers": snapshot})
+            while True:
+                try:
+                    event = await asyncio.wait_for(queue.get(), KEEPALIVE_S)
+                except TimeoutError:
+                    yield ": keepalive\n\n"  # proxies drop connections that stay silent
+                    continue
+                yield sse_frame(event)
+
+    return StreamingResponse(stream(), media_type="text/event-stream",
+                             headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})

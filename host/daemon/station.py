@@ -1,0 +1,175 @@
+"""The print station: the configured printers, their workers, the job store, the event hub.
+
+This is what both HTTP layers (api_v1, octoprint) call; neither touches a worker or the store
+directly, so the rules (what may be cancelled, what counts as busy) live in one place.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from host.config import ConfigError, apply_overrides, load_preset, load_printer
+from host.daemon.errors import BadRequest, Conflict, NotFound
+from host.daemon.events import EventHub
+from host.daemon.settings import DaemonSettings
+from host.daemon.store import ACTIVE, FINISHED, Job, JobStore
+from host.daemon.uploads import kind_of
+from host.daemon.worker import (PrinterWorker, SessionFactory, Slicer, open_printer_session,
+                                temperature_dict)
+
+HISTORY_LIMIT = 300
+
+
+class Station:
+    def __init__(self, settings: DaemonSettings, state_dir: Path,
+                 session_factory: SessionFactory | None = None, slicer: Slicer | None = None):
+        if slicer is None:
+            from host.daemon.slice_job import slice_in_subprocess as slicer
+        self.settings = settings
+        self.state_dir = state_dir
+        self.upload_dir = state_dir / "uploads"
+        self.gcode_dir = state_dir / "gcode"
+        for d in (self.upload_dir, self.gcode_dir):
+            d.mkdir(parents=True, exist_ok=True)
+        self.store = JobStore(state_dir / "jobs.sqlite")
+        self.interrupted_at_start = self.store.recover()
+        self.hub = EventHub()
+        self.started_at = time.time()
+        self._submit_lock = threading.Lock()
+        self.selected: dict[str, Path | None] = {p.name: None for p in settings.printers}
+        self.workers: dict[str, PrinterWorker] = {}
+        for p in settings.printers:
+            try:
+                profile = load_printer(p.profile)
+                load_preset(p.preset)
+            except ConfigError as exc:
+                raise ConfigError(f"printer '{p.name}': {exc}") from None
+            self.workers[p.name] = PrinterWorker(
+                p, profile, self.store, self.hub, self.gcode_dir,
+                session_factory or open_printer_session, slicer)
+
+    def start(self) -> None:
+        for w in self.workers.values():
+            w.start()
+
+    def stop(self) -> None:
+        for w in self.workers.values():
+            w.stop()
+        self.store.close()
+
+    # ---- printers -------------------------------------------------------------------------
+
+    def worker(self, name: str | None) -> PrinterWorker:
+        name = name or self.settings.default_printer
+        try:
+            return self.workers[name]
+        except KeyError:
+            raise NotFound(f"no printer named '{name}' (known: "
+                           f"{', '.join(self.workers)})") from None
+
+    def active_job(self, printer: str) -> Job | None:
+        jobs = self.store.list(printer, ACTIVE, limit=1)
+        return jobs[0] if jobs else None
+
+    def is_busy(self, printer: str) -> bool:
+        """A job is on the printer or waiting for it."""
+        return bool(self.store.list(printer, ACTIVE | {"queued"}, limit=1))
+
+    def printer_status(self, name: str, history: int = 60) -> dict[str, Any]:
+        w = self.worker(name)
+        session = w.session
+        latest = getattr(session, "temperatures", None) if session else None
+        readings = list(getattr(session, "temperature_history", None) or ()) if session else []
+        job = self.active_job(w.name)
+        return {
+            "name": w.name, "port": w.settings.port, "profile": w.profile.id,
+            "profile_name": w.profile.name, "preset": w.settings.preset,
+            "state": self.printer_state(w.name), "link": w.link, "error": w.error,
+            "firmware": getattr(w.firmware, "name", None),
+            "job": job.as_dict() if job else None,
+            "queued": len(self.store.list(w.name, {"queued"}, limit=1000)),
+            "temperature": temperature_dict(latest) if latest else None,
+            "history": [temperature_dict(r) for r in readings[-history:]] if history else [],
+        }
+
+    def printer_state(self, name: str) -> str:
+        """offline, connecting, error, idle, or the active job's state."""
+        w = self.worker(name)
+        if w.link in ("offline", "connecting", "error"):
+            return w.link
+        job = self.active_job(name)
+        return job.state if job else "idle"
+
+    # ---- jobs -----------------------------------------------------------------------------
+
+    def submit(self, printer: str | None, source: Path, name: str, preset: str | None = None,
+               overrides: list[str] | None = None, only_if_idle: bool = False) -> Job:
+        """Queue an uploaded file (already inside the upload folder) on a printer.
+
+        `only_if_idle` is OctoPrint's rule (one job at a time, 409 otherwise); adahost's own
+        API queues behind whatever is running.
+        """
+        w = self.worker(printer)
+        kind = kind_of(name)
+        options: dict[str, Any] = {}
+        if kind == "stl":
+            try:  # a bad preset or override is the submitter's error, not a failed job later
+                apply_overrides(load_preset(preset or w.settings.preset), overrides or [])
+            except ConfigError as exc:
+                raise BadRequest(str(exc)) from None
+            options = {"preset": preset, "overrides": list(overrides or [])}
+        elif preset or overrides:
+            raise BadRequest("preset and overrides apply to STL jobs; this is G-code")
+        with self._submit_lock:  # two uploads racing for an idle printer: one wins
+            if only_if_idle and self.is_busy(w.name):
+                raise Conflict(f"printer '{w.name}' is busy with another job")
+            job = self.store.add(w.name, name, source, kind, source.stat().st_size, options)
+        self.hub.publish("job", printer=w.name, job=job.id, state="queued")
+        w.wake()
+        return job
+
+    def job(self, job_id: int) -> Job:
+        job = self.store.get(job_id)
+        if job is None:
+            raise NotFound(f"no job {job_id}")
+        return job
+
+    def cancel(self, job_id: int) -> Job:
+        job = self.job(job_id)
+        if job.state == "queued":
+            if self.store.claim(job_id, "queued", "cancelled", finished=time.time(),
+                                reason="cancelled before it started") is not None:
+                self.hub.publish("job", printer=job.printer, job=job_id, state="cancelled")
+                return self.job(job_id)
+            job = self.job(job_id)  # the worker took it meanwhile: cancel it there
+        if job.state in FINISHED:
+            raise Conflict(f"job {job_id} is already {job.state}")
+        if not self.worker(job.printer).cancel(job_id):
+            raise Conflict(f"job {job_id} is {job.state} but not on its printer")
+        return self.job(job_id)
+
+    def pause(self, job_id: int) -> Job:
+        job = self.job(job_id)
+        if job.state == "paused":
+            return job
+        if job.state not in ("heating", "printing") or not self.worker(job.printer).pause(job_id):
+            raise Conflict(f"job {job_id} is {job.state}; only a printing job can pause")
+        return self.job(job_id)
+
+    def resume(self, job_id: int) -> Job:
+        job = self.job(job_id)
+        if job.state in ("printing", "heating"):
+            return job
+        if job.state != "paused" or not self.worker(job.printer).resume(job_id):
+            raise Conflict(f"job {job_id} is {job.state}; only a paused job can resume")
+        return self.job(job_id)
+
+    def delete(self, job_id: int) -> None:
+        job = self.job(job_id)
+        if job.state in ACTIVE:
+            raise Conflict(f"job {job_id} is {job.state}; cancel it first")
+        self.store.delete(job_id)
+        if job.gcode_path and job.kind == "stl":
+            Path(job.gcode_path).unlink(missing_ok=True)

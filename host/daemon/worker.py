@@ -1,0 +1,392 @@
+"""One printer's worker: a thread that keeps the printer connected and runs its queue.
+
+The loop: connect (retrying while the port is absent), take the oldest queued job, slice it
+if it is an STL (in a child process, so a cancel can stop it and the API stays responsive),
+stream it through the PrinterSession, and record how it ended. A lost port ends the job as
+interrupted with the last confirmed line and sends the worker back to reconnecting; a
+firmware fault (thermal runaway, kill()) leaves the printer in `error` until someone asks for
+a reconnect, because resetting a halted board on our own could hide a real hazard.
+"""
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal, Protocol
+
+from host.config import PrinterProfile
+from host.daemon.events import EventHub
+from host.daemon.settings import PrinterSettings
+from host.daemon.store import Job, JobStore
+
+LinkState = Literal["offline", "connecting", "idle", "busy", "error"]
+HEAT_COMMANDS = ("M109", "M190")  # lines that block while heating: the job is "heating" until
+DB_WRITE_INTERVAL_S = 1.0  # progress rows are rewritten at most this often (SD cards wear)
+EVENT_INTERVAL_S = 0.25  # progress events at most this often per printer
+IDLE_CHECK_S = 1.0
+
+
+class SessionLike(Protocol):
+    """What the worker uses of drivers.printer.PrinterSession (see the contract there)."""
+
+    temperatures: Any
+    temperature_history: Any
+
+    def connect(self, timeout: float = ...) -> Any: ...
+    def run_job(self, lines: Any, total_lines: int | None = ..., on_event: Any = ...) -> Any: ...
+    def pause(self) -> None: ...
+    def resume(self) -> None: ...
+    def cancel(self) -> None: ...
+    def send_command(self, command: str) -> None: ...
+    def close(self) -> None: ...
+
+
+SessionFactory = Callable[[PrinterSettings, PrinterProfile], SessionLike]
+
+
+@dataclass(frozen=True)
+class SliceRequest:
+    source: Path
+    output: Path
+    profile: str
+    preset: str
+    overrides: tuple[str, ...]
+
+
+class SliceFailed(Exception):
+    """Slicing did not produce G-code; the message is one line for the user."""
+
+
+Slicer = Callable[[SliceRequest, threading.Event], None]
+
+
+def open_printer_session(printer: PrinterSettings, profile: PrinterProfile) -> SessionLike:
+    from drivers.printer import PrinterSession
+
+    return PrinterSession(port=printer.port, baud=profile.serial.baud,
+                          command_buffer=profile.serial.command_buffer,
+                          rx_buffer=profile.serial.rx_buffer)
+
+
+def scan_gcode(path: Path) -> tuple[int, int]:
+    """(number of lines, 1-based index of the last heat-and-wait line or 0)."""
+    count = heat_line = 0
+    with path.open("rb") as fh:
+        for count, raw in enumerate(fh, 1):
+            if raw[:4] in (b"M109", b"M190"):
+                heat_line = count
+    return count, heat_line
+
+
+def gcode_lines(path: Path) -> Iterator[str]:
+    with path.open("r", encoding="utf-8", errors="replace") as fh:
+        for line in fh:
+            yield line.rstrip("\r\n")
+
+
+class PrinterWorker:
+    def __init__(self, settings: PrinterSettings, profile: PrinterProfile, store: JobStore,
+                 hub: EventHub, gcode_dir: Path, session_factory: SessionFactory,
+                 slicer: Slicer):
+        self.settings = settings
+        self.profile = profile
+        self.store = store
+        self.hub = hub
+        self.gcode_dir = gcode_dir
+        self._session_factory = session_factory
+        self._slicer = slicer
+        self.session: SessionLike | None = None
+        self.link: LinkState = "offline"
+        self.error = ""
+        self.firmware: Any = None
+        self.job_id: int | None = None
+        self.log: deque[str] = deque(maxlen=200)
+        self._lock = threading.Lock()  # guards session / job_id against the API threads
+        self._wake = threading.Event()
+        self._stopping = threading.Event()
+        self._cancel_slicing = threading.Event()
+        self._reconnect_requested = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"printer-{settings.name}",
+                                        daemon=True)
+
+    @property
+    def name(self) -> str:
+        return self.settings.name
+
+    # ---- control from other threads -------------------------------------------------------
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self, timeout: float = 10.0) -> None:
+        """Stop the loop; a job on the printer is cancelled safely and marked interrupted."""
+        self._stopping.set()
+        self._cancel_slicing.set()
+        self._wake.set()
+        with self._lock:
+            session = self.session
+            busy = self.job_id is not None
+        if session is not None and busy:
+            session.cancel()
+        self._thread.join(timeout)
+
+    def wake(self) -> None:
+        """A job was queued: look at the queue now rather than at the next idle check."""
+        self._wake.set()
+
+    def request_reconnect(self) -> None:
+        self._reconnect_requested.set()
+        self._wake.set()
+
+    def cancel(self, job_id: int) -> bool:
+        with self._lock:
+            if self.job_id != job_id:
+                return False
+            session = self.session
+        job = self.store.get(job_id)
+        if job is not None and job.state == "slicing":
+            self._cancel_slicing.set()
+        elif session is not None:
+            session.cancel()
+        return True
+
+    def pause(self, job_id: int) -> bool:
+        return self._pause_or_resume(job_id, pause=True)
+
+    def resume(self, job_id: int) -> bool:
+        return self._pause_or_resume(job_id, pause=False)
+
+    def _pause_or_resume(self, job_id: int, pause: bool) -> bool:
+        with self._lock:
+            session = self.session if self.job_id == job_id else None
+        if session is None:
+            return False
+        frm, to = ("printing", "paused") if pause else ("paused", "printing")
+        job = self.store.get(job_id)
+        if pause and job is not None and job.state == "heating":
+            frm = "heating"
+        if self.store.claim(job_id, frm, to) is None:
+            return False
+        session.pause() if pause else session.resume()
+        self.hub.publish("job", printer=self.name, job=job_id, state=to)
+        return True
+
+    def send_commands(self, commands: list[str]) -> bool:
+        with self._lock:
+            session = self.session if self.link in ("idle", "busy") else None
+        if session is None:
+            return False
+        for command in commands:
+            session.send_command(command)
+        return True
+
+    # ---- the loop -------------------------------------------------------------------------
+
+    def _run(self) -> None:
+        while not self._stopping.is_set():
+            if self.session is None:
+                if self.link == "error" and not self._reconnect_requested.is_set():
+                    self._wait(IDLE_CHECK_S)
+                    continue
+                self._reconnect_requested.clear()
+                if not self._connect():
+                    self._wait(self.settings.reconnect_interval_s)
+                continue
+            job = self._take_next()
+            if job is None:
+                self._wait(IDLE_CHECK_S)
+                self._check_link()
+                continue
+            try:
+                self._run_job(job)
+            except Exception as exc:  # a bug must not take the other printers down
+                self._finish(job.id, "failed", f"internal error: {type(exc).__name__}: {exc}")
+            finally:
+                with self._lock:
+                    self.job_id = None
+                if self.link == "busy":
+                    self.link = "idle"
+        self._disconnect("offline", "")
+
+    def _wait(self, seconds: float) -> None:
+        self._wake.wait(seconds)
+        self._wake.clear()
+
+    def _connect(self) -> bool:
+        self.link = "connecting"
+        session = None
+        try:
+            session = self._session_factory(self.settings, self.profile)
+            self.firmware = session.connect(timeout=self.settings.connect_timeout_s)
+        except Exception as exc:  # every way a port can fail to open is "offline, retrying"
+            if session is not None:
+                _close_quietly(session)
+            self._set_link("offline", _one_line(exc))
+            return False
+        with self._lock:
+            self.session = session
+        self._set_link("idle", "")
+        return True
+
+    def _disconnect(self, link: LinkState, error: str) -> None:
+        with self._lock:
+            session, self.session = self.session, None
+        if session is not None:
+            _close_quietly(session)
+        self._set_link(link, error)
+
+    def _set_link(self, link: LinkState, error: str) -> None:
+        changed = (link, error) != (self.link, self.error)
+        self.link, self.error = link, error
+        if changed:
+            self.hub.publish("printer", printer=self.name, state=link, error=error)
+
+    def _check_link(self) -> None:
+        """Notice an unplugged printer while idle (a by-id path vanishes with its device)."""
+        port = self.settings.port
+        if "://" not in port and not os.path.exists(port):
+            self._disconnect("offline", f"{port} disappeared; waiting for it to come back")
+
+    def _take_next(self) -> Job | None:
+        job = self.store.next_queued(self.name)
+        if job is None:
+            return None
+        first = "slicing" if job.kind == "stl" else "heating"
+        claimed = self.store.claim(job.id, "queued", first, started=time.time())
+        if claimed is None:
+            return None  # cancelled or deleted between the two statements
+        with self._lock:
+            self.job_id = claimed.id
+        self.link = "busy"
+        self.hub.publish("job", printer=self.name, job=claimed.id, state=first)
+        return claimed
+
+    def _run_job(self, job: Job) -> None:
+        gcode = Path(job.source_path)
+        if job.kind == "stl":
+            gcode = self._slice(job)
+            if gcode is None:
+                return
+            if self.store.claim(job.id, "slicing", "heating", gcode_path=str(gcode)) is None:
+                return
+            self.hub.publish("job", printer=self.name, job=job.id, state="heating")
+        total, heat_line = scan_gcode(gcode)
+        self.store.update(job.id, lines_total=total)
+        tracker = _ProgressTracker(self, job.id, total, heat_line)
+        session = self.session
+        assert session is not None
+        outcome = session.run_job(gcode_lines(gcode), total_lines=total, on_event=tracker)
+        tracker.flush(outcome.last_confirmed_line)
+        self._record_outcome(job.id, outcome)
+
+    def _slice(self, job: Job) -> Path | None:
+        self._cancel_slicing.clear()
+        out = self.gcode_dir / f"job-{job.id}.gcode"
+        request = SliceRequest(source=Path(job.source_path), output=out,
+                               profile=self.settings.profile,
+                               preset=job.options.get("preset") or self.settings.preset,
+                               overrides=tuple(job.options.get("overrides", ())))
+        try:
+            self._slicer(request, self._cancel_slicing)
+        except SliceFailed as exc:
+            if self._stopping.is_set():  # nothing reached the printer: slice again next start
+                self.store.claim(job.id, "slicing", "queued", started=None)
+            elif self._cancel_slicing.is_set():
+                self._finish(job.id, "cancelled", "cancelled while slicing")
+            else:
+                self._finish(job.id, "failed", f"slicing failed: {exc}")
+            return None
+        return out
+
+    def _record_outcome(self, job_id: int, outcome: Any) -> None:
+        line = outcome.last_confirmed_line
+        if outcome.state == "done":
+            self._finish(job_id, "done", "")
+        elif outcome.state == "cancelled" and self._stopping.is_set():
+            self._finish(job_id, "interrupted",
+                         f"the daemon was stopped; confirmed up to line {line}")
+        elif outcome.state == "cancelled":
+            self._finish(job_id, "cancelled", f"cancelled at line {line}")
+        elif outcome.state == "printer_error":
+            self._finish(job_id, "failed", f"{outcome.reason} (at line {line})")
+            self._disconnect("error", outcome.reason or "the printer reported an error")
+        else:  # connection_lost, reset: the printer no longer holds the job's state
+            self._finish(job_id, "interrupted",
+                         f"{outcome.reason or outcome.state}; confirmed up to line {line}")
+            self._disconnect("offline", outcome.reason or outcome.state)
+
+    def _finish(self, job_id: int, state: str, reason: str) -> None:
+        self.store.update(job_id, state=state, reason=reason, finished=time.time())
+        self.hub.publish("job", printer=self.name, job=job_id, state=state, reason=reason)
+
+
+class _ProgressTracker:
+    """The session's on_event callback: keeps the job row and the event stream current."""
+
+    def __init__(self, worker: PrinterWorker, job_id: int, total: int, heat_line: int):
+        self.worker, self.job_id, self.total, self.heat_line = worker, job_id, total, heat_line
+        self.latest: Any = None
+        self._db_at = self._event_at = 0.0
+        self._heating = True
+
+    def __call__(self, event: Any) -> None:
+        kind = type(event).__name__
+        if kind == "Progress":
+            self._progress(event)
+        elif kind == "TemperatureReading":
+            self.worker.hub.publish("temperature", printer=self.worker.name,
+                                    **temperature_dict(event))
+        elif kind == "LogLine":
+            self.worker.log.append(f"{event.direction}: {event.text}")
+
+    def _progress(self, progress: Any) -> None:
+        self.latest = progress
+        now = time.monotonic()
+        if self._heating and progress.lines_confirmed >= self.heat_line:
+            self._heating = False
+            if self.worker.store.claim(self.job_id, "heating", "printing") is not None:
+                self.worker.hub.publish("job", printer=self.worker.name, job=self.job_id,
+                                        state="printing")
+        if now - self._db_at >= DB_WRITE_INTERVAL_S:
+            self._db_at = now
+            self._write(progress.lines_confirmed)
+        if now - self._event_at >= EVENT_INTERVAL_S:
+            self._event_at = now
+            self.worker.hub.publish(
+                "progress", printer=self.worker.name, job=self.job_id,
+                lines_confirmed=progress.lines_confirmed, lines_total=self.total,
+                layer=progress.layer, layer_count=progress.layer_count,
+                remaining_s=progress.remaining_s)
+
+    def _write(self, lines_confirmed: int) -> None:
+        p = self.latest
+        self.worker.store.update(
+            self.job_id, lines_confirmed=lines_confirmed,
+            layer=getattr(p, "layer", None), layer_count=getattr(p, "layer_count", None),
+            remaining_s=getattr(p, "remaining_s", None))
+
+    def flush(self, last_confirmed_line: int) -> None:
+        self._write(last_confirmed_line)
+
+
+def temperature_dict(reading: Any) -> dict[str, Any]:
+    """A TemperatureReading for JSON, its monotonic time turned into wall-clock seconds."""
+    return {"time": time.time() - (time.monotonic() - reading.time),
+            "hotend": reading.hotend, "hotend_target": reading.hotend_target,
+            "bed": reading.bed, "bed_target": reading.bed_target}
+
+
+def _close_quietly(session: SessionLike) -> None:
+    try:
+        session.close()
+    except Exception:  # closing a port that already vanished fails; nothing left to do
+        pass
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
