@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from slicer.errors import MeshError
+from slicer.meshtopology import consistent_winding, edge_balance, fill_small_holes
 
 
 def merge_vertices(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -66,21 +67,6 @@ def _canonical_rotation(faces: np.ndarray) -> np.ndarray:
     return np.take_along_axis(faces, cols, axis=1)
 
 
-def directed_edge_balance(faces: np.ndarray, n_vertices: int) -> tuple[int, int]:
-    """(open edges, wrongly wound edges): undirected edges used an odd number of times, and
-    edges used evenly but not as often in each direction."""
-    u = faces.ravel()
-    v = np.roll(faces, -1, axis=1).ravel()
-    low, high = np.minimum(u, v), np.maximum(u, v)
-    key = low * np.int64(n_vertices) + high
-    sign = np.where(u < v, 1, -1)
-    uniq, inverse = np.unique(key, return_inverse=True)
-    uses = np.bincount(inverse, minlength=len(uniq))
-    net = np.bincount(inverse, weights=sign, minlength=len(uniq))
-    odd = uses % 2 == 1
-    return int(odd.sum()), int(((net != 0) & ~odd).sum())
-
-
 def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
     """Volume by the divergence theorem, about the bounding-box centre for precision."""
     centred = vertices - 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
@@ -116,24 +102,24 @@ def repair(label: str, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray, t
         axis = "xyz"[int(np.argmin(extent))]
         raise MeshError(f"{label}: flat part: zero thickness along {axis} (extent "
                         f"{extent[0]:.4g} x {extent[1]:.4g} x {extent[2]:.4g} mm), nothing to print")
-    open_edges, misoriented = directed_edge_balance(faces, len(vertices))
+    open_edges, misoriented = edge_balance(faces, len(vertices))
     if open_edges:
-        faces, filled = _fill_small_holes(vertices, faces)
-        open_edges, misoriented = directed_edge_balance(faces, len(vertices))
+        faces, filled = fill_small_holes(faces, len(vertices))
+        open_edges, misoriented = edge_balance(faces, len(vertices))
         if open_edges:
             raise MeshError(f"{label}: not closed: {open_edges} open edges (holes in the "
                             "surface), so its sections are not closed loops; repair it in a "
                             "mesh tool first")
         repairs.append(f"filled {filled} missing facets")
     if misoriented:
-        faces = _fix_winding(vertices, faces)
-        if directed_edge_balance(faces, len(vertices))[1]:
-            raise MeshError(f"{label}: facet winding cannot be made consistent (the surface is "
-                            "not orientable)")
+        faces = _wound_outward(label, vertices, faces)
+        if edge_balance(faces, len(vertices))[1]:
+            raise MeshError(f"{label}: facet winding cannot be made consistent (edges shared "
+                            "by more than two facets disagree)")
         repairs.append(f"made facet winding consistent ({misoriented} edges disagreed)")
     volume = signed_volume(vertices, faces)
     if abs(volume) <= 1e-9 * float(np.prod(extent)):
-        raise MeshError(f"{label}: encloses no volume (zero-volume surface)")
+        raise MeshError(f"{label}: encloses no volume (its shells cancel out)")
     if volume < 0:
         faces = faces[:, ::-1].copy()
         repairs.append("turned inside-out facets outward")
@@ -141,18 +127,20 @@ def repair(label: str, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray, t
     return vertices[used], faces.reshape(-1, 3).astype(np.int64), tuple(repairs)
 
 
-def _fill_small_holes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, int]:
-    import trimesh
+def _wound_outward(label: str, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Consistent winding with every body facing out.
 
-    tm = trimesh.Trimesh(vertices, faces, process=False, validate=False)
-    before = len(tm.faces)
-    trimesh.repair.fill_holes(tm)
-    return np.asarray(tm.faces, dtype=np.int64), len(tm.faces) - before
-
-
-def _fix_winding(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    import trimesh
-
-    tm = trimesh.Trimesh(vertices, faces, process=False, validate=False)
-    trimesh.repair.fix_winding(tm)
-    return np.asarray(tm.faces, dtype=np.int64)
+    Only for a file whose winding was inconsistent: its intent is lost, so a shell nested in
+    another is taken as a second body, not a cavity.
+    """
+    fixed = consistent_winding(faces)
+    if fixed is None:
+        raise MeshError(f"{label}: facet winding cannot be made consistent (the surface is "
+                        "not orientable)")
+    faces, body = fixed
+    centred = vertices - vertices.mean(axis=0)
+    a, b, c = (centred[faces[:, k]] for k in range(3))
+    volumes = np.bincount(body, weights=np.einsum("ij,ij->i", a, np.cross(b, c)))
+    inward = volumes[body] < 0
+    faces[inward] = faces[inward][:, ::-1]
+    return faces

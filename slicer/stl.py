@@ -17,6 +17,8 @@ from slicer.errors import MeshError
 HEADER_BYTES = 84
 RECORD = np.dtype([("normal", "<f4", (3,)), ("vertices", "<f4", (3, 3)), ("attr", "<u2")])
 assert RECORD.itemsize == 50
+# a header count above this (a 5 GB file) is not a truncated STL but some other file's bytes
+MAX_FACETS = 100_000_000
 
 
 def read_stl(path: str | Path) -> tuple[np.ndarray, str]:
@@ -38,7 +40,7 @@ def read_stl(path: str | Path) -> tuple[np.ndarray, str]:
         raise MeshError(f"{path}: not an STL file ({len(data)} bytes, too short for a binary "
                         "STL header and not starting with 'solid')")
     expected = HEADER_BYTES + RECORD.itemsize * count
-    if len(data) < expected:
+    if len(data) < expected and count <= MAX_FACETS:
         held = (len(data) - HEADER_BYTES) // RECORD.itemsize
         raise MeshError(f"{path}: truncated binary STL: the header promises {count} facets "
                         f"({expected} bytes) but the file has {len(data)} bytes ({held} whole "
@@ -109,6 +111,6 @@ def _is_number(token: bytes) -> bool:
 def _finite(path: Path, triangles: np.ndarray) -> np.ndarray:
     bad = ~np.isfinite(triangles).all(axis=(1, 2))
     if bad.any():
-        raise MeshError(f"{path}: {int(bad.sum())} facets have NaN or infinite coordinates "
-                        f"(first: facet {int(np.argmax(bad)) + 1})")
+        raise MeshError(f"{path}: NaN or infinite coordinates in {int(bad.sum())} of "
+                        f"{len(triangles)} facets (first: facet {int(np.argmax(bad)) + 1})")
     return triangles
