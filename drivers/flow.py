@@ -1,0 +1,118 @@
+"""Flow control: the window of numbered lines the firmware holds and has not acknowledged yet.
+
+Marlin drops bytes beyond its receive buffer and takes at most BUFSIZE commands, so the host
+keeps the lines in flight under both limits. Each `ok` retires the oldest line in flight (the
+firmware works through its queue in order); a resend request drops the lines from the requested
+one on, since the firmware threw them away.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Iterable
+
+
+@dataclass(frozen=True)
+class SentLine:
+    """A numbered line as it went out, kept so a resend never reads the job again."""
+
+    number: int
+    command: str
+    wire: bytes
+    origin: str  # "job", "user", "poll", "probe", "handshake", "safety"
+    source_index: int | None = None  # 1-based line of the job file, for job lines
+    markers: tuple[tuple[str, float], ...] = ()  # progress comments just before it: ("LAYER", 3)
+    waits: str = ""  # "" for a quick command, "long" (G28, M109...) or "user" (M600, M0)
+
+
+class FlowWindow:
+    """Lines sent and not yet acknowledged, oldest first, with their byte count."""
+
+    def __init__(self, command_buffer: int, rx_buffer: int) -> None:
+        if command_buffer < 1 or rx_buffer < 16:
+            raise ValueError("command_buffer must be >= 1 and rx_buffer >= 16 bytes")
+        self.command_buffer = command_buffer
+        self.rx_buffer = rx_buffer
+        self._lines: deque[SentLine] = deque()
+        self.bytes = 0
+
+    def __len__(self) -> int:
+        return len(self._lines)
+
+    def __iter__(self):
+        return iter(self._lines)
+
+    def fits(self, wire_length: int) -> bool:
+        """Whether a line of that many bytes may go out now without overrunning a buffer.
+
+        A ring buffer of N bytes holds N - 1, hence the strict comparison. A line longer than
+        the whole buffer goes out alone, when nothing else is in flight.
+        """
+        if not self._lines:
+            return True
+        return (len(self._lines) < self.command_buffer
+                and self.bytes + wire_length < self.rx_buffer)
+
+    def add(self, line: SentLine) -> None:
+        self._lines.append(line)
+        self.bytes += len(line.wire)
+
+    def oldest(self) -> SentLine | None:
+        return self._lines[0] if self._lines else None
+
+    def retire_oldest(self) -> SentLine | None:
+        if not self._lines:
+            return None
+        line = self._lines.popleft()
+        self.bytes -= len(line.wire)
+        return line
+
+    def retire_through(self, number: int) -> list[SentLine]:
+        """Retire every line up to and including `number` (a reply proved they were done)."""
+        done = []
+        while self._lines and self._lines[0].number <= number:
+            done.append(self.retire_oldest())
+        return done
+
+    def drop_from(self, number: int) -> list[SentLine]:
+        """Forget the lines numbered `number` and later: the firmware discarded them."""
+        dropped = []
+        while self._lines and self._lines[-1].number >= number:
+            line = self._lines.pop()
+            self.bytes -= len(line.wire)
+            dropped.append(line)
+        dropped.reverse()
+        return dropped
+
+    def clear(self) -> None:
+        self._lines.clear()
+        self.bytes = 0
+
+    def find(self, predicate) -> SentLine | None:
+        return next((line for line in self._lines if predicate(line)), None)
+
+    def waits(self) -> set[str]:
+        """The kinds of slow command in flight ("long", "user"), which lengthen the timeout."""
+        return {line.waits for line in self._lines if line.waits}
+
+
+class SentRing:
+    """The last few hundred numbered lines by number, so a resend is served from memory."""
+
+    def __init__(self, size: int = 1024) -> None:
+        self.size = size
+        self._lines: dict[int, SentLine] = {}
+
+    def add(self, line: SentLine) -> None:
+        self._lines[line.number] = line
+        self._lines.pop(line.number - self.size, None)
+
+    def get(self, number: int) -> SentLine | None:
+        return self._lines.get(number)
+
+    def clear(self) -> None:
+        self._lines.clear()
+
+    def extend(self, lines: Iterable[SentLine]) -> None:
+        for line in lines:
+            self.add(line)

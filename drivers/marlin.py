@@ -1,0 +1,531 @@
+"""The host side of Marlin's serial protocol as a sans-I/O state machine (in the manner of h11).
+
+It is fed the lines the printer prints and the clock, says which bytes to write next and
+emits events; it never reads, writes, sleeps or starts a thread. `drivers.printer` runs it
+over a serial link, the tests run it against scripted and simulated firmware.
+
+    proto = MarlinProtocol(command_buffer=4, rx_buffer=128)
+    proto.connect(now)                      # M110 N0 and M115, as numbered lines
+    proto.start_job(lines)                  # any iterable of G-code lines, read lazily
+    proto.receive_line("ok", now); data = proto.bytes_to_send(now); proto.poll(now)
+    for event in proto.events(): ...        # Ready, Confirmed, Temperatures, Message, JobEnded
+
+Guarantees, each tested: a numbered line goes out again only when the firmware asked for it
+(or a later-numbered one never arrived), never with a different number; lines in flight stay
+within the command and receive buffers; an `ok` lost on the way back is recovered by a numbered
+M105 probe (its `ok T:` proves every earlier line done), so no line is ever sent twice to find
+out; a fatal firmware error, a reset or a lost port ends the job at once and says where.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Iterable, Iterator
+
+from drivers.flow import FlowWindow, SentLine, SentRing
+from drivers.marlin_parse import (clean_command, command_code, escape_for_um2, format_line,
+                                  is_busy, is_start, is_wait, parse_capability, parse_error,
+                                  parse_firmware_info, parse_ok, parse_progress_comment,
+                                  parse_resend, parse_temperatures)
+
+# Commands that may keep the firmware from answering for minutes (homing, probing, heating,
+# waiting for moves) and those that wait for a person (filament change, pause for user).
+LONG_COMMANDS = frozenset({"G28", "G29", "G33", "G34", "G35", "G4", "G76", "M109", "M190",
+                           "M191", "M303", "M400", "M48", "M226"})
+USER_WAIT_COMMANDS = frozenset({"M0", "M1", "M600", "M25", "M125"})
+SAFE_STOP_COMMANDS = ("M104 S0", "M140 S0", "M84")  # heaters off, motors off
+
+State = str  # "new", "connecting", "idle", "printing", "halted", "disconnected"
+
+
+@dataclass(frozen=True)
+class Ready:
+    """The handshake is done: the firmware answered M110 and M115."""
+
+    firmware_name: str
+    capabilities: dict[str, bool]
+    info: dict[str, str]
+
+
+@dataclass(frozen=True)
+class Confirmed:
+    """The firmware acknowledged a line (its `ok` arrived, or a later M105's did)."""
+
+    line: SentLine
+
+
+@dataclass(frozen=True)
+class Temperatures:
+    readings: dict[str, tuple[float, float | None]]
+    time: float
+
+
+@dataclass(frozen=True)
+class Message:
+    """Something for the log: firmware echo, a non-fatal error, what the protocol did."""
+
+    text: str
+    level: str = "info"  # "info" or "warning"
+
+
+@dataclass(frozen=True)
+class JobEnded:
+    state: str  # "done", "cancelled", "printer_error", "connection_lost", "reset"
+    reason: str
+    last_confirmed_line: int  # 1-based line of the job; 0 when none was confirmed
+    resends: int
+
+
+Event = Ready | Confirmed | Temperatures | Message | JobEnded
+
+
+@dataclass
+class _Job:
+    source: Iterator[str]
+    read: int = 0  # job lines read so far (comments and blanks included)
+    pending: tuple[str, int, tuple] | None = None  # next command, its line, markers before it
+    exhausted: bool = False
+    paused: bool = False
+    cancelling: str = ""  # the reason, once cancel() was called
+    last_confirmed: int = 0
+    resends: int = 0
+
+
+@dataclass
+class Stats:
+    lines_sent: int = 0
+    bytes_sent: int = 0
+    resend_requests: int = 0
+    resends_honoured: int = 0
+    echoes_ignored: int = 0
+    stale_ignored: int = 0
+    probes: int = 0
+    oks: int = 0
+    extra: dict = field(default_factory=dict)
+
+
+class MarlinProtocol:
+    def __init__(self, command_buffer: int = 4, rx_buffer: int = 128, *,
+                 firmware: str = "marlin2", timeout: float = 5.0, long_timeout: float = 600.0,
+                 poll_interval: float = 2.0, max_probes: int = 3, learn_buffer: bool = True,
+                 resend_sends_ok: bool = True, ring_size: int = 1024) -> None:
+        self.window = FlowWindow(command_buffer, rx_buffer)
+        self.firmware = firmware
+        self.timeout = timeout
+        self.long_timeout = long_timeout
+        self.poll_interval = poll_interval
+        self.max_probes = max_probes
+        self.learn_buffer = learn_buffer
+        self.resend_sends_ok = resend_sends_ok
+        self.ring = SentRing(ring_size)
+        self.state: State = "new"
+        self.stats = Stats()
+        self.firmware_info: dict[str, str] = {}
+        self.capabilities: dict[str, bool] = {}
+        self._events: list[Event] = []
+        self._job: _Job | None = None
+        self._host_queue: deque[tuple[str, str]] = deque()  # (command, origin)
+        self._urgent: list[bytes] = []
+        self._autoreport = False
+        self._last_temp = float("-inf")
+        self._last_poll = float("-inf")
+        self._reset_numbering()
+
+    # ------------------------------------------------------------------ commands from the host
+
+    def connect(self, now: float) -> None:
+        """Start (or restart) the handshake: `N0 M110 N0` then M115."""
+        self._reset_numbering()
+        self._host_queue = deque(q for q in self._host_queue if q[1] == "user")
+        self._host_queue.extendleft([("M115", "handshake"), ("M110 N0", "handshake")])
+        self.state = "connecting"
+        self._last_progress = now
+
+    def start_job(self, lines: Iterable[str]) -> None:
+        if self.state != "idle" or self._job is not None:
+            raise RuntimeError(f"cannot start a job while the protocol is {self.state}")
+        self._job = _Job(source=iter(lines))
+        self.state = "printing"
+
+    def send_command(self, command: str) -> None:
+        """Queue a command to go out between job lines (numbered like them)."""
+        cleaned = clean_command(command)
+        if cleaned:
+            self._host_queue.append((self._escaped(cleaned), "user"))
+
+    def pause(self) -> None:
+        if self._job is not None:
+            self._job.paused = True
+
+    def resume(self) -> None:
+        if self._job is not None:
+            self._job.paused = False
+
+    def cancel(self, reason: str = "cancelled by the user") -> None:
+        """Stop sending the job; the lines in flight finish, then heaters and motors go off."""
+        job = self._job
+        if job is None or job.cancelling:
+            return
+        job.cancelling = reason
+        job.pending, job.exhausted = None, True
+        if self.capabilities.get("EMERGENCY_PARSER"):
+            self._urgent.append(b"M108\n")  # break out of an M109/M190 wait at once
+        self._host_queue.extend((c, "safety") for c in SAFE_STOP_COMMANDS)
+
+    def emergency_stop(self) -> None:
+        """M112 ahead of everything; the firmware halts and needs a reset."""
+        self._urgent.insert(0, b"M112\n")
+        self._end_job("cancelled", "emergency stop (M112): the printer is halted until reset")
+        self._halt()
+
+    def connection_lost(self, reason: str) -> None:
+        self._end_job("connection_lost", reason)
+        self.state = "disconnected"
+        self._host_queue.clear()
+        self.window.clear()
+
+    # ------------------------------------------------------------------ what the printer said
+
+    def receive_line(self, text: str, now: float) -> None:
+        line = text.strip().strip("\x00")
+        if not line or self.state in ("new", "disconnected"):
+            return
+        ok = parse_ok(line)
+        if ok is not None:
+            self._on_ok(ok, now)
+            return
+        number = parse_resend(line)
+        if number is not None:
+            self._on_resend(number, now)
+            return
+        if is_busy(line) or is_wait(line):
+            self._last_progress = now
+            if is_wait(line) and len(self.window) and not self._probe_outstanding():
+                self._probe()  # an idle firmware with lines in flight: an ok went missing
+            return
+        if is_start(line):
+            self._on_start(now)
+            return
+        error = parse_error(line)
+        if error is not None:
+            if error.kind == "fatal":
+                self._end_job("printer_error", f"the printer stopped: {error.text}")
+                self._halt()
+            self._emit(Message(f"firmware: {error.text}", "warning"))
+            return
+        readings = parse_temperatures(line)
+        if readings is not None:
+            self._last_temp = now
+            self._emit(Temperatures(readings, now))
+            return
+        capability = parse_capability(line)
+        if capability is not None:
+            self.capabilities[capability[0]] = capability[1]
+            return
+        info = parse_firmware_info(line)
+        if info is not None:
+            self.firmware_info = info
+            return
+        self._emit(Message(line))
+
+    def _on_ok(self, ok, now: float) -> None:
+        self.stats.oks += 1
+        self._last_progress = now
+        if ok.temperatures:
+            self._last_temp = now
+            self._emit(Temperatures(ok.temperatures, now))
+        if ok.buffer_free is not None and self.learn_buffer:
+            self.window.command_buffer = max(self.window.command_buffer, ok.buffer_free + 1)
+        if ok.temperatures:
+            # Only M105 answers `ok T:`; the firmware works in order, so every line sent
+            # before that M105 is done, even one whose own ok was lost.
+            m105 = self.window.find(lambda sent: command_code(sent.command) == "M105")
+            if m105 is not None:
+                for sent in self.window.retire_through(m105.number):
+                    self._confirm(sent)
+                return
+        elif self._resend_oks:
+            self._resend_oks -= 1  # the ok Marlin prints after each `Resend:`
+            return
+        sent = self.window.retire_oldest()
+        if sent is None:
+            self._emit(Message("an ok arrived with nothing in flight", "warning"))
+            return
+        self._confirm(sent)
+
+    def _on_resend(self, number: int, now: float) -> None:
+        self.stats.resend_requests += 1
+        self._last_progress = now
+        if self.resend_sends_ok:
+            self._resend_oks += 1
+        if number >= self._next_number:
+            self._emit(Message(f"ignored a request to resend line {number}, never sent", "warning"))
+            return
+        if number <= self._confirmed:
+            self._on_stale_resend(number)
+            return
+        if number == self._rewind_target and self._echo_budget > 0:
+            # The lines behind the faulty one each repeat its request as they arrive.
+            self._echo_budget -= 1
+            self.stats.echoes_ignored += 1
+            return
+        if self.ring.get(number) is None:
+            self._end_job("printer_error", f"the printer asked for line {number} again, "
+                          f"older than the {self.ring.size} lines kept")
+            self._halt()
+            return
+        dropped = self.window.drop_from(number)
+        self._echo_budget = max(0, len(dropped) - 1)
+        self._rewind_target = number
+        self._cursor = number
+        self.stats.resends_honoured += 1
+        if self._job is not None:
+            self._job.resends += 1
+
+    def _on_stale_resend(self, number: int) -> None:
+        """A request for a line the firmware already confirmed: late, duplicated, or a reset."""
+        self.stats.stale_ignored += 1
+        self._stale_repeats = self._stale_repeats + 1 if number == self._stale_number else 1
+        self._stale_number = number
+        if self._stale_repeats >= 3 and self._job is not None:
+            self._end_job("reset", f"the printer keeps asking for line {number}, which it "
+                          "already executed: it lost its line numbers (did it restart?)")
+            self._halt()
+
+    def _on_start(self, now: float) -> None:
+        if self._job is not None:
+            self._end_job("reset", "the printer restarted in mid-job (it printed 'start') and "
+                          "forgot its state; the job stops here")
+        else:
+            self._emit(Message("the printer restarted", "warning"))
+        self._urgent.clear()
+        self.connect(now)
+
+    def _confirm(self, sent: SentLine) -> None:
+        if sent.number == self._rewind_target:
+            self._rewind_target, self._echo_budget = None, 0
+        self._confirmed = max(self._confirmed, sent.number)
+        self._stale_number, self._probes_unanswered = None, 0
+        job = self._job
+        if sent.origin == "job" and job is not None:
+            job.last_confirmed = sent.source_index
+        elif sent.origin == "handshake" and sent.command == "M115" and self.state == "connecting":
+            self.state = "printing" if job is not None else "idle"
+            self._emit(Ready(self.firmware_info.get("FIRMWARE_NAME", ""),
+                             dict(self.capabilities), dict(self.firmware_info)))
+            if self.capabilities.get("AUTOREPORT_TEMP"):
+                self._host_queue.append((f"M155 S{max(1, round(self.poll_interval))}", "poll"))
+                self._autoreport = True
+        self._emit(Confirmed(sent))
+        self._maybe_finish()
+
+    # ------------------------------------------------------------------ what to send
+
+    def bytes_to_send(self, now: float) -> bytes | None:
+        out = self._urgent
+        self._urgent = []
+        if self.state not in ("halted", "disconnected", "new"):
+            was_empty = not len(self.window)
+            while True:
+                sent = self._next_line()
+                if sent is None or not (self.window.fits(len(sent.wire)) or
+                                        sent.origin == "probe"):
+                    break
+                self._commit(sent)
+                out.append(sent.wire)
+            if was_empty and len(self.window):
+                self._last_progress = now  # the stall clock starts with the first line out
+        if not out:
+            return None
+        data = b"".join(out)
+        self.stats.bytes_sent += len(data)
+        return data
+
+    def _next_line(self) -> SentLine | None:
+        """The line that goes out next, built but not yet committed."""
+        if self._cursor < self._next_number:
+            return self.ring.get(self._cursor)
+        if self._host_queue:
+            command, origin = self._host_queue[0]
+            return self._build(command, origin)
+        job = self._job
+        if job is None or job.paused or job.cancelling or self.state != "printing":
+            return None
+        if job.pending is None:
+            self._read_job_line(job)
+            if job.pending is None:
+                self._maybe_finish()
+                return None
+        command, index, markers = job.pending
+        return self._build(command, "job", index, markers)
+
+    def _build(self, command: str, origin: str, index: int | None = None,
+               markers: tuple = ()) -> SentLine:
+        number = self._next_number
+        cached = self._built
+        if cached is not None and cached.number == number and cached.command == command \
+                and cached.origin == origin:
+            return cached
+        code = command_code(command)
+        waits = "user" if code in USER_WAIT_COMMANDS else "long" if code in LONG_COMMANDS else ""
+        self._built = SentLine(number, command, format_line(number, command), origin, index,
+                               markers, waits)
+        return self._built
+
+    def _commit(self, sent: SentLine) -> None:
+        if self._cursor < self._next_number:
+            self._cursor += 1  # a line served again from the ring
+        else:
+            if sent.origin == "job":
+                self._job.pending = None
+            else:
+                self._host_queue.popleft()
+            self.ring.add(sent)
+            self._next_number += 1
+            self._cursor = self._next_number
+        if sent.origin == "probe":
+            self.stats.probes += 1
+        self.window.add(sent)
+        self.stats.lines_sent += 1
+
+    def _read_job_line(self, job: _Job) -> None:
+        markers = []
+        try:
+            for raw in job.source:
+                job.read += 1
+                command = clean_command(raw)
+                if not command:
+                    if ";" in raw and (marker := parse_progress_comment(raw)) is not None:
+                        markers.append(marker)
+                    continue
+                if command_code(command) == "M110":
+                    continue  # the host owns line numbering
+                job.pending = (self._escaped(command), job.read, tuple(markers))
+                return
+        except OSError as exc:
+            self.cancel(f"cannot read the job at line {job.read + 1}: {exc.strerror or exc}")
+            return
+        job.exhausted = True
+
+    def _escaped(self, command: str) -> str:
+        return escape_for_um2(command) if self.firmware == "um2" else command
+
+    # ------------------------------------------------------------------ time
+
+    def poll(self, now: float) -> None:
+        """Temperature polling and the communication timeout; call at next_deadline()."""
+        if self.state in ("idle", "printing"):
+            poll_at = self._next_poll()
+            if poll_at is not None and now >= poll_at:
+                self._host_queue.append(("M105", "poll"))
+                self._last_poll = now
+        deadline = self._stall_deadline()
+        if deadline is not None and now >= deadline:
+            self._on_stall(now)
+
+    def next_deadline(self) -> float | None:
+        times = [t for t in (self._stall_deadline(),
+                             self._next_poll() if self.state in ("idle", "printing") else None)
+                 if t is not None]
+        return min(times) if times else None
+
+    def _next_poll(self) -> float | None:
+        if any(origin == "poll" for _, origin in self._host_queue) or self.window.find(
+                lambda sent: sent.origin in ("poll", "probe")):
+            return None
+        last = max(self._last_temp, self._last_poll)
+        interval = self.poll_interval * (3 if self._autoreport else 1)
+        return last + interval
+
+    def _stall_deadline(self) -> float | None:
+        if self.state in ("new", "halted", "disconnected") or not len(self.window):
+            return None
+        waits = self.window.waits()
+        if "user" in waits:
+            return None
+        if self.state == "connecting":
+            return self._last_progress + min(self.timeout, 2.0)
+        return self._last_progress + (self.long_timeout if "long" in waits else self.timeout)
+
+    def _on_stall(self, now: float) -> None:
+        self._last_progress = now
+        if self.state == "connecting":
+            self.connect(now)  # the board may have been booting: say hello again
+            return
+        if self._probe_outstanding():
+            self._probes_unanswered += 1
+            if self._probes_unanswered >= self.max_probes:
+                waited = self.timeout * (self.max_probes + 1)
+                self.connection_lost(f"the printer stopped answering (nothing for {waited:.0f} s)")
+                return
+        self._emit(Message("no answer from the printer: probing with M105", "warning"))
+        self._probe()
+
+    def _probe(self) -> None:
+        if not any(origin == "probe" for _, origin in self._host_queue):
+            self._host_queue.appendleft(("M105", "probe"))
+
+    def _probe_outstanding(self) -> bool:
+        return self.window.find(lambda sent: sent.origin == "probe") is not None
+
+    # ------------------------------------------------------------------ endings
+
+    def _maybe_finish(self) -> None:
+        job = self._job
+        if (job is None or not job.exhausted or job.pending is not None or len(self.window)
+                or self._cursor < self._next_number
+                or any(origin == "safety" for _, origin in self._host_queue)):
+            return
+        if job.cancelling:
+            self._end_job("cancelled", job.cancelling)
+        else:
+            self._end_job("done", "")
+
+    def _end_job(self, state: str, reason: str) -> None:
+        job = self._job
+        if job is None:
+            return
+        self._job = None
+        last = job.read if state == "done" else job.last_confirmed
+        self._emit(JobEnded(state, reason, last, job.resends))
+        if self.state == "printing":
+            self.state = "idle"
+
+    def _halt(self) -> None:
+        """The firmware stopped itself: send nothing more; a reset and a new handshake follow."""
+        self.state = "halted"
+        self._host_queue.clear()
+        self.window.clear()
+        self._cursor = self._next_number
+
+    def _reset_numbering(self) -> None:
+        self._next_number = 0
+        self._cursor = 0
+        self._confirmed = -1
+        self._rewind_target: int | None = None
+        self._echo_budget = 0
+        self._resend_oks = 0
+        self._stale_number: int | None = None
+        self._stale_repeats = 0
+        self._probes_unanswered = 0
+        self._last_progress = 0.0
+        self._built: SentLine | None = None
+        self.window.clear()
+        self.ring.clear()
+
+    def _emit(self, event: Event) -> None:
+        self._events.append(event)
+
+    def events(self) -> list[Event]:
+        events, self._events = self._events, []
+        return events
+
+    # ------------------------------------------------------------------ for displays and tests
+
+    @property
+    def job_active(self) -> bool:
+        return self._job is not None
+
+    @property
+    def in_flight(self) -> int:
+        return len(self.window)
