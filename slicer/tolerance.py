@@ -47,7 +47,7 @@ class Limits:
 
 def global_criteria(settings: SliceSettings) -> Criteria:
     c_min, c_max = settings.cusp_range
-    if c_min > c_max:
+    if settings.cusp_min is not None and c_min > c_max:
         raise SliceError(f"cusp range [{c_min:g}, {c_max:g}] is empty (cusp_min above cusp_max)")
     return Criteria(settings.delta, c_max, settings.max_cusp)
 

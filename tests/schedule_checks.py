@@ -13,7 +13,7 @@ import trimesh
 
 
 @dataclass
-class TestMesh:
+class BareMesh:
     """What the schedule reads of slicer.mesh.Mesh, built from a trimesh."""
 
     vertices: np.ndarray
@@ -42,7 +42,7 @@ def placed(tm: trimesh.Trimesh):
     try:
         from slicer.mesh import mesh_from_trimesh
     except ImportError:
-        return TestMesh(np.asarray(tm.vertices, float), np.asarray(tm.faces, int))
+        return BareMesh(np.asarray(tm.vertices, float), np.asarray(tm.faces, int))
     return mesh_from_trimesh(tm)
 
 
