@@ -18,6 +18,7 @@ from host.daemon.settings import DaemonSettings
 from host.daemon.station import Station
 from host.daemon.worker import SessionFactory, Slicer
 
+log = logging.getLogger("adahost.daemon")
 ENDPOINT_FILE = "endpoint.json"  # where `adahost status` finds a running daemon
 
 
@@ -62,6 +63,9 @@ class DaemonServer:
         """Foreground: until SIGINT/SIGTERM. Jobs on a printer are stopped safely first."""
         self._socket = self._bind()
         self._write_endpoint()
+        names = ", ".join(f"{p.name} ({p.port})" for p in self.station.settings.printers)
+        log.info("serving %s at %s; state in %s; API key in %s", names, self.url,
+                 self.state_dir, self.state_dir / "api_key")
         self.station.start()
         try:
             self._server.run(sockets=[self._socket])
