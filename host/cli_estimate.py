@@ -1,0 +1,262 @@
+"""`adahost estimate`, `adahost inspect` and `adahost preview`: know a print before printing it.
+
+estimate: layers, print time (the motion model of slicer.estimate), filament, and the paper's
+costs, uniform and adaptive side by side (its Tables 5 and 8 for your part); a .gcode gets one
+column. inspect: the predicted staircase and feature-height errors of both schedules
+(slicer.accuracy). preview: PNGs of chosen layers' toolpaths and the layer thickness plot.
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Any, Optional
+
+import typer
+
+from host.slice_options import (AdaptiveOpt, AxisOpt, LayerHeightOpt, PresetOpt, ProfileOpt,
+                                RegionOpt, RotateOpt, SetOpt, StrategyOpt)
+
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print JSON for scripts instead of a table.")]
+GCODE_SUFFIXES = (".gcode", ".gco", ".g", ".nc")
+
+
+def _resolve(profile, preset, layer_height, axis, rotate, adaptive, strategy, regions, sets):
+    """The printer and the (uniform, adaptive) settings pair from the common options."""
+    from host.config import apply_overrides
+    from host.slice_options import resolve_settings
+
+    printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
+                                         strategy, regions, sets)
+    uniform = apply_overrides(settings, adaptive=False)
+    adaptive_strategy = settings.strategy if settings.strategy != "uniform" else "paper"
+    adaptive_settings = apply_overrides(settings, adaptive=True, strategy=adaptive_strategy)
+    return printer, uniform, adaptive_settings
+
+
+def _hms(seconds: float) -> str:
+    s = round(seconds)
+    return f"{s // 3600} h {s % 3600 // 60:02d} min {s % 60:02d} s"
+
+
+def _thickness_text(layers) -> str:
+    t = [layer.thickness for layer in layers]
+    lo, hi = min(t), max(t)
+    return f"{lo:.3g}" if abs(hi - lo) < 1e-9 else f"{lo:.3g}-{hi:.3g}"
+
+
+def _column(layers: int, thickness: str, seconds: float, filament, settings,
+            extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    from slicer.cost import part_cost
+
+    cost = part_cost(seconds, filament.grams, settings)
+    column = {"layers": layers, "layer_height_mm": thickness, "print_time_s": seconds,
+              "print_time": _hms(seconds), "filament_m": filament.length_m,
+              "filament_cm3": filament.volume_cm3, "filament_g": filament.grams,
+              "machine_cost_per_hour": cost.machine_per_hour, "Cr": cost.material,
+              "Cm": cost.machine, "Cp": cost.printing, "Cl": cost.labour, "Ct": cost.total}
+    column.update(extra or {})
+    return column
+
+
+_ROWS = (("layers", "layers", "{}"), ("layer height (mm)", "layer_height_mm", "{}"),
+         ("print time", "print_time", "{}"), ("filament (m)", "filament_m", "{:.2f}"),
+         ("filament (g)", "filament_g", "{:.2f}"),
+         ("machine cost / h (Cmh)", "machine_cost_per_hour", "{:.3f}"),
+         ("material (Cr)", "Cr", "{:.3f}"), ("machine (Cm)", "Cm", "{:.3f}"),
+         ("printing (Cp = Cr + Cm)", "Cp", "{:.3f}"), ("labour (Cl)", "Cl", "{:.3f}"),
+         ("total (Ct = Cp + Cl)", "Ct", "{:.3f}"),
+         ("file's own estimate", "header_time", "{}"), ("dwell (G4) included", "dwell", "{}"),
+         ("heat-up waits (not timed)", "heat_waits", "{}"))
+
+
+def _table(title: str, columns: dict[str, dict[str, Any]]) -> str:
+    names = list(columns)
+    body = []
+    for label, key, fmt in _ROWS:
+        if not any(key in c for c in columns.values()):
+            continue
+        cells = [fmt.format(c[key]) if key in c else "-" for c in columns.values()]
+        body.append((label, cells))
+    width = max(len(label) for label, _ in body)
+    cell_w = [max(len(n), *(len(cells[i]) for _, cells in body)) for i, n in enumerate(names)]
+    lines = [title, " " * width + "  " + "  ".join(n.rjust(w) for n, w in zip(names, cell_w))]
+    lines += [label.ljust(width) + "  " + "  ".join(c.rjust(w) for c, w in zip(cells, cell_w))
+              for label, cells in body]
+    return "\n".join(lines)
+
+
+def estimate(part: Annotated[Path, typer.Argument(help="An STL to slice, or a G-code file.")],
+             profile: ProfileOpt = "generic_marlin", preset: PresetOpt = "paper",
+             layer_height: LayerHeightOpt = None, axis: AxisOpt = None, rotate: RotateOpt = None,
+             adaptive: AdaptiveOpt = None, strategy: StrategyOpt = None,
+             region: RegionOpt = None, set_: SetOpt = None, as_json: JsonOpt = False) -> None:
+    """Print time, filament and cost: uniform and adaptive side by side (one column for G-code)."""
+    printer, uniform, adaptive_settings = _resolve(profile, preset, layer_height, axis, rotate,
+                                                   adaptive, strategy, region, set_)
+    if part.suffix.lower() in GCODE_SUFFIXES:
+        columns = {"G-code": _gcode_column(part, printer.machine, adaptive_settings)}
+    else:
+        columns = _stl_columns(part, printer.machine, uniform, adaptive_settings)
+    if as_json:
+        json.dump({"part": str(part), "printer": printer.id, "currency": "USD",
+                   "columns": columns}, sys.stdout, indent=2)
+        print()
+        return
+    cur = "USD"
+    print(_table(f"{part.name} on {printer.name} ({printer.id}); costs in {cur}", columns))
+
+
+def _stl_columns(part: Path, machine, uniform, adaptive_settings) -> dict[str, dict[str, Any]]:
+    from slicer.cost import filament_from_length
+    from slicer.mesh import load_stl
+    from slicer.pipeline import slice_mesh
+
+    mesh = load_stl(part)
+    columns = {}
+    for label, settings in (("uniform", uniform), ("adaptive", adaptive_settings)):
+        result = slice_mesh(mesh, settings, machine)
+        filament = filament_from_length(result.stats.filament_mm, machine.filament_diameter,
+                                        settings.material_density)
+        columns[label] = _column(len(result.layers), _thickness_text(result.layers),
+                                 float(result.move_times.sum()), filament, settings)
+    return columns
+
+
+def _gcode_column(part: Path, machine, settings) -> dict[str, Any]:
+    from slicer.cost import filament_used
+    from slicer.estimate import plan_moves
+    from slicer.gcode_reader import read_moves
+
+    moves, meta = read_moves(part)
+    plan = plan_moves(moves, machine, stops=meta.stops)
+    seconds = plan.total + meta.dwell_s
+    filament = filament_used(moves, machine.filament_diameter, settings.material_density)
+    layers = meta.layers or len(set(moves["layer"][moves["layer"] >= 0].tolist()))
+    dz = sorted({round(float(z), 4) for z in moves["z"][moves["layer"] >= 0]})
+    steps = [b - a for a, b in zip(dz, dz[1:]) if b - a > 1e-6]
+    thickness = (f"{min(steps):.3g}-{max(steps):.3g}" if steps and max(steps) - min(steps) > 1e-6
+                 else f"{steps[0]:.3g}" if steps else "-")
+    extra = {"dwell": _hms(meta.dwell_s), "heat_waits": meta.heat_waits,
+             "header_time": _hms(meta.header_time_s) if meta.header_time_s else "-",
+             "moves": int(len(moves)), "arcs_as_lines": meta.arcs}
+    return _column(layers, thickness, seconds, filament, settings, extra)
+
+
+def inspect(part: Annotated[Path, typer.Argument(help="The STL to judge.")],
+            profile: ProfileOpt = "generic_marlin", preset: PresetOpt = "paper",
+            layer_height: LayerHeightOpt = None, axis: AxisOpt = None, rotate: RotateOpt = None,
+            adaptive: AdaptiveOpt = None, strategy: StrategyOpt = None,
+            region: RegionOpt = None, set_: SetOpt = None,
+            plot: Annotated[Optional[Path], typer.Option(
+                "--plot", help="Write the accuracy plot to this PNG.")] = None,
+            as_json: JsonOpt = False) -> None:
+    """Predicted dimensional accuracy of the uniform and adaptive schedules, before printing."""
+    from slicer.accuracy import compare
+    from slicer.mesh import load_stl, orient, place_on_bed
+    from slicer.schedule import build_schedule
+
+    printer, uniform, adaptive_settings = _resolve(profile, preset, layer_height, axis, rotate,
+                                                   adaptive, strategy, region, set_)
+    mesh = place_on_bed(orient(load_stl(part), uniform.axis, uniform.rotate_deg),
+                        printer.machine)
+    schedules = {"uniform": build_schedule(mesh, uniform),
+                 "adaptive": build_schedule(mesh, adaptive_settings)}
+    reports = compare(mesh, schedules)
+    if plot is not None:
+        from slicer.preview import plot_accuracy
+
+        plot_accuracy(reports, plot, title=f"{part.name}: predicted staircase and feature errors")
+    if as_json:
+        json.dump({"part": str(part), "reports": [r.summary() for r in reports]}, sys.stdout,
+                  indent=2)
+        print()
+        return
+    print(_accuracy_table(part.name, reports))
+    if plot is not None:
+        print(f"plot written to {plot}")
+
+
+def _accuracy_table(name: str, reports) -> str:
+    rows = [("layers", lambda r: f"{r.layer_count}"),
+            ("staircase volume (mm³)", lambda r: f"{r.volume_mm3:.2f}"),
+            ("  per mm of height (mm³/mm)", lambda r: f"{r.volume_per_mm:.3f}"),
+            ("cusp height max (mm)", lambda r: f"{r.cusp_max:.4f}"),
+            ("cusp height mean (mm)", lambda r: f"{r.cusp_mean:.4f}"),
+            ("feature height error max (mm)", lambda r: f"{r.feature_error_max:.4f}")]
+    for k in range(3):
+        rows.append((f"worst Z range {k + 1} (mm: mm³/mm)", lambda r, k=k: (
+            f"{r.worst[k].z0:.1f}-{r.worst[k].z1:.1f}: {r.worst[k].volume_per_mm:.2f}"
+            if k < len(r.worst) else "-")))
+    cells = [[fn(r) for r in reports] for _, fn in rows]
+    width = max(len(label) for label, _ in rows)
+    cw = [max(len(r.label), *(len(c[i]) for c in cells)) for i, r in enumerate(reports)]
+    out = [f"{name}: predicted accuracy (mid-layer sections)",
+           " " * width + "  " + "  ".join(r.label.rjust(w) for r, w in zip(reports, cw))]
+    out += [label.ljust(width) + "  " + "  ".join(c.rjust(w) for c, w in zip(row, cw))
+            for (label, _), row in zip(rows, cells)]
+    features = reports[0].features
+    if features:
+        out += ["", "horizontal features (z, area) and their height error (mm):"]
+        for i, f in enumerate(features):
+            errs = "  ".join(f"{r.label} {r.features[i].error:+.3f}" for r in reports)
+            out.append(f"  z {f.z:8.3f}  {f.area:9.1f} mm²  {errs}")
+    return "\n".join(out)
+
+
+def preview(part: Annotated[Path, typer.Argument(help="An STL to slice, or a G-code file.")],
+            output: Annotated[Path, typer.Option("--output", "-o",
+                                                 help="PNG for the toolpaths.")] = Path(
+                "preview.png"),
+            layers: Annotated[str, typer.Option(
+                "--layers", help="Layers to draw: indices, percentages, 'last'; e.g. "
+                "0,25%,50%,last.")] = "0,25%,50%,last",
+            thickness: Annotated[Optional[Path], typer.Option(
+                "--thickness", help="Also write the layer thickness plot to this PNG.")] = None,
+            travel: Annotated[bool, typer.Option("--travel/--no-travel",
+                                                 help="Draw travel moves.")] = True,
+            profile: ProfileOpt = "generic_marlin", preset: PresetOpt = "paper",
+            layer_height: LayerHeightOpt = None, axis: AxisOpt = None, rotate: RotateOpt = None,
+            adaptive: AdaptiveOpt = None, strategy: StrategyOpt = None,
+            region: RegionOpt = None, set_: SetOpt = None) -> None:
+    """PNG previews: chosen layers' walls, skin, infill and travel; the layer thickness plot."""
+    from host.cli import fail
+    from host.slice_options import resolve_settings
+    from slicer.preview import pick_layers, plot_thickness, plot_toolpaths
+
+    printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
+                                         strategy, region, set_)
+    if part.suffix.lower() in GCODE_SUFFIXES:
+        from slicer.gcode_reader import read_moves
+
+        moves, _ = read_moves(part)
+        count = int(moves["layer"].max()) + 1 if len(moves) else 0
+        heights = None
+        schedule = None
+    else:
+        from slicer.pipeline import slice_file
+
+        result = slice_file(part, settings, printer.machine)
+        moves, count = result.moves, len(result.layers)
+        heights = {i: layer.top for i, layer in enumerate(result.layers)}
+        schedule = result.layers
+    if count == 0:
+        raise fail(f"{part}: no layers to preview")
+    try:
+        chosen = pick_layers(layers, count)
+    except ValueError as exc:
+        raise fail(f"--layers: {exc}") from None
+    plot_toolpaths(moves, chosen, output, heights, title=part.name, travel=travel)
+    print(f"toolpaths of layers {', '.join(map(str, chosen))} written to {output}")
+    if thickness is not None:
+        if schedule is None:
+            raise fail("--thickness needs an STL (a G-code file has no schedule)")
+        plot_thickness({"adaptive" if settings.adaptive else "uniform": schedule}, thickness,
+                       title=part.name)
+        print(f"layer thickness plot written to {thickness}")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("estimate")(estimate)
+    app.command("inspect")(inspect)
+    app.command("preview")(preview)
