@@ -83,6 +83,7 @@ def repair(label: str, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray, t
         raise MeshError(f"{label}: no facets")
     if not np.isfinite(triangles).all():
         raise MeshError(f"{label}: NaN or infinite coordinates")
+    _thick_extent(label, triangles.reshape(-1, 3))
     repairs: list[str] = []
     vertices, faces = merge_vertices(triangles)
     merged = 3 * len(triangles) - len(vertices)
@@ -97,11 +98,7 @@ def repair(label: str, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray, t
     if len(faces) == 0:
         raise MeshError(f"{label}: no facets with area (all {len(triangles)} are degenerate "
                         "or cancel out)")
-    extent = np.ptp(vertices[np.unique(faces)], axis=0)
-    if (extent <= 1e-9 * max(float(extent.max()), 1e-300)).any():
-        axis = "xyz"[int(np.argmin(extent))]
-        raise MeshError(f"{label}: flat part: zero thickness along {axis} (extent "
-                        f"{extent[0]:.4g} x {extent[1]:.4g} x {extent[2]:.4g} mm), nothing to print")
+    extent = _thick_extent(label, vertices[np.unique(faces)])
     open_edges, misoriented = edge_balance(faces, len(vertices))
     if open_edges:
         faces, filled = fill_small_holes(faces, len(vertices))
@@ -125,6 +122,16 @@ def repair(label: str, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray, t
         repairs.append("turned inside-out facets outward")
     used, faces = np.unique(faces, return_inverse=True)
     return vertices[used], faces.reshape(-1, 3).astype(np.int64), tuple(repairs)
+
+
+def _thick_extent(label: str, points: np.ndarray) -> np.ndarray:
+    """The bounding-box size, refusing a part with no thickness along some axis."""
+    extent = np.ptp(points, axis=0)
+    if (extent <= 1e-9 * max(float(extent.max()), 1e-300)).any():
+        axis = "xyz"[int(np.argmin(extent))]
+        raise MeshError(f"{label}: flat part: zero thickness along {axis} (extent "
+                        f"{extent[0]:.4g} x {extent[1]:.4g} x {extent[2]:.4g} mm), nothing to print")
+    return extent
 
 
 def _wound_outward(label: str, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
