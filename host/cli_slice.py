@@ -138,10 +138,10 @@ def _print_table(summary: dict) -> None:
             ("filament", f"{summary['filament_m']:.2f} m, {summary['filament_g']:.1f} g"),
             ("printer", summary["printer"]),
             ("lines", f"{summary['gcode_lines']:,}"),
-            ("slicing", f"{sum(summary['timings_s'].values()):.2f} s"),
-            ("written to", summary["output"])]
+            ("slicing", f"{sum(summary['timings_s'].values()):.2f} s")]
     if summary["repairs"]:
         rows.insert(0, ("repaired", "; ".join(summary["repairs"])))
     for key, value in rows:
         table.add_row(key, value)
     Console().print(table)
+    print(f"G-code written to {summary['output']}")  # plain print: a path is never cut short

@@ -1,0 +1,117 @@
+"""`adahost slice` through host/cli.py main(): files, summary, JSON, one-line errors."""
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import EXAMPLE_STL, ROOT
+from host import cli, exitcodes
+
+BROKEN = sorted((ROOT / "tests" / "data" / "broken").glob("*.stl"))
+
+
+def run(monkeypatch, capsys, *args):
+    """main() in-process, as the console script runs it: (exit code, stdout, stderr)."""
+    monkeypatch.delenv("ADAHOST_DEBUG", raising=False)
+    monkeypatch.setattr(sys, "argv", ["adahost", *map(str, args)])
+    with pytest.raises(SystemExit) as stop:
+        cli.main()
+    out, err = capsys.readouterr()
+    code = stop.value.code
+    return (0 if code is None else code), out, err
+
+
+@pytest.fixture
+def bracket(tmp_path):
+    path = tmp_path / "bracket.stl"
+    shutil.copy(EXAMPLE_STL, path)
+    return path
+
+
+def test_slice_writes_the_file_and_prints_a_summary(monkeypatch, capsys, bracket, tmp_path):
+    out = tmp_path / "out" / "part.gcode"
+    out.parent.mkdir()
+    code, stdout, stderr = run(monkeypatch, capsys, "slice", bracket, "-o", out, "--uniform")
+    assert code == exitcodes.OK and stderr == ""
+    text = out.read_text()
+    assert text.startswith(";FLAVOR:Marlin") and text.count(";LAYER:") == 130
+    for word in ("layers", "130", "print time", "filament", str(out)):
+        assert word in stdout
+
+
+def test_json_is_one_object_and_output_defaults_next_to_the_stl(monkeypatch, capsys, bracket):
+    code, stdout, _ = run(monkeypatch, capsys, "slice", bracket, "--json",
+                          "--set", "infill_density=0.2", "--layer-height", "0.25")
+    assert code == 0
+    summary = json.loads(stdout)
+    out = bracket.with_suffix(".gcode")
+    assert summary["output"] == str(out) and out.is_file()
+    assert summary["schedule"] == "uniform"  # --layer-height alone means uniform layers
+    assert summary["thickness_max_mm"] == pytest.approx(0.25)
+    assert summary["layers"] == out.read_text().count(";LAYER:")
+    assert summary["gcode_lines"] == len(out.read_text().splitlines())
+    assert summary["filament_g"] > 0 and summary["time_s"] > 0
+
+
+def test_adaptive_strategy_and_region_reach_the_schedule(monkeypatch, capsys, bracket):
+    _, stdout, _ = run(monkeypatch, capsys, "slice", bracket, "--json", "--uniform")
+    uniform = json.loads(stdout)
+    _, stdout, _ = run(monkeypatch, capsys, "slice", bracket, "--json", "--strategy", "cusp",
+                       "--region", "z=10:15,th_max=0.05")
+    adaptive = json.loads(stdout)
+    assert adaptive["schedule"] == "cusp"
+    assert adaptive["thickness_min_mm"] == pytest.approx(0.05)
+    assert adaptive["layers"] > uniform["layers"]
+
+
+@pytest.mark.parametrize("stl", BROKEN, ids=[p.name for p in BROKEN])
+def test_broken_input_gives_one_line_and_exit_1(monkeypatch, capsys, stl, tmp_path):
+    code, stdout, stderr = run(monkeypatch, capsys, "slice", stl, "-o", tmp_path / "x.gcode")
+    assert code == exitcodes.BAD_INPUT
+    lines = stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("adahost: error: ")
+    assert "Traceback" not in stderr and stdout == ""
+    assert not (tmp_path / "x.gcode").exists()
+
+
+def test_broken_corpus_is_there():
+    assert len(BROKEN) >= 10
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--layer-height", "-1"], "layer_height"),
+    (["--set", "nonsense=1"], "nonsense"),
+    (["--set", "novalue"], "key=value"),
+    (["--profile", "nope"], "nope"),
+    (["--preset", "missing.toml"], "missing.toml"),
+    (["--axis", "w"], "axis"),
+    (["--strategy", "fast"], "--strategy"),
+    (["--region", "delta=0.02"], "z=LOW:HIGH"),
+    (["--region", "z=30:20"], "empty"),
+])
+def test_wrong_option_value_gives_one_line(monkeypatch, capsys, bracket, args, says):
+    code, _, stderr = run(monkeypatch, capsys, "slice", bracket, *args)
+    assert code == exitcodes.BAD_INPUT
+    lines = stderr.splitlines()
+    assert len(lines) == 1 and says in lines[0] and "Traceback" not in stderr
+    assert not bracket.with_suffix(".gcode").exists()
+
+
+def test_unwritable_output_is_an_io_error(monkeypatch, capsys, bracket, tmp_path):
+    code, _, stderr = run(monkeypatch, capsys, "slice", bracket, "--uniform",
+                          "-o", tmp_path / "no" / "such" / "dir.gcode")
+    assert code == exitcodes.IO_ERROR and len(stderr.splitlines()) == 1
+
+
+def test_the_console_script_itself(tmp_path):
+    exe = Path(sys.executable).with_name("adahost")
+    if not exe.exists():
+        pytest.skip(f"{exe} not installed (pip install -e .)")
+    bad = ROOT / "tests" / "data" / "broken" / "not_an_stl.stl"
+    done = subprocess.run([exe, "slice", bad, "-o", tmp_path / "x.gcode"], capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 1 and len(done.stderr.splitlines()) == 1
+    assert "not_an_stl.stl" in done.stderr
