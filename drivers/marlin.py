@@ -140,6 +140,7 @@ class MarlinProtocol:
         self._host_queue.extendleft([("M115", "handshake"), ("M110 N0", "handshake")])
         self.state = "connecting"
         self._last_progress = now
+        self._last_poll = now
 
     def start_job(self, lines: Iterable[str]) -> None:
         if self.state != "idle" or self._job is not None:
@@ -462,11 +463,15 @@ class MarlinProtocol:
         self._probe()
 
     def _probe(self) -> None:
-        if not any(origin == "probe" for _, origin in self._host_queue):
-            self._host_queue.appendleft(("M105", "probe"))
+        queued = [i for i, (_, origin) in enumerate(self._host_queue)
+                  if origin in ("poll", "probe") and self._host_queue[i][0] == "M105"]
+        if queued:
+            return  # a queued temperature poll is as good a probe
+        self._host_queue.appendleft(("M105", "probe"))
 
     def _probe_outstanding(self) -> bool:
-        return self.window.find(lambda sent: sent.origin == "probe") is not None
+        return self.window.find(lambda sent: sent.origin in ("probe", "poll")
+                                and sent.command == "M105") is not None
 
     # ------------------------------------------------------------------ endings
 

@@ -1,0 +1,161 @@
+"""A small model of Marlin 2.x's serial input (queue.cpp) for driving the protocol in tests.
+
+Only what the host protocol depends on: a receive buffer of N bytes that drops what does not
+fit, a command queue of BUFSIZE, the line-number check before the checksum check, the
+`Error:` / `Resend:` / `ok` triple with the receive buffer flushed, M110, M105's `ok T:`.
+Every step is explicit (deliver bytes, parse a line, execute a command) so a test or
+hypothesis decides the interleaving; nothing here knows about time.
+"""
+from __future__ import annotations
+
+import re
+from collections import deque
+from functools import reduce
+from operator import xor
+
+TEMPERATURE_OK = "ok T:20.00 /0.00 B:20.00 /0.00 @:0 B@:0"
+HOST_COMMANDS = ("M105", "M110", "M115", "M155")
+
+
+class FirmwareModel:
+    def __init__(self, bufsize: int = 4, rx_size: int = 128, *, advanced_ok: bool = False) -> None:
+        self.bufsize = bufsize
+        self.rx_size = rx_size
+        self.advanced_ok = advanced_ok
+        self.wire = bytearray()  # host -> firmware, not yet in the receive buffer
+        self.rx = bytearray()
+        self.queue: deque[str] = deque()
+        self.last_n = 0
+        self.replies: deque[str] = deque()  # firmware -> host, not yet read
+        self.executed: list[str] = []  # every command taken from the queue, in order
+        self.rx_overflow = False
+        self.halted = False
+
+    # host side
+    def write(self, data: bytes) -> None:
+        self.wire += data
+
+    def corrupt(self, position: int) -> bool:
+        """Change one byte in transit (never a newline, never into one)."""
+        candidates = [i for i, b in enumerate(self.wire) if b != 10]
+        if not candidates:
+            return False
+        i = candidates[position % len(candidates)]
+        self.wire[i] = ord("#") if self.wire[i] != ord("#") else ord("%")
+        return True
+
+    # firmware side
+    def deliver(self, count: int) -> None:
+        """Move `count` bytes from the wire into the receive buffer, dropping what overflows."""
+        chunk, self.wire = self.wire[:count], self.wire[count:]
+        room = self.rx_size - 1 - len(self.rx)
+        if len(chunk) > room:
+            self.rx_overflow = True
+            chunk = chunk[:max(room, 0)]
+        self.rx += chunk
+
+    def parse(self) -> bool:
+        """Take one line from the receive buffer into the queue (Marlin's get_serial_commands)."""
+        if len(self.queue) >= self.bufsize or b"\n" not in self.rx:
+            return False
+        raw, _, rest = self.rx.partition(b"\n")
+        self.rx = bytearray(rest)
+        line = raw.decode("ascii", "replace").strip()
+        if not line:
+            return True
+        if self.halted:
+            return True
+        if not line.startswith("N"):
+            if line.startswith("M112"):
+                self.halted = True
+                self.replies.append("Error:Printer halted. kill() called!")
+            elif line.split()[0] not in ("M108",):
+                self.queue.append(line)
+            return True
+        m110 = "M110" in line
+        npos = line.find("N", 4) if m110 else 0
+        number_match = re.match(r"N(-?\d+)", line[npos:] if npos >= 0 else line)
+        number = int(number_match.group(1)) if number_match else -1
+        if number != self.last_n + 1 and not m110:
+            return self._line_error("Line Number is not Last Line Number+1")
+        star = line.rfind("*")
+        if star < 0:
+            return self._line_error("No Checksum with line number")
+        try:
+            given = int(line[star + 1:])
+        except ValueError:
+            given = -1
+        if given != reduce(xor, line[:star].encode("ascii", "replace"), 0):
+            return self._line_error("checksum mismatch")
+        self.last_n = number
+        command = re.sub(r"^N-?\d+\s*", "", line[:star]).strip()
+        if m110:
+            param = re.search(r"N(-?\d+)", command)
+            self.last_n = int(param.group(1)) if param else self.last_n
+        self.queue.append(command)
+        return True
+
+    def _line_error(self, message: str) -> bool:
+        self.replies.append(f"Error:{message}, Last Line: {self.last_n}")
+        self.rx.clear()
+        self.replies.append(f"Resend: {self.last_n + 1}")
+        self.replies.append("ok")
+        return True
+
+    def execute(self) -> bool:
+        if not self.queue or self.halted:
+            return False
+        command = self.queue.popleft()
+        self.executed.append(command)
+        if command.startswith("M115"):
+            self.replies.append("FIRMWARE_NAME:Marlin 2.1.2 (model) EXTRUDER_COUNT:1")
+        if command.startswith("M105"):
+            self.replies.append(TEMPERATURE_OK)
+        elif self.advanced_ok:
+            free = self.bufsize - len(self.queue) - 1
+            self.replies.append(f"ok N{self.last_n} P15 B{max(free, 0)}")
+        else:
+            self.replies.append("ok")
+        return True
+
+    def run_until_idle(self, proto, now: float, limit: int | None = None) -> float:
+        """Pump everything both ways with no faults until nothing moves (or `limit` rounds)."""
+        for _ in range(limit or 100000):
+            data = proto.bytes_to_send(now)
+            if data:
+                self.write(data)
+            moved = bool(data)
+            if self.wire:
+                self.deliver(len(self.wire))
+                moved = True
+            while self.parse():
+                moved = True
+            if self.execute():
+                moved = True
+            while self.replies:
+                proto.receive_line(self.replies.popleft(), now)
+                moved = True
+            now += 0.001
+            if not moved:
+                deadline = proto.next_deadline()
+                if deadline is None or not proto.job_active:
+                    return now
+                now = max(now, deadline)
+                proto.poll(now)
+        if limit:
+            return now
+        raise AssertionError("the exchange did not settle")
+
+    def job_commands(self) -> list[str]:
+        """What the firmware executed, without the host's own housekeeping commands."""
+        return [c for c in self.executed if not c.startswith(HOST_COMMANDS)]
+
+
+def numbered(data: bytes) -> list[tuple[int, str]]:
+    """(number, command) of each numbered line in bytes the host wrote."""
+    out = []
+    for raw in data.split(b"\n"):
+        match = re.match(rb"N(\d+) (.*)\*\d+$", raw)
+        if match:
+            out.append((int(match.group(1)), match.group(2).decode()))
+    return out

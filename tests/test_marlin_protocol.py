@@ -1,0 +1,388 @@
+"""The protocol state machine in the scenarios users of other hosts keep hitting.
+
+Driven by hand (scripted replies) or against tests/marlin_model.py; no serial port, no threads.
+"""
+from __future__ import annotations
+
+import pytest
+
+from drivers.marlin import Confirmed, JobEnded, MarlinProtocol, Message, Ready, Temperatures
+from marlin_model import TEMPERATURE_OK, FirmwareModel, numbered
+
+JOB = ["; header", ";TIME:120", "G28", ";LAYER:0", "G1 X1 Y1 F3000", "", "G1 X2 Y2 ; two",
+       ";LAYER:1", "G1 X3 Y3", "G1 X4 Y4", "M117 Now printing", "G1 X5 Y5", "G1 X6 Y6", "M84"]
+JOB_COMMANDS = ["G28", "G1 X1 Y1 F3000", "G1 X2 Y2", "G1 X3 Y3", "G1 X4 Y4", "M117 Now printing",
+                "G1 X5 Y5", "G1 X6 Y6", "M84"]
+
+
+def connected(**options) -> MarlinProtocol:
+    # temperature polls stay out of the way unless a test asks for them
+    proto = MarlinProtocol(**{"command_buffer": 4, "rx_buffer": 128, "poll_interval": 1e9,
+                              **options})
+    proto.connect(0.0)
+    sent = numbered(proto.bytes_to_send(0.0))
+    proto.receive_line("ok", 0.0)
+    sent += numbered(proto.bytes_to_send(0.0) or b"")
+    assert sent == [(0, "M110 N0"), (1, "M115")]
+    proto.receive_line("FIRMWARE_NAME:Marlin 2.1.2 (Github) EXTRUDER_COUNT:1", 0.0)
+    proto.receive_line("ok", 0.0)
+    assert proto.state == "idle"
+    proto.events()
+    return proto
+
+
+def ended(proto) -> JobEnded | None:
+    return next((e for e in proto.events() if isinstance(e, JobEnded)), None)
+
+
+def test_handshake_reads_firmware_and_turns_on_autoreport():
+    proto = MarlinProtocol()
+    proto.connect(0.0)
+    proto.bytes_to_send(0.0)
+    for line in ["ok", "FIRMWARE_NAME:Marlin 2.1.2 (Github) EXTRUDER_COUNT:1",
+                 "Cap:AUTOREPORT_TEMP:1", "Cap:EMERGENCY_PARSER:1", "ok"]:
+        proto.receive_line(line, 0.1)
+    ready = [e for e in proto.events() if isinstance(e, Ready)]
+    assert ready[0].firmware_name == "Marlin 2.1.2 (Github)"
+    assert ready[0].capabilities == {"AUTOREPORT_TEMP": True, "EMERGENCY_PARSER": True}
+    assert numbered(proto.bytes_to_send(0.1)) == [(2, "M155 S2")]
+
+
+def test_handshake_is_repeated_while_the_board_boots():
+    proto = MarlinProtocol(timeout=5.0)
+    proto.connect(0.0)
+    proto.bytes_to_send(0.0)
+    deadline = proto.next_deadline()
+    assert deadline is not None and deadline <= 2.0
+    proto.poll(deadline)
+    assert numbered(proto.bytes_to_send(deadline)) == [(0, "M110 N0"), (1, "M115")]
+
+
+def test_a_job_arrives_exactly_once_in_order_with_comments_stripped():
+    proto, firmware = connected(), FirmwareModel()
+    firmware.last_n = 1
+    proto.start_job(JOB)
+    firmware.run_until_idle(proto, 1.0)
+    assert firmware.job_commands() == JOB_COMMANDS
+    assert not firmware.rx_overflow
+
+
+def test_progress_comments_travel_with_the_next_command():
+    proto, firmware = connected(), FirmwareModel()
+    firmware.last_n = 1
+    proto.start_job(JOB)
+    events = []
+    now = 1.0
+    while proto.job_active:
+        now = firmware.run_until_idle(proto, now, limit=10)
+        events += proto.events()
+    confirmed = [e.line for e in events if isinstance(e, Confirmed) and e.line.origin == "job"]
+    by_command = {line.command: line for line in confirmed}
+    assert by_command["G28"].markers == (("TIME", 120.0),)
+    assert by_command["G1 X1 Y1 F3000"].markers == (("LAYER", 0.0),)
+    assert by_command["G1 X3 Y3"].markers == (("LAYER", 1.0),)
+    assert by_command["G1 X3 Y3"].source_index == 9
+    end = [e for e in events if isinstance(e, JobEnded)]
+    assert end == [JobEnded("done", "", len(JOB), 0)]
+
+
+@pytest.mark.parametrize("buffer", [1, 4, 8])
+def test_window_fills_the_command_buffer_and_never_more(buffer):
+    proto, firmware = connected(command_buffer=buffer), FirmwareModel(bufsize=buffer)
+    firmware.last_n = 1
+    proto.start_job(f"G1 X{i}" for i in range(50))
+    data = proto.bytes_to_send(1.0)
+    assert len(numbered(data)) == buffer  # more than one in flight, unless asked for one
+    firmware.write(data)
+    most = 0
+    for _ in range(500):
+        firmware.deliver(len(firmware.wire))
+        firmware.parse()
+        firmware.execute()
+        while firmware.replies:
+            proto.receive_line(firmware.replies.popleft(), 1.0)
+        data = proto.bytes_to_send(1.0)
+        if data:
+            firmware.write(data)
+        most = max(most, proto.in_flight)
+    assert most == buffer
+    assert firmware.job_commands() == [f"G1 X{i}" for i in range(50)]
+
+
+def test_receive_buffer_bytes_limit_the_window():
+    proto = connected(command_buffer=16, rx_buffer=64)
+    proto.start_job(["G1 X100.000 Y100.000 E1.23456"] * 10)
+    sent = numbered(proto.bytes_to_send(1.0))
+    assert sum(len(f"N{n} {c}*000\n") for n, c in sent) <= 64 + 4 * len(sent)
+    assert proto.window.bytes < 64 and len(sent) < 16
+
+
+@pytest.mark.parametrize("request_line", ["Resend: 4", "Resend:4", "rs 4", "rs N4"])
+def test_resend_rewinds_to_the_requested_line(request_line):
+    proto = connected()
+    proto.start_job(f"G1 X{i}" for i in range(10))
+    assert [n for n, _ in numbered(proto.bytes_to_send(1.0))] == [2, 3, 4, 5]
+    proto.receive_line("ok", 1.0)  # line 2 done
+    proto.receive_line("Error:checksum mismatch, Last Line: 3", 1.0)
+    proto.receive_line(request_line, 1.0)
+    proto.receive_line("ok", 1.0)
+    # 3 is still in the firmware's queue; 4 and 5 go again, then 6 is new
+    assert [n for n, _ in numbered(proto.bytes_to_send(1.0))] == [4, 5, 6]
+
+
+def test_the_echoes_of_one_fault_are_not_new_requests():
+    proto = connected()
+    proto.start_job(f"G1 X{i}" for i in range(10))
+    proto.bytes_to_send(1.0)  # 2 3 4 5
+    for line in ["Error:checksum mismatch, Last Line: 1", "Resend: 2", "ok"]:
+        proto.receive_line(line, 1.0)
+    assert [n for n, _ in numbered(proto.bytes_to_send(1.0))] == [2, 3, 4, 5]
+    # the old copies of 3 and 4 arrive after the fault and repeat its request
+    for _ in range(2):
+        for line in ["Error:Line Number is not Last Line Number+1, Last Line: 1", "Resend: 2", "ok"]:
+            proto.receive_line(line, 1.0)
+    assert proto.bytes_to_send(1.0) is None
+    assert proto.stats.echoes_ignored == 2
+    for _ in range(4):
+        proto.receive_line("ok", 1.0)
+    assert [n for n, _ in numbered(proto.bytes_to_send(1.0))] == [6, 7, 8, 9]
+
+
+def test_a_second_fault_on_the_resent_line_is_honoured():
+    proto = connected()
+    proto.start_job(f"G1 X{i}" for i in range(10))
+    proto.bytes_to_send(1.0)
+    for line in ["Error:checksum mismatch, Last Line: 1", "Resend: 2", "ok"]:
+        proto.receive_line(line, 1.0)
+    proto.bytes_to_send(1.0)
+    # the echo budget is 3 (old 3, 4, 5) but the firmware keeps asking: honoured in the end
+    for _ in range(4):
+        for line in ["Error:checksum mismatch, Last Line: 1", "Resend: 2", "ok"]:
+            proto.receive_line(line, 1.0)
+    assert [n for n, _ in numbered(proto.bytes_to_send(1.0))][:1] == [2]
+
+
+def test_stale_and_impossible_requests_are_ignored():
+    proto = connected()
+    proto.start_job(f"G1 X{i}" for i in range(10))
+    proto.bytes_to_send(1.0)
+    proto.receive_line("ok", 1.0)
+    proto.receive_line("ok", 1.0)  # 2 and 3 confirmed
+    proto.receive_line("Resend: 2", 1.0)  # late duplicate of an old request
+    proto.receive_line("ok", 1.0)
+    proto.receive_line("Resend: 999", 1.0)  # garbled
+    proto.receive_line("ok", 1.0)
+    assert [n for n, _ in numbered(proto.bytes_to_send(1.0))] == [6, 7]
+    assert proto.stats.stale_ignored == 1
+
+
+def test_a_firmware_that_forgot_its_line_numbers_stops_the_job():
+    proto = connected()
+    proto.start_job(f"G1 X{i}" for i in range(10))
+    proto.bytes_to_send(1.0)
+    for _ in range(4):
+        proto.receive_line("ok", 1.0)
+    for _ in range(3):
+        proto.receive_line("Error:Line Number is not Last Line Number+1, Last Line: 0", 1.0)
+        proto.receive_line("Resend: 1", 1.0)
+        proto.receive_line("ok", 1.0)
+    end = ended(proto)
+    assert end.state == "reset" and "line 1" in end.reason
+    assert proto.bytes_to_send(1.0) is None
+
+
+def test_resend_without_ok_from_older_firmware():
+    proto = connected(resend_sends_ok=False)
+    proto.start_job(f"G1 X{i}" for i in range(6))
+    proto.bytes_to_send(1.0)  # 2..5
+    proto.receive_line("Resend: 3", 1.0)  # no ok follows
+    proto.receive_line("ok", 1.0)  # this one is line 2's
+    assert [n for n, _ in numbered(proto.bytes_to_send(1.0))] == [3, 4, 5, 6]
+
+
+def test_a_lost_ok_is_recovered_by_a_numbered_probe_without_sending_any_line_twice():
+    proto = connected(timeout=5.0)
+    proto.start_job(f"G1 X{i}" for i in range(4))
+    sent = numbered(proto.bytes_to_send(1.0))  # 2..5
+    for _ in range(3):
+        proto.receive_line("ok", 1.1)  # the fourth ok is lost
+    assert proto.bytes_to_send(1.2) is None
+    assert proto.next_deadline() == pytest.approx(6.1)
+    proto.poll(6.1)
+    probe = numbered(proto.bytes_to_send(6.1))
+    assert probe == [(6, "M105")]
+    proto.receive_line(TEMPERATURE_OK, 6.2)
+    assert ended(proto) == JobEnded("done", "", 4, 0)
+    assert sorted(n for n, _ in sent + probe) == [2, 3, 4, 5, 6]
+
+
+def test_a_lost_line_is_found_by_the_probe():
+    proto = connected(timeout=5.0)
+    proto.start_job(["G1 X1"])
+    proto.bytes_to_send(1.0)  # N2 never arrives
+    proto.poll(6.0)
+    assert numbered(proto.bytes_to_send(6.0)) == [(3, "M105")]
+    for line in ["Error:Line Number is not Last Line Number+1, Last Line: 1", "Resend: 2", "ok"]:
+        proto.receive_line(line, 6.1)
+    assert numbered(proto.bytes_to_send(6.1)) == [(2, "G1 X1"), (3, "M105")]
+
+
+@pytest.mark.parametrize("command", ["G28", "G29", "M109 S200", "M190 S60", "M400"])
+def test_long_commands_do_not_time_out(command):
+    proto = connected(timeout=5.0, long_timeout=600.0)
+    proto.start_job([command])
+    proto.bytes_to_send(1.0)
+    proto.poll(300.0)
+    assert proto.bytes_to_send(300.0) is None and proto.job_active
+    proto.poll(601.0)  # ten minutes of silence is too long even for these
+    assert numbered(proto.bytes_to_send(601.0)) == [(3, "M105")]
+
+
+def test_a_filament_change_waits_for_the_user_forever():
+    proto = connected(timeout=5.0, long_timeout=60.0)
+    proto.start_job(["M600"])
+    proto.bytes_to_send(1.0)
+    proto.poll(10_000.0)
+    assert proto.job_active and proto.stats.probes == 0
+
+
+def test_busy_keepalives_are_signs_of_life():
+    proto = connected(timeout=5.0)
+    proto.start_job(["G1 X1 F60"])
+    proto.bytes_to_send(0.0)
+    for t in range(2, 30, 2):
+        proto.receive_line("echo:busy: processing", float(t))
+        proto.poll(float(t) + 0.5)
+    assert proto.stats.probes == 0 and proto.job_active
+
+
+def test_wait_with_lines_in_flight_probes_at_once():
+    proto = connected()
+    proto.start_job(["G1 X1"])
+    proto.bytes_to_send(1.0)
+    proto.receive_line("wait", 1.5)
+    assert numbered(proto.bytes_to_send(1.5)) == [(3, "M105")]
+
+
+def test_silence_ends_the_job_as_connection_lost():
+    proto = connected(timeout=1.0, max_probes=3)
+    proto.start_job(["G1 X1"])
+    proto.bytes_to_send(0.0)
+    now = 0.0
+    for _ in range(10):
+        now = proto.next_deadline()
+        if now is None:
+            break
+        proto.poll(now)
+        proto.bytes_to_send(now)
+    end = ended(proto)
+    assert end.state == "connection_lost" and "stopped answering" in end.reason
+    assert proto.state == "disconnected"
+
+
+@pytest.mark.parametrize("line", ["Error:Thermal Runaway, system stopped! Heater_ID: 0",
+                                  "Error:Printer halted. kill() called!",
+                                  "Error:MINTEMP triggered, system stopped! Heater_ID: 0"])
+def test_fatal_errors_stop_the_job_at_once(line):
+    proto = connected()
+    proto.start_job(f"G1 X{i}" for i in range(20))
+    proto.bytes_to_send(1.0)
+    proto.receive_line("ok", 1.0)
+    proto.receive_line(line, 1.0)
+    end = ended(proto)
+    assert end.state == "printer_error" and line.split(":", 1)[1] in end.reason
+    assert end.last_confirmed_line == 1
+    proto.receive_line("ok", 1.1)
+    assert proto.bytes_to_send(1.1) is None and proto.state == "halted"
+
+
+def test_a_reset_mid_job_stops_and_never_carries_on():
+    proto = connected()
+    proto.start_job(f"G1 X{i}" for i in range(20))
+    proto.bytes_to_send(1.0)
+    proto.receive_line("ok", 1.0)
+    proto.receive_line("start", 1.1)
+    end = ended(proto)
+    assert end.state == "reset" and "restarted" in end.reason
+    # it greets the rebooted firmware again, and sends no job line
+    assert numbered(proto.bytes_to_send(1.2)) == [(0, "M110 N0"), (1, "M115")]
+
+
+def test_emergency_stop_goes_out_ahead_of_everything():
+    proto = connected()
+    proto.start_job(f"G1 X{i}" for i in range(20))
+    proto.bytes_to_send(1.0)  # window full
+    proto.emergency_stop()
+    assert proto.bytes_to_send(1.0) == b"M112\n"
+    assert ended(proto).state == "cancelled"
+
+
+def test_cancel_stops_the_job_then_heaters_and_motors_off():
+    proto, firmware = connected(), FirmwareModel()
+    firmware.last_n = 1
+    proto.start_job(f"G1 X{i}" for i in range(100))
+    firmware.run_until_idle(proto, 1.0, limit=6)
+    proto.cancel()
+    firmware.run_until_idle(proto, 2.0)
+    executed = firmware.job_commands()
+    assert executed[-3:] == ["M104 S0", "M140 S0", "M84"]
+    moves = executed[:-3]
+    assert moves == [f"G1 X{i}" for i in range(len(moves))] and len(moves) < 20
+    end = [e for e in proto.events() if isinstance(e, JobEnded)][0]
+    assert end.state == "cancelled" and end.last_confirmed_line == len(moves)
+
+
+def test_pause_holds_job_lines_but_not_commands():
+    proto = connected()
+    proto.start_job(f"G1 X{i}" for i in range(10))
+    proto.pause()
+    proto.send_command("M105")
+    assert numbered(proto.bytes_to_send(1.0)) == [(2, "M105")]
+    proto.receive_line(TEMPERATURE_OK, 1.1)
+    assert proto.bytes_to_send(1.1) is None
+    proto.resume()
+    assert [c for _, c in numbered(proto.bytes_to_send(1.2))] == ["G1 X0", "G1 X1", "G1 X2",
+                                                                  "G1 X3"]
+
+
+def test_um2_firmware_gets_display_text_it_cannot_misread():
+    proto = connected(firmware="um2")
+    proto.start_job(["M117 Now printing NYLON"])
+    assert numbered(proto.bytes_to_send(1.0)) == [(2, "M117 now printing nYLOn")]
+
+
+def test_advanced_ok_teaches_the_real_buffer_size():
+    proto, firmware = connected(command_buffer=2), FirmwareModel(bufsize=8, advanced_ok=True)
+    firmware.last_n = 1
+    proto.start_job(f"G1 X{i}" for i in range(40))
+    firmware.run_until_idle(proto, 1.0)
+    assert proto.window.command_buffer == 8
+    assert firmware.job_commands() == [f"G1 X{i}" for i in range(40)]
+
+
+def test_temperatures_are_polled_only_without_auto_report():
+    proto = connected(poll_interval=2.0)
+    assert proto.next_deadline() is not None
+    proto.poll(proto.next_deadline())
+    assert numbered(proto.bytes_to_send(3.0)) == [(2, "M105")]
+    proto.receive_line(TEMPERATURE_OK, 3.1)
+    temps = [e for e in proto.events() if isinstance(e, Temperatures)]
+    assert temps[0].readings["T"] == (20.0, 0.0)
+    # with auto-report on, reports keep polling away
+    proto.capabilities["AUTOREPORT_TEMP"] = True
+    proto._autoreport = True
+    for t in range(4, 20, 2):
+        proto.receive_line(" T:20.00 /0.00 B:20.00 /0.00 @:0 B@:0", float(t))
+        proto.poll(float(t) + 0.1)
+    assert proto.bytes_to_send(20.0) is None
+
+
+def test_um2_no_line_number_error_is_recovered_by_the_next_line():
+    proto = connected(firmware="um2")
+    proto.start_job(["G1 X1", "G1 X2"])
+    proto.bytes_to_send(1.0)  # 2, 3
+    proto.receive_line("Error:No Line Number with checksum, Last Line: 1", 1.0)  # nothing else
+    for line in ["Error:Line Number is not Last Line Number+1, Last Line: 1", "Resend: 2", "ok"]:
+        proto.receive_line(line, 1.0)
+    assert numbered(proto.bytes_to_send(1.0)) == [(2, "G1 X1"), (3, "G1 X2")]
+    assert any(isinstance(e, Message) and e.level == "warning" for e in proto.events())
