@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -71,7 +72,16 @@ class Station:
 
     def active_job(self, printer: str) -> Job | None:
         jobs = self.store.list(printer, ACTIVE, limit=1)
-        return jobs[0] if jobs else None
+        return self._live(jobs[0]) if jobs else None
+
+    def _live(self, job: Job) -> Job:
+        """The job with its running worker's latest progress, fresher than the stored row."""
+        worker = self.workers.get(job.printer)
+        live = worker.live if worker is not None and worker.job_id == job.id else None
+        if live is None or job.state in FINISHED:
+            return job
+        return replace(job, lines_confirmed=live.lines_confirmed, layer=live.layer,
+                       layer_count=live.layer_count, remaining_s=live.remaining_s)
 
     def is_busy(self, printer: str) -> bool:
         """A job is on the printer or waiting for it."""
@@ -134,7 +144,7 @@ class Station:
         job = self.store.get(job_id)
         if job is None:
             raise NotFound(f"no job {job_id}")
-        return job
+        return self._live(job)
 
     def cancel(self, job_id: int) -> Job:
         job = self.job(job_id)

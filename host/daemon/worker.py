@@ -104,6 +104,7 @@ class PrinterWorker:
         self.error = ""
         self.firmware: Any = None
         self.job_id: int | None = None
+        self.live: Any = None  # the running job's latest Progress (the row lags by a second)
         self.log: deque[str] = deque(maxlen=200)
         self._lock = threading.Lock()  # guards session / job_id against the API threads
         self._wake = threading.Event()
@@ -207,7 +208,7 @@ class PrinterWorker:
                 self._finish(job.id, "failed", f"internal error: {type(exc).__name__}: {exc}")
             finally:
                 with self._lock:
-                    self.job_id = None
+                    self.job_id, self.live = None, None
                 if self.link == "busy":
                     self.link = "idle"
         self._disconnect("offline", "")
@@ -344,7 +345,7 @@ class _ProgressTracker:
             self.worker.log.append(f"{event.direction}: {event.text}")
 
     def _progress(self, progress: Any) -> None:
-        self.latest = progress
+        self.latest = self.worker.live = progress
         now = time.monotonic()
         if self._heating and progress.lines_confirmed >= self.heat_line:
             self._heating = False
