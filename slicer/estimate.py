@@ -7,8 +7,9 @@ by the junction with the previous block: junction deviation (Marlin 2, with its 
 limit) or classic jerk (the Marlin 1.0 formula the Ultimaker 2 firmware keeps). The backward and
 forward passes run in v^2 space as running minima (see `_plan_speeds`), so a million moves take
 a handful of numpy calls and no Python loop per move. The lookahead is the firmware's: a block's
-exit speed is settled when it starts to execute, knowing only the blocks in the planner buffer
-(BLOCK_BUFFER_SIZE, 16 in Marlin), the last of which must be able to stop.
+exit speed is settled when it starts to execute, knowing only the blocks in the planner's ring
+(BLOCK_BUFFER_SIZE 16 in Marlin, one slot always free: 15 blocks with the executing one), the
+last of which must be able to stop.
 
 Not modelled, because nothing in the move array says when they happen: heating and other waits,
 G4 dwells (the G-code reader counts those separately), the planner running dry when the host
@@ -26,7 +27,8 @@ from slicer.settings import MachineSpec
 
 _AXES = ("x", "y", "z", "e")
 _MIN_LENGTH = 1e-9  # mm; Marlin drops moves shorter than a step, these take no time
-BLOCK_BUFFER_SIZE = 16  # Marlin's planner queue: how far ahead it can see
+BLOCK_BUFFER_SIZE = 16  # Marlin's planner ring
+LOOKAHEAD = BLOCK_BUFFER_SIZE - 1  # blocks the ring holds (head == tail means empty)
 
 
 @dataclass(frozen=True)
@@ -47,7 +49,7 @@ class MotionPlan:
 
 def move_times(moves: np.ndarray, machine: MachineSpec,
                start: tuple[float, float, float, float] | None = None,
-               lookahead: int | None = BLOCK_BUFFER_SIZE) -> np.ndarray:
+               lookahead: int | None = LOOKAHEAD) -> np.ndarray:
     """Seconds each row of the move array takes on `machine`.
 
     `start` is the (x, y, z, e) position before the first row; None takes the first row as the
@@ -64,7 +66,7 @@ def total_time(moves: np.ndarray, machine: MachineSpec) -> float:
 def plan_moves(moves: np.ndarray, machine: MachineSpec,
                start: tuple[float, float, float, float] | None = None,
                stops: np.ndarray | None = None,
-               lookahead: int | None = BLOCK_BUFFER_SIZE) -> MotionPlan:
+               lookahead: int | None = LOOKAHEAD) -> MotionPlan:
     """The full speed profile of `moves` (see `move_times`).
 
     `stops` is an optional boolean per row: True where the planner runs empty before that row
