@@ -24,7 +24,7 @@ from slicer.layers import Layer
 from slicer.paths import LayerPaths
 from slicer.perimeters import LayerWalls, offset_regions, plan_walls
 from slicer.settings import SliceSettings
-from slicer.skins import drop_narrow, solid_regions
+from slicer.skins import drop_narrow, intersect_regions, solid_regions, subtract_regions
 
 # Raster pieces shorter than this fraction of a line width are dropped: printed, they are blobs.
 MIN_SEGMENT_WIDTHS = 0.5
@@ -57,12 +57,16 @@ class RegionStages:
                               min_width=MIN_SKIN_WIDTHS * w)
         overlap = s.infill_overlap * w
         grown = offset_regions(inner, overlap)
-        self.skin_area = shapely.intersection(offset_regions(solid, overlap), grown)
+        has_skin = ~shapely.is_empty(solid)
+        self.skin_area = solid.copy()
+        self.skin_area[has_skin] = intersect_regions(offset_regions(solid[has_skin], overlap),
+                                                     grown[has_skin])
+        sparse = inner.copy()
+        sparse[has_skin] = subtract_regions(inner[has_skin], solid[has_skin])
         # what is left between skin and walls may be a hairline; a raster line falling along it
         # would be a long line of nothing, so sparse areas lose their narrow parts too
-        sparse = drop_narrow(shapely.difference(inner, solid), MIN_SKIN_WIDTHS * w,
-                             grow=overlap)
-        self.sparse_area = shapely.intersection(sparse, grown)
+        sparse = drop_narrow(sparse, MIN_SKIN_WIDTHS * w, grow=overlap)
+        self.sparse_area = intersect_regions(sparse, grown)
 
     def plan_lines(self) -> None:
         s = self.settings

@@ -25,6 +25,8 @@ from slicer.layers import Layer
 # Heights closer than this are the same height: a band ending within it of a layer boundary
 # does not reach the next layer.
 Z_EPS = 1e-6
+# The snap-rounding grid (mm) of the overlay fallback.
+OVERLAY_GRID = 1e-6
 
 
 def skin_bands(layers: Sequence[Layer], bottom_thickness: float, top_thickness: float):
@@ -65,19 +67,19 @@ def solid_regions(inner: Sequence, layers: Sequence[Layer], bottom_thickness: fl
         raise ValueError(f"{len(inner)} inner regions for {n} layers")
     regions = np.empty(n, dtype=object)
     regions[:] = list(inner)
-    below_lo, above_hi, solid = skin_bands(layers, bottom_thickness, top_thickness)
-    index = np.arange(n)
-    table = _IntersectionTable(regions, max(int((index - below_lo).max(initial=0)),
-                                            int((above_hi - index).max(initial=0))))
-    covered = regions.copy()  # the part of each layer with material all through both bands
-    for lo, hi in ((below_lo, index - 1), (index + 1, above_hi)):
-        has_band = hi >= lo
-        covered[has_band] = shapely.intersection(covered[has_band],
-                                                 table.query(lo[has_band], hi[has_band]))
-    skin = shapely.difference(regions, covered)
+    lo, hi, solid = skin_bands(layers, bottom_thickness, top_thickness)
+    skin = np.empty(n, dtype=object)
+    skin[:] = shapely.MultiPolygon()
     skin[solid] = regions[solid]
-    if min_width > 0:
-        skin[~solid] = drop_narrow(skin[~solid], min_width)
+    # the band below, the layer itself and the band above are one run of layers: what has
+    # material all through them is the intersection over the run
+    banded = ~solid & (hi > lo)
+    if banded.any():
+        table = _IntersectionTable(regions, int((hi - lo + 1)[banded].max()))
+        covered = table.query(lo[banded], hi[banded])
+        skin[banded] = subtract_regions(regions[banded], covered)
+        if min_width > 0:
+            skin[banded] = drop_narrow(skin[banded], min_width)
     return skin
 
 
@@ -90,6 +92,48 @@ def drop_narrow(regions: np.ndarray, min_width: float, grow: float = 0.0) -> np.
     return opened if grow > 0 else shapely.intersection(opened, regions)
 
 
+def intersect_regions(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a & b elementwise; where one covers the other (prismatic parts: neighbouring layers
+    alike) the answer is the smaller one, found without an overlay."""
+    shapely.prepare(a)
+    out = np.empty(len(a), dtype=object)
+    b_inside = shapely.covers(a, b)
+    out[b_inside] = b[b_inside]
+    rest = ~b_inside
+    shapely.prepare(b[rest])
+    a_inside = np.zeros(len(a), dtype=bool)
+    a_inside[rest] = shapely.covers(b[rest], a[rest])
+    out[a_inside] = a[a_inside]
+    rest &= ~a_inside
+    out[rest] = _overlay(shapely.intersection, a[rest], b[rest])
+    return out
+
+
+def subtract_regions(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a - b elementwise, with nothing left where b covers a (no overlay for those)."""
+    out = np.empty(len(a), dtype=object)
+    out[:] = shapely.MultiPolygon()
+    shapely.prepare(b)
+    rest = ~shapely.covers(b, a)
+    out[rest] = _overlay(shapely.difference, a[rest], b[rest])
+    return out
+
+
+def _overlay(op, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """op(a, b) vectorised; should GEOS's floating overlay give up on a nearly coincident pair
+    (it very rarely does), that pair is redone on a 1 nm grid, which always succeeds."""
+    try:
+        return op(a, b)
+    except shapely.errors.GEOSException:
+        out = np.empty(len(a), dtype=object)
+        for i, (x, y) in enumerate(zip(a, b)):
+            try:
+                out[i] = op(x, y)
+            except shapely.errors.GEOSException:
+                out[i] = op(x, y, grid_size=OVERLAY_GRID)
+        return out
+
+
 class _IntersectionTable:
     """Sparse table: level j, entry i is the intersection of regions i .. i + 2**j - 1."""
 
@@ -98,7 +142,7 @@ class _IntersectionTable:
         span = 1
         while 2 * span <= max_run:
             prev = self.levels[-1]
-            self.levels.append(shapely.intersection(prev[:len(prev) - span], prev[span:]))
+            self.levels.append(intersect_regions(prev[:len(prev) - span], prev[span:]))
             span *= 2
 
     def query(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -109,5 +153,5 @@ class _IntersectionTable:
             at = level == j
             table = self.levels[j]
             # two overlapping runs of 2**j cover lo .. hi; intersection does not mind the overlap
-            out[at] = shapely.intersection(table[lo[at]], table[hi[at] - 2 ** j + 1])
+            out[at] = intersect_regions(table[lo[at]], table[hi[at] - 2 ** j + 1])
         return out

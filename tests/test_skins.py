@@ -154,3 +154,22 @@ def test_all_geometry_stays_inside_the_section():
                 assert shapely.covers(grown, shapely.linestrings(seg)).all()
     # the slope exposes a band of every layer's inner region to the air above: skin there
     assert all(len(p.skin) for p in paths)
+
+
+def test_overlay_that_geos_refuses_is_redone_on_a_grid():
+    from slicer import skins
+
+    calls = []
+
+    def fussy_intersection(a, b, grid_size=None):
+        calls.append(grid_size)
+        if isinstance(a, np.ndarray) or (grid_size is None and a.area > 50):
+            raise shapely.errors.GEOSException("TopologyException: side location conflict")
+        return shapely.intersection(a, b, grid_size=grid_size)
+
+    a = np.array([shapely.box(0, 0, 10, 10), shapely.box(0, 0, 5, 5)], dtype=object)
+    b = np.array([shapely.box(5, 5, 15, 15), shapely.box(1, 1, 6, 6)], dtype=object)
+    out = skins._overlay(fussy_intersection, a, b)
+    assert [g.area for g in out] == pytest.approx([25.0, 16.0])
+    assert skins.OVERLAY_GRID in calls  # the big pair went to the grid, the small one did not
+    assert calls.count(skins.OVERLAY_GRID) == 1
