@@ -45,9 +45,7 @@ def _main(argv: list[str]) -> int:
         profile = load_printer(profile_name)
         settings = apply_overrides(load_preset(preset_name), list(overrides))
         result = slice_file(Path(source), settings, profile.machine)
-        partial = Path(output).with_suffix(".partial")
-        write_gcode(result, partial)
-        partial.replace(output)  # a half-written file never looks finished
+        write_gcode(result, output)  # written aside and renamed: never a half file
     except Exception as exc:  # the parent shows this line as the job's failure reason
         text = str(exc).strip().splitlines()
         print(text[0] if text else type(exc).__name__, file=sys.stderr)

@@ -1,0 +1,78 @@
+"""The server-sent event stream, and slicing in a child process."""
+from __future__ import annotations
+
+import json
+import threading
+
+import pytest
+from daemon_helpers import FakePrinters, RunningDaemon, gcode_file, two_printer_settings
+
+from host.daemon.slice_job import slice_in_subprocess
+from host.daemon.worker import SliceFailed, SliceRequest
+
+
+def _events(response):
+    kind = None
+    for line in response.iter_lines():
+        if line.startswith("event: "):
+            kind = line[7:]
+        elif line.startswith("data: "):
+            event = json.loads(line[6:])
+            assert event["type"] == kind
+            yield event
+
+
+def test_event_stream_follows_a_job(tmp_path):
+    d = RunningDaemon(two_printer_settings(), tmp_path / "s", session_factory=FakePrinters())
+    try:
+        part = gcode_file(tmp_path / "e.gcode", moves=20)
+        with d.client.stream("GET", "/api/v1/events") as response:
+            assert response.headers["content-type"].startswith("text/event-stream")
+            events = _events(response)
+            hello = next(events)
+            assert [p["name"] for p in hello["printers"]] == ["alpha", "beta"]
+            job = d.client.post("/api/v1/jobs", params={"filename": part.name, "printer": "beta"},
+                                content=part.read_bytes()).json()
+            states, progress = [], []
+            for event in events:
+                if event["type"] == "job" and event["job"] == job["id"]:
+                    states.append(event["state"])
+                    if event["state"] in ("done", "failed"):
+                        break
+                elif event["type"] == "progress":
+                    assert event["printer"] == "beta"
+                    progress.append(event["lines_confirmed"])
+        assert states == ["queued", "heating", "printing", "done"]
+        assert progress and progress == sorted(progress)
+        assert progress[-1] <= job["size"] and all(n >= 1 for n in progress)
+    finally:
+        d.close()
+
+
+def _request(tmp_path, source, **kw):
+    return SliceRequest(source=source, output=tmp_path / "out.gcode", profile="generic_marlin",
+                        preset=kw.get("preset", "uniform"), overrides=kw.get("overrides", ()))
+
+
+def test_child_process_slices_an_stl(tmp_path, example_stl):
+    request = _request(tmp_path, example_stl, overrides=("infill_density=0.05",))
+    slice_in_subprocess(request, threading.Event())
+    text = request.output.read_text()
+    assert ";LAYER:0" in text and "M109 S200" in text
+
+
+def test_child_process_failure_is_one_line(tmp_path):
+    broken = tmp_path / "broken.stl"
+    broken.write_text("solid nothing\nendsolid nothing\n")
+    with pytest.raises(SliceFailed) as err:
+        slice_in_subprocess(_request(tmp_path, broken), threading.Event())
+    assert "\n" not in str(err.value) and str(err.value)
+    assert not (tmp_path / "out.gcode").exists()
+
+
+def test_cancel_stops_the_child_process(tmp_path, example_stl):
+    cancel = threading.Event()
+    cancel.set()
+    with pytest.raises(SliceFailed, match="cancelled"):
+        slice_in_subprocess(_request(tmp_path, example_stl), cancel)
+    assert not (tmp_path / "out.gcode").exists()
