@@ -23,7 +23,8 @@ is tiled on a grid of Th_min units: blocks of M = floor(Th_max / Th_min) units, 
 floor(m/2) + ceil(m/2) units (exact halves for the paper's 0.2 -> 0.1 -> 0.05). A portion's
 length is rarely a whole number of units; the leftover (< Th_min) joins the top block of the
 portion, the one layer per portion whose thickness is set by the feature spacing (reason
-"feature"). Every layer stays within [Th_min, Th_max].
+"feature"). Every layer stays within [Th_min, Th_max], to 1 µm (SLACK: STL coordinates are
+float32, so a length that should be a whole number of units may miss it by a fraction of a µm).
 """
 from __future__ import annotations
 
@@ -38,6 +39,9 @@ from slicer.tolerance import Limits
 AREA_EPS = 1e-4  # mm inside a layer where its bottom and top sections are taken
 SLOPE_EPS = 1e-6  # mm: facets touching a layer's boundary only do not cross it
 TOL = 1e-9  # relative slack in comparisons, so float noise never flips a verdict
+# A part 52.8 mm tall in a float32 STL is 52.79999924 mm: lengths within SLACK of a whole number
+# of Th_min units count as that number, so a layer may be up to 1 µm under Th_min.
+SLACK = 1e-3 * 1e-3
 
 
 @dataclass(frozen=True, slots=True)
@@ -71,7 +75,7 @@ def _blocks(p: Portion) -> list[tuple[float, float, int, str]]:
         return [(p.lo, p.hi, 1, p.fixed)]
     unit = lim.th_min
     m_full = int(np.floor(lim.th_max / unit + TOL))
-    n_units = int(np.floor(length / unit + TOL))
+    n_units = int(np.floor((length + SLACK) / unit + TOL))
     full_reason = "region" if lim.narrowed_max else "uniform"
     if m_full < 2 or n_units == 0:
         # no room to halve: equal layers as thick as th_max allows
@@ -80,9 +84,7 @@ def _blocks(p: Portion) -> list[tuple[float, float, int, str]]:
         reason = full_reason if abs(length / n - lim.th_max) < 1e-9 else "feature"
         return [(float(a), float(b), 1, reason) for a, b in zip(z[:-1], z[1:])]
     n_full, rest_units = divmod(n_units, m_full)
-    leftover = length - n_units * unit
-    if leftover <= 1e-9:
-        leftover = 0.0
+    leftover = length - n_units * unit  # in [-SLACK, unit - SLACK)
     out = []
     z = p.lo
     for _ in range(n_full):
@@ -90,7 +92,7 @@ def _blocks(p: Portion) -> list[tuple[float, float, int, str]]:
         z += m_full * unit
     if rest_units:
         out.append((z, p.hi, rest_units, "feature"))
-    elif leftover:
+    elif leftover > 1e-9:
         # the leftover would make the top full block thicker than th_max: halve that block now
         b, _, m, _ = out.pop()
         mid = b + (m // 2) * unit

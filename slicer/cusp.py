@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from slicer.adaptive import SLOPE_EPS, TOL, Portion
+from slicer.adaptive import SLACK, SLOPE_EPS, TOL, Portion
 from slicer.layer_probe import Probes
 from slicer.layers import Layer
 
@@ -90,7 +90,7 @@ def cusp_layers(portions: list[Portion], probes: Probes,
                 continue
             if rest <= t * (1 + TOL):
                 out.append(Layer(z, p.hi, why if rest >= t * (1 - TOL) else "feature"))
-            elif rest >= 2 * th_min * (1 - TOL):
+            elif rest >= 2 * th_min - SLACK:
                 mid = z + 0.5 * rest
                 out += [Layer(z, mid, "feature"), Layer(mid, p.hi, "feature")]
             else:

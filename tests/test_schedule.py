@@ -25,7 +25,7 @@ def assert_stack(layers, height: float, lo: float = 0.05, hi: float = 0.2) -> No
     for below, above in zip(layers, layers[1:]):
         assert above.bottom == below.top
     t = thick(layers)
-    assert t.min() >= lo - 1e-9 and t.max() <= hi + 1e-9
+    assert t.min() >= lo - 1e-6 and t.max() <= hi + 1e-9  # 1 µm slack: float32 STL heights
     assert {layer.reason for layer in layers} <= REASONS
 
 
