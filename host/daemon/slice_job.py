@@ -7,6 +7,7 @@ blow-up costs one job, not the daemon. The child prints one line on failure and 
 """
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import threading
@@ -38,6 +39,7 @@ def slice_in_subprocess(request: SliceRequest, cancel: threading.Event) -> None:
 
 def _main(argv: list[str]) -> int:
     source, output, profile_name, preset_name, *overrides = argv
+    os.nice(10)  # the printers' streams come first; slicing can wait a little
     try:
         from host.config import apply_overrides, load_preset, load_printer
         from slicer.pipeline import slice_file, write_gcode
