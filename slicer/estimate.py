@@ -81,12 +81,13 @@ def plan_moves(moves: np.ndarray, machine: MachineSpec,
     if n == 0:
         return MotionPlan(zeros, zeros, zeros, zeros, zeros, zeros)
 
-    end = np.column_stack([moves[a] for a in _AXES])
-    first = end[:1] if start is None else np.asarray(start, dtype=float).reshape(1, 4)
-    delta = np.diff(end, axis=0, prepend=first)
-    xyz_len = np.sqrt((delta[:, :3] ** 2).sum(axis=1))
+    # axis-major (4, N): per-move sums over the axes are then whole-array operations
+    end = np.stack([moves[a] for a in _AXES])
+    first = end[:, :1] if start is None else np.asarray(start, dtype=float).reshape(4, 1)
+    delta = np.diff(end, axis=1, prepend=first)
+    xyz_len = np.sqrt(delta[0] ** 2 + delta[1] ** 2 + delta[2] ** 2)
     e_only = xyz_len < _MIN_LENGTH
-    length = np.where(e_only, np.abs(delta[:, 3]), xyz_len)
+    length = np.where(e_only, np.abs(delta[3]), xyz_len)
     real = length >= _MIN_LENGTH
     if stops is not None:
         # a stop before a dropped row still applies to the next real row
@@ -99,7 +100,7 @@ def plan_moves(moves: np.ndarray, machine: MachineSpec,
     idx = np.flatnonzero(real)
     out = [zeros.copy() for _ in range(5)]
     if len(idx):
-        d = delta[idx]
+        d = delta[:, idx]
         L = length[idx]
         plan = _plan_blocks(d, L, e_only[idx], moves["f"][idx], stop_real[idx], machine,
                             lookahead)
@@ -111,21 +112,20 @@ def plan_moves(moves: np.ndarray, machine: MachineSpec,
 
 def _plan_blocks(delta: np.ndarray, length: np.ndarray, e_only: np.ndarray, feed: np.ndarray,
                  stop: np.ndarray, m: MachineSpec, lookahead: int | None):
-    """nominal, accel, entry, exit and time of each real block (rows of `delta`)."""
+    """nominal, accel, entry, exit and time of each real block (columns of `delta`, (4, N))."""
     absd = np.abs(delta)
-    max_fr = np.asarray(m.max_feedrate, dtype=float)
-    max_acc = np.asarray(m.max_acceleration, dtype=float)
+    max_fr = np.asarray(m.max_feedrate, dtype=float)[:, None]
+    max_acc = np.asarray(m.max_acceleration, dtype=float)[:, None]
     with np.errstate(divide="ignore", invalid="ignore"):
         # an axis moving |d_i| of L mm runs at v |d_i| / L: cap v so every axis is within limits
-        per_axis_v = np.where(absd > 0, max_fr * length[:, None] / absd, np.inf)
-        per_axis_a = np.where(absd > 0, max_acc * length[:, None] / absd, np.inf)
-    nominal = np.minimum(np.maximum(feed, 1e-3), per_axis_v.min(axis=1))
-    extruding = absd[:, 3] > 0
+        share = np.where(absd > 0, length / absd, np.inf)
+    nominal = np.minimum(np.maximum(feed, 1e-3), _min4(max_fr * share))
+    extruding = absd[3] > 0
     base_accel = np.where(e_only, m.retract_acceleration,
                           np.where(extruding, m.acceleration, m.travel_acceleration))
-    accel = np.minimum(base_accel, per_axis_a.min(axis=1))
+    accel = np.minimum(base_accel, _min4(max_acc * share))
 
-    unit = delta / np.sqrt((delta ** 2).sum(axis=1))[:, None]  # XYZE, as Marlin 2 normalises
+    unit = delta / np.sqrt(_sum4(delta * delta))  # XYZE, as Marlin 2 normalises
     vmin2 = m.minimum_planner_speed ** 2
     if m.junction_deviation is not None:
         junction = _junction_deviation_sqr(unit, nominal, accel, length, m, max_acc)
@@ -141,15 +141,15 @@ def _plan_blocks(delta: np.ndarray, length: np.ndarray, e_only: np.ndarray, feed
 
 def _junction_deviation_sqr(unit, nominal, accel, length, m: MachineSpec, max_acc):
     """Max entry speed^2 of each block from Marlin 2's junction deviation; 0 for the first."""
-    prev, cur = unit[:-1], unit[1:]
-    cos_theta = -(prev * cur).sum(axis=1)  # Marlin's sign: 1 is a full reversal
+    prev, cur = unit[:, :-1], unit[:, 1:]
+    cos_theta = -_sum4(prev * cur)  # Marlin's sign: 1 is a full reversal
     cos_theta = np.clip(cos_theta, -0.999999, 1.0)
     sin_half = np.sqrt(0.5 * (1.0 - cos_theta))
-    ju = cur - prev
-    ju_len = np.sqrt((ju ** 2).sum(axis=1))
-    ju = np.divide(ju, ju_len[:, None], out=np.zeros_like(ju), where=ju_len[:, None] > 0)
-    with np.errstate(divide="ignore"):
-        axis_cap = np.where(np.abs(ju) > 0, max_acc / np.abs(ju), np.inf).min(axis=1)
+    ju = np.abs(cur - prev)
+    ju_len = np.sqrt(_sum4(ju * ju))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # max_acc / |ju_i| with ju normalised = max_acc * |ju| / ju_i
+        axis_cap = _min4(np.where(ju > 0, max_acc * ju_len / ju, np.inf))
     j_accel = np.minimum(accel[1:], axis_cap)
     with np.errstate(divide="ignore", invalid="ignore"):
         v2 = j_accel * m.junction_deviation * sin_half / (1.0 - sin_half)
@@ -169,18 +169,18 @@ def _classic_jerk_sqr(unit, nominal, m: MachineSpec):
     starts at the "safe speed" (half the jerk of each moving axis).
     """
     xy_jerk, z_jerk, e_jerk = m.jerk
-    vel = unit * nominal[:, None]
+    vel = unit * nominal
     safe = np.minimum(nominal, xy_jerk / 2)
-    safe = np.where(np.abs(vel[:, 2]) > z_jerk / 2, np.minimum(safe, z_jerk / 2), safe)
-    safe = np.where(np.abs(vel[:, 3]) > e_jerk / 2, np.minimum(safe, e_jerk / 2), safe)
-    jump = vel[1:] - vel[:-1]
-    xy = np.hypot(jump[:, 0], jump[:, 1])
+    safe = np.where(np.abs(vel[2]) > z_jerk / 2, np.minimum(safe, z_jerk / 2), safe)
+    safe = np.where(np.abs(vel[3]) > e_jerk / 2, np.minimum(safe, e_jerk / 2), safe)
+    jump = vel[:, 1:] - vel[:, :-1]
+    xy = np.hypot(jump[0], jump[1])
     with np.errstate(divide="ignore"):
         factor = np.minimum.reduce([
-            np.ones(len(jump)),
+            np.ones(jump.shape[1]),
             np.where(xy > xy_jerk, xy_jerk / xy, 1.0),
-            np.where(np.abs(jump[:, 2]) > z_jerk, z_jerk / np.abs(jump[:, 2]), 1.0),
-            np.where(np.abs(jump[:, 3]) > e_jerk, e_jerk / np.abs(jump[:, 3]), 1.0),
+            np.where(np.abs(jump[2]) > z_jerk, z_jerk / np.abs(jump[2]), 1.0),
+            np.where(np.abs(jump[3]) > e_jerk, e_jerk / np.abs(jump[3]), 1.0),
         ])
     v = np.minimum(nominal[:-1], nominal[1:] * factor)
     return np.concatenate([safe[:1], v]) ** 2
@@ -206,14 +206,39 @@ def _plan_speeds(junction2: np.ndarray, reach2: np.ndarray, final2: float,
         seen = np.minimum.accumulate(reach[::-1])[::-1]
     else:
         width = lookahead - 1
-        padded = np.concatenate([reach, np.full(width - 1, np.inf)])
-        seen = np.lib.stride_tricks.sliding_window_view(padded, width).min(axis=1)
+        seen = _window_min(reach, width)
         stop = np.full(n, np.inf)
         stop[: n - width] = prefix[width:] + final2
         seen = np.minimum(seen, stop)
     backward = seen - prefix
     forward = np.minimum.accumulate(backward - prefix) + prefix
     return np.maximum(np.minimum(forward, backward), 0.0)
+
+
+def _sum4(a: np.ndarray) -> np.ndarray:
+    return a[0] + a[1] + a[2] + a[3]
+
+
+def _min4(a: np.ndarray) -> np.ndarray:
+    return np.minimum(np.minimum(a[0], a[1]), np.minimum(a[2], a[3]))
+
+
+def _window_min(a: np.ndarray, width: int) -> np.ndarray:
+    """min(a[i : i + width]) for every i (the window shrinks at the end), by doubling spans:
+    O(N log width) whole-array minima instead of a width-long inner axis."""
+    n = len(a)
+    span, cur = 1, a.copy()
+    spans = {1: cur}
+    while span * 2 <= width:
+        nxt = cur.copy()
+        nxt[: n - span] = np.minimum(cur[: n - span], cur[span:])
+        span *= 2
+        cur = spans[span] = nxt
+    out = cur.copy()
+    rest = width - span
+    if rest > 0:  # cover [i + rest, i + width) with the same span-long minimum, overlapping
+        out[: n - rest] = np.minimum(cur[: n - rest], cur[rest:])
+    return out
 
 
 def _trapezoid_times(length, nominal, accel, entry2, exit2) -> np.ndarray:
