@@ -5,7 +5,9 @@
 For every model (default: all of ../shared/models, missing ones skipped) and for the uniform
 0.2 mm and the adaptive ("paper") schedule: the sections are cut first (slicer.contours, timed
 apart, not part of the region stages), then each region stage is timed on its own. Prints
-seconds per stage, milliseconds per layer, and what came out (loops, skin and infill segments).
+CPU seconds per stage (process time: steadier than wall time on a machine shared with other
+work), the wall time of all three, milliseconds of CPU per layer, and what came out (loops, skin
+and infill segments).
 """
 from __future__ import annotations
 
@@ -42,10 +44,12 @@ def bench(path: Path, adaptive: bool) -> dict:
                                                     for s in sections)),
            "sections": time.perf_counter() - t}
     stages = RegionStages(sections, layers, settings)
+    wall = time.perf_counter()
     for name in STAGES:
-        t = time.perf_counter()
+        t = time.process_time()
         getattr(stages, name)()
-        row[name] = time.perf_counter() - t
+        row[name] = time.process_time() - t
+    row["wall"] = time.perf_counter() - wall
     paths = stages.result()
     row["regions"] = sum(row[name] for name in STAGES)
     row["loops"] = sum(len(p.walls) for p in paths)
@@ -60,7 +64,7 @@ def main(argv: list[str]) -> None:
         print(f"no models: {MODELS} is absent; pass STL paths")
         return
     head = (f"{'model':28} {'sched':8} {'layers':>6} {'points':>8} {'sect s':>7} {'walls s':>7} "
-            f"{'skins s':>7} {'lines s':>7} {'total s':>7} {'ms/lyr':>6} {'loops':>6} "
+            f"{'skins s':>7} {'lines s':>7} {'cpu s':>7} {'wall s':>7} {'ms/lyr':>6} {'loops':>6} "
             f"{'skin':>7} {'infill':>6}")
     print(head)
     print("-" * len(head))
@@ -72,7 +76,7 @@ def main(argv: list[str]) -> None:
             r = bench(path, adaptive)
             print(f"{r['model'][:28]:28} {r['schedule']:8} {r['layers']:6d} {r['points']:8d} "
                   f"{r['sections']:7.2f} {r['plan_walls']:7.2f} {r['plan_skin_areas']:7.2f} "
-                  f"{r['plan_lines']:7.2f} {r['regions']:7.2f} "
+                  f"{r['plan_lines']:7.2f} {r['regions']:7.2f} {r['wall']:7.2f} "
                   f"{1000 * r['regions'] / max(r['layers'], 1):6.2f} {r['loops']:6d} "
                   f"{r['skin']:7d} {r['infill']:6d}", flush=True)
 

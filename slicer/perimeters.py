@@ -59,6 +59,19 @@ def offset_regions(geoms: np.ndarray, distance: float) -> np.ndarray:
     return shapely.buffer(geoms, distance, join_style="mitre", mitre_limit=MITRE_LIMIT)
 
 
+def simplify_regions(geoms: np.ndarray, tolerance: float) -> np.ndarray:
+    """Douglas-Peucker simplification of an array of (multi)polygons.
+
+    The plain algorithm (GEOS repairs its polygon output) is over ten times faster than the
+    topology-preserving one; the few results that still come out invalid are redone with it.
+    """
+    fast = shapely.simplify(geoms, tolerance, preserve_topology=False)
+    bad = ~shapely.is_valid(fast)
+    if bad.any():
+        fast[bad] = shapely.simplify(geoms[bad], tolerance, preserve_topology=True)
+    return fast
+
+
 def plan_walls(sections: Sequence, settings: SliceSettings,
                tolerance: float = SIMPLIFY_TOLERANCE) -> list[LayerWalls]:
     """Wall loops and inner region of each layer's section (a (Multi)Polygon per layer)."""
@@ -69,13 +82,13 @@ def plan_walls(sections: Sequence, settings: SliceSettings,
     island_no = _index_within_group(island_layer)
 
     loops: list[list[Loop]] = [[] for _ in range(n_layers)]
-    region = shapely.simplify(islands, tolerance)
+    region = simplify_regions(islands, tolerance)
     for depth in range(count):
         # each wall offsets the last one: short offsets of simplified rings are several times
         # cheaper than one long offset of the finely tessellated outline, and equal up to the
         # tolerance (mitre joins)
         step = 0.5 * w if depth == 0 else w
-        region = shapely.simplify(offset_regions(region, -step), tolerance)
+        region = simplify_regions(offset_regions(region, -step), tolerance)
         pieces, piece_island = shapely.get_parts(region, return_index=True)
         keep = _printable(pieces, w)
         pieces, piece_island = pieces[keep], piece_island[keep]
