@@ -236,3 +236,50 @@ def test_printer_status_and_commands(daemon, printers):
     conn = daemon.client.get("/printers/beta/api/connection").json()
     assert conn["current"] == {"state": "Operational", "port": "fake://b", "baudrate": 115200,
                                "printerProfile": "generic_marlin"}
+
+
+def test_delete_refuses_an_active_job_and_removes_a_finished_one(daemon, printers, tmp_path):
+    session = printers.latest("beta")
+    session.hold_at = 6
+    part = gcode_file(tmp_path / "d.gcode")
+    job = daemon.client.post("/api/v1/jobs", params={"filename": part.name, "printer": "beta"},
+                             content=part.read_bytes()).json()
+    wait_until(session.held.is_set, what="the job on beta")
+    assert daemon.client.delete(f"/api/v1/jobs/{job['id']}").status_code == 409
+    assert daemon.client.post(f"/api/v1/jobs/{job['id']}/pause").json()["state"] == "paused"
+    assert daemon.client.post(f"/api/v1/jobs/{job['id']}/resume").json()["state"] == "printing"
+    session.release.set()
+    daemon.wait_job(job["id"], "done")
+    assert daemon.client.delete(f"/api/v1/jobs/{job['id']}").status_code == 204
+    assert daemon.client.get(f"/api/v1/jobs/{job['id']}").status_code == 404
+
+
+def test_upload_to_an_offline_printer_is_stored_but_not_started(tmp_path):
+    printers = FakePrinters()
+    printers.setup["alpha"] = lambda s: setattr(s, "connect_error", "unplugged")
+    d = RunningDaemon(two_printer_settings(), tmp_path / "s", session_factory=printers)
+    try:
+        response = prusaslicer_upload(d.client, gcode_file(tmp_path / "later.gcode"))
+        assert response.status_code == 201
+        assert response.json()["effectivePrint"] is False
+        assert d.station.store.list() == []
+        listed = d.client.get("/api/files").json()["files"]
+        assert [f["name"] for f in listed] == ["later.gcode"]
+        assert d.client.get("/api/job").json()["state"] == "Offline"
+    finally:
+        d.close()
+
+
+def test_select_then_start_through_octoprint(daemon, printers, tmp_path):
+    part = gcode_file(tmp_path / "sel.gcode", moves=8)
+    assert prusaslicer_upload(daemon.client, part, print_=False).status_code == 201
+    assert daemon.station.store.list() == []
+    selected = daemon.client.post("/api/files/local/sel.gcode", json={"command": "select"})
+    assert selected.status_code == 204
+    assert daemon.client.get("/api/job").json()["job"]["file"]["name"] == "sel.gcode"
+    assert daemon.client.post("/api/job", json={"command": "start"}).status_code == 204
+    job = daemon.station.store.list("alpha")[0]
+    daemon.wait_job(job.id, "done")
+    assert printers.latest("alpha").executed == commands_of(part)
+    download = daemon.client.get("/downloads/files/local/sel.gcode")
+    assert download.status_code == 200 and download.content == part.read_bytes()

@@ -9,6 +9,7 @@ from daemon_helpers import FakePrinters, RunningDaemon, gcode_file, two_printer_
 from typer.testing import CliRunner
 
 from host import exitcodes
+from host.config import CONFIG_DIR
 from host.cli import _register_commands, app
 from host.config import ConfigError
 from host.daemon.settings import DaemonSettings, load_daemon_settings, resolve_state_dir
@@ -119,3 +120,20 @@ def test_client_with_a_wrong_key_or_no_daemon(daemon, tmp_path):
     gone = runner.invoke(app, ["status", "--url", "http://127.0.0.1:9", "--api-key", "k"])
     assert gone.exit_code == exitcodes.CONNECTION_LOST
     assert "cannot reach the daemon at http://127.0.0.1:9" in gone.output
+
+
+def test_systemd_unit_has_what_a_print_station_needs():
+    import configparser
+
+    unit = configparser.ConfigParser(strict=False, interpolation=None)
+    unit.optionxform = str
+    unit.read(CONFIG_DIR / "adahost.service")
+    service = unit["Service"]
+    assert service["ExecStart"].split()[1] == "serve"
+    assert service["Restart"] == "on-failure"
+    assert service["SupplementaryGroups"] == "dialout"
+    assert service["StateDirectory"] == "adahost"
+    assert service["ConfigurationDirectory"] == "adahost"
+    rules = (CONFIG_DIR / "99-adahost.rules").read_text().splitlines()
+    active = [r for r in rules if r.strip() and not r.startswith("#")]
+    assert active and all('GROUP="dialout"' in r and 'SUBSYSTEM=="tty"' in r for r in active)
