@@ -6,6 +6,7 @@ import pytest
 import shapely
 from hypothesis import given, settings as hsettings, strategies as st
 
+from conftest import shared_model_params
 from slicer.moves import WALL_INNER, WALL_OUTER
 from slicer.perimeters import plan_walls, wall_count
 from slicer.settings import SliceSettings
@@ -139,3 +140,32 @@ def test_empty_and_zero_wall_sections():
                                SliceSettings(wall_thickness=0))
     assert empty.loops == [] and empty.inner.is_empty
     assert square.loops == [] and square.inner.area == pytest.approx(25.0)
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("stl", shared_model_params())
+def test_shared_models_give_valid_walls_and_lines_inside_every_section(stl):
+    from slicer.contours import slice_sections
+    from slicer.mesh import load_stl, place_on_bed
+    from slicer.regions import plan_regions
+    from slicer.schedule import build_schedule
+    from slicer.settings import MachineSpec
+
+    machine = MachineSpec(bed_x=305, bed_y=305, max_z=305, filament_diameter=1.75,
+                          hotend_max_temp=300, bed_max_temp=120)
+    settings = SliceSettings()  # the adaptive schedule: mixed thicknesses
+    mesh = place_on_bed(load_stl(stl), machine)
+    layers = build_schedule(mesh, settings)
+    sections = slice_sections(mesh, np.array([layer.slice_z for layer in layers]))
+    paths = plan_regions(sections, layers, settings)
+    assert sum(len(p.walls) for p in paths) >= len(layers)
+    for p, section in zip(paths, sections):
+        # centre lines stay half a line width inside the section (up to the simplification)
+        allowed = section.buffer(-0.5 * W + 0.02)
+        rings = [shapely.LinearRing(loop.points) for loop in p.walls]
+        assert all(ring.is_valid for ring in rings), p.index
+        if rings:
+            assert allowed.covers(shapely.MultiLineString(rings)), p.index
+        segments = np.concatenate([p.infill, p.skin])
+        if len(segments):
+            assert section.buffer(1e-6).covers(shapely.multilinestrings(segments)), p.index
