@@ -283,3 +283,21 @@ def test_select_then_start_through_octoprint(daemon, printers, tmp_path):
     assert printers.latest("alpha").executed == commands_of(part)
     download = daemon.client.get("/downloads/files/local/sel.gcode")
     assert download.status_code == 200 and download.content == part.read_bytes()
+
+
+def test_same_name_twice_through_v1_keeps_both_files(daemon, printers, tmp_path):
+    printers.latest("beta").hold_at = 2
+    first = gcode_file(tmp_path / "first" / "same.gcode", moves=3) if (
+        tmp_path / "first").mkdir() is None else None
+    second = gcode_file(tmp_path / "same.gcode", moves=9)
+    names = []
+    for part in (first, second):
+        r = daemon.client.post("/api/v1/jobs", params={"filename": "same.gcode",
+                                                        "printer": "beta"},
+                               content=part.read_bytes())
+        names.append(r.json()["name"])
+    assert names == ["same.gcode", "same-2.gcode"]
+    uploads = daemon.server.state_dir / "uploads"
+    assert (uploads / "same.gcode").read_bytes() == first.read_bytes()
+    assert (uploads / "same-2.gcode").read_bytes() == second.read_bytes()
+    printers.latest("beta").release.set()

@@ -9,9 +9,8 @@ from daemon_helpers import FakePrinters, RunningDaemon, gcode_file, two_printer_
 from typer.testing import CliRunner
 
 from host import exitcodes
-from host.config import CONFIG_DIR
 from host.cli import _register_commands, app
-from host.config import ConfigError
+from host.config import CONFIG_DIR, ConfigError
 from host.daemon.settings import DaemonSettings, load_daemon_settings, resolve_state_dir
 
 _register_commands()

@@ -90,7 +90,11 @@ async def submit(request: Request, response: Response,
     worker = station.worker(printer)
     kind_of(filename)  # 415 before a byte is stored
     target = unique_path(upload_path(station.upload_dir, filename))
-    size = await store_stream(request.stream(), target)
+    try:
+        size = await store_stream(request.stream(), target)
+    except BaseException:
+        target.unlink(missing_ok=True)  # the reserved name, when the body was refused
+        raise
     if size == 0:
         target.unlink(missing_ok=True)
         raise BadRequest("the request body (the file) is empty")

@@ -55,12 +55,17 @@ def upload_path(upload_dir: Path, filename: str, folder: str = "") -> Path:
 
 
 def unique_path(path: Path) -> Path:
-    """`path`, or `name-2.ext`, `name-3.ext`... the first that does not exist yet."""
+    """`path`, or `name-2.ext`, `name-3.ext`... the first free one, created empty (O_EXCL) so
+    two uploads of the same name at once cannot both get it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
     candidate, n = path, 1
-    while candidate.exists():
-        n += 1
-        candidate = path.with_name(f"{path.stem}-{n}{path.suffix}")
-    return candidate
+    while True:
+        try:
+            candidate.open("x").close()
+            return candidate
+        except FileExistsError:
+            n += 1
+            candidate = path.with_name(f"{path.stem}-{n}{path.suffix}")
 
 
 def store_file(source: BinaryIO, target: Path) -> int:
