@@ -154,12 +154,21 @@ def _junction_deviation_sqr(unit, nominal, accel, length, m: MachineSpec, max_ac
     with np.errstate(divide="ignore", invalid="ignore"):
         v2 = j_accel * m.junction_deviation * sin_half / (1.0 - sin_half)
         # short segments of a curve: the speed of the arc they approximate (JD_HANDLE_SMALL_SEGMENTS)
-        theta = np.arccos(np.clip(-cos_theta, -1.0, 1.0))
         arc = (length[1:] < 1.0) & (cos_theta < -0.7071067812)
-        v2 = np.where(arc, np.minimum(v2, length[1:] * j_accel / theta), v2)
+        v2 = np.where(arc, np.minimum(v2, length[1:] * j_accel / _turn_angle(cos_theta)), v2)
     v2 = np.where(cos_theta > 0.999999 - 1e-12, m.minimum_planner_speed ** 2, v2)
     v2 = np.minimum(v2, np.minimum(nominal[1:], nominal[:-1]) ** 2)
     return np.concatenate([[0.0], v2])
+
+
+def _turn_angle(cos_theta: np.ndarray) -> np.ndarray:
+    """acos(-cos_theta), the angle the path turns by, as Marlin 2.1 computes it: W. R.
+    Franklin's minimax polynomial for asin (error up to 0.033 rad), which bottoms out at
+    0.033 rad for a straight line, so the arc limit never divides by zero."""
+    t = np.abs(cos_theta)
+    asin = 0.032843707 + t * (-1.451838349 + t * (29.66153956 + t * (-131.1123477 + t * (
+        262.8130562 + t * (-242.7199627 + t * 84.31466202)))))
+    return np.pi / 2 + np.where(cos_theta < 0, -1.0, 1.0) * asin
 
 
 def _classic_jerk_sqr(unit, nominal, m: MachineSpec):

@@ -88,6 +88,21 @@ def test_junction_deviation_corner_speed_is_marlins_formula():
     assert plan.exit[1] == plan.entry[2]
 
 
+def test_short_segments_of_a_circle_run_at_the_arc_speed():
+    # 0.5 mm segments round a 5 mm radius: each junction turns by ~0.1 rad, and Marlin limits
+    # v^2 to a * segment / turn (the centripetal limit of the arc they approximate), with the
+    # turn from a polynomial good to 0.033 rad; junction deviation alone would allow ~177 mm/s
+    r, n = 5.0, 63
+    angles = np.linspace(0, 2 * np.pi, n + 1)
+    pts = np.column_stack([r * np.cos(angles), r * np.sin(angles)]) + 50
+    m = machine(junction_deviation=0.013, acceleration=3000.0)
+    plan = plan_moves(path(pts, 300.0, e_per_mm=0.03), m, lookahead=None)
+    seg, turn = 2 * r * math.sin(math.pi / n), 2 * math.pi / n
+    low, high = (math.sqrt(3000 * seg / (turn + 0.033)), math.sqrt(3000 * seg / (turn - 0.033)))
+    mid = plan.entry[10:50]
+    assert np.all((mid >= low) & (mid <= high)), (low, high, mid[:3])
+
+
 def test_classic_jerk_corner_speed():
     # 90 degree corner at 60 mm/s: the velocity jump is 60 sqrt 2; jerk 20 scales it to 20
     m = machine(junction_deviation=None, jerk=(20.0, 0.4, 5.0))
@@ -160,7 +175,12 @@ def _reference_plan(arr, m: MachineSpec, window: int | None = None) -> float:
                     ja = min(ja, m.max_acceleration[i] / abs(ju[i]))
             j = ja * m.junction_deviation * s / (1 - s)
             if L1 < 1 and c < -0.7071067812:
-                j = min(j, L1 * ja / math.acos(-c))
+                t = -c  # Marlin 2.1's acos(t) = pi/2 - asin(t), asin by a minimax polynomial
+                asin = 0.032843707
+                for k, coef in enumerate((-1.451838349, 29.66153956, -131.1123477, 262.8130562,
+                                          -242.7199627, 84.31466202), start=1):
+                    asin += coef * t ** k
+                j = min(j, L1 * ja / (math.pi / 2 - asin))
         max_entry.append(min(j, v0 ** 2, v1 ** 2))
     n = len(blocks)
     reach = [2 * a * L for _, L, _, a in blocks]
@@ -221,13 +241,23 @@ def test_sliding_window_lookahead_matches_a_block_by_block_planner(window):
 
 
 def test_lookahead_shorter_than_the_stopping_distance_slows_many_short_segments():
-    m = machine(acceleration=500.0)
-    line = path([(x, 0) for x in np.linspace(0, 50, 251)], 100.0, e_per_mm=0.03)  # 0.2 mm pieces
-    # stopping from 100 mm/s at 500 mm/s^2 takes 10 mm; with 16 blocks of 0.2 mm buffered the
+    m = machine(acceleration=200.0)
+    line = path([(x, 0) for x in np.linspace(0, 100, 101)], 100.0, e_per_mm=0.03)  # 1 mm pieces
+    # stopping from 100 mm/s at 200 mm/s^2 takes 25 mm; with 16 blocks of 1 mm buffered the
     # head may only go as fast as it can stop within the 15 blocks ahead: sqrt(2 a 15 d)
-    assert move_times(line, m, lookahead=None).sum() == pytest.approx(50 / 100 + 100 / 500)
-    capped = math.sqrt(2 * 500 * 15 * 0.2)
-    assert move_times(line, m, lookahead=16).sum() > 50 / capped
+    assert move_times(line, m, lookahead=None).sum() == pytest.approx(100 / 100 + 100 / 200)
+    capped = math.sqrt(2 * 200 * 15 * 1.0)
+    assert move_times(line, m, lookahead=16).sum() > 100 / capped
+
+
+def test_collinear_short_segments_are_held_to_marlins_arc_limit():
+    # Marlin 2.1 treats a junction between segments under 1 mm as an arc even when straight,
+    # its turn angle polynomial bottoming out at 0.033 rad: v^2 <= a * L / 0.0328
+    m = machine(acceleration=500.0)
+    line = path([(x, 0) for x in np.linspace(0, 50, 251)], 100.0, e_per_mm=0.03)  # 0.2 mm
+    plan = plan_moves(line, m, lookahead=None)
+    cap = math.sqrt(500 * 0.2 / 0.0328436)
+    assert plan.entry[20:230] == pytest.approx(np.full(210, cap), rel=1e-3)
 
 
 # --- the G-code reader -----------------------------------------------------------------------
