@@ -23,9 +23,11 @@ from slicer.settings import MachineSpec, SliceSettings
 _PAD = 0  # a byte that never appears in G-code; dropped at the end
 _TYPE_NAMES = {mv.WALL_OUTER: "WALL-OUTER", mv.WALL_INNER: "WALL-INNER", mv.INFILL: "FILL",
                mv.SKIN: "SKIN", mv.SKIRT: "SKIRT"}
-# field letter, move-array column, scale to mm/min or mm, integer digits, decimals
-_FIELDS = (("F", "f", 60.0, 6, 1), ("X", "x", 1.0, 4, 3), ("Y", "y", 1.0, 4, 3),
-           ("Z", "z", 1.0, 4, 3), ("E", "e", 1.0, 7, 5))
+# field letter, move-array column, scale to mm/min or mm, decimals
+_FIELDS = (("F", "f", 60.0, 1), ("X", "x", 1.0, 3), ("Y", "y", 1.0, 3), ("Z", "z", 1.0, 3),
+           ("E", "e", 1.0, 5))
+_EXTRUDING = np.zeros(256, bool)
+_EXTRUDING[list(mv.EXTRUDING_KINDS)] = True
 
 
 def gcode_lines(moves: np.ndarray, layer_starts: np.ndarray, layers: Sequence[Layer],
@@ -101,7 +103,7 @@ def format_moves(rows: np.ndarray, state: _FieldState | None = None) -> str:
     """
     state = state or _FieldState()
     quantised = {letter: np.rint(rows[column] * (scale * 10 ** decimals)).astype(np.int64)
-                 for letter, column, scale, _, decimals in _FIELDS}
+                 for letter, column, scale, decimals in _FIELDS}
     moving = np.zeros(len(rows), bool)
     for letter in "XYZE":
         moving |= _changed(quantised[letter], state.values[letter])
@@ -109,12 +111,18 @@ def format_moves(rows: np.ndarray, state: _FieldState | None = None) -> str:
         return ""
     kinds = rows["kind"][moving]
     blocks = [_command_block(kinds)]
-    for letter, _, _, int_digits, decimals in _FIELDS:
+    for letter, _, _, decimals in _FIELDS:
         q = quantised[letter][moving]
-        block = _number_block(q, int_digits, decimals, letter)
-        block[~_changed(q, state.values[letter])] = _PAD
+        changed = _changed(q, state.values[letter])
         state.values[letter] = int(q[-1])
-        blocks.append(block)
+        if changed.all():
+            blocks.append(_number_block(q, decimals, letter))
+        elif changed.any():
+            at = np.flatnonzero(changed)
+            written = _number_block(q[at], decimals, letter)
+            block = np.zeros((len(q), written.shape[1]), np.uint8)
+            block[at] = written
+            blocks.append(block)
     blocks.append(np.full((len(kinds), 1), ord("\n"), np.uint8))
     type_block, state.kind = _type_block(kinds, state.kind)
     if type_block is not None:
@@ -139,27 +147,35 @@ def _command_block(kinds: np.ndarray) -> np.ndarray:
     return block
 
 
-def _number_block(q: np.ndarray, int_digits: int, decimals: int, letter: str) -> np.ndarray:
-    """' <letter><number>' per row as bytes: sign, integer digits without leading zeros, the
-    fraction without trailing zeros (no point when it is whole)."""
+def _number_block(q: np.ndarray, decimals: int, letter: str) -> np.ndarray:
+    """' <letter><number>' per row as bytes (padded): sign, integer digits without leading
+    zeros, the fraction without trailing zeros, no point when the number is whole. `q` is the
+    value times 10**decimals; the width follows the largest value."""
     n = len(q)
-    a = np.abs(q)
-    if a.size and a.max() >= 10 ** (int_digits + decimals):
-        raise SliceError(f"G-code {letter} value {a.max() / 10 ** decimals:g} is out of range")
-    powers = 10 ** np.arange(int_digits + decimals - 1, -1, -1, dtype=np.int64)
-    digits = (a[:, None] // powers) % 10
-    chars = (digits + ord("0")).astype(np.uint8)
-    whole, frac = digits[:, :int_digits], digits[:, int_digits:]
-    leading = np.cumsum(whole != 0, axis=1) == 0
-    leading[:, -1] = False  # keep one digit before the point
-    trailing = np.cumsum((frac != 0)[:, ::-1], axis=1)[:, ::-1] == 0
-    out = np.empty((n, 3 + int_digits + 1 + decimals), np.uint8)
+    whole, frac = np.divmod(np.abs(q), 10 ** decimals)
+    int_digits = len(str(int(whole.max()))) if n else 1
+    out = np.zeros((n, 4 + int_digits + decimals), np.uint8)
     out[:, 0] = ord(" ")
     out[:, 1] = ord(letter)
     out[:, 2] = np.where(q < 0, ord("-"), _PAD)
-    out[:, 3:3 + int_digits] = np.where(leading, _PAD, chars[:, :int_digits])
-    out[:, 3 + int_digits] = np.where(trailing[:, 0], _PAD, ord("."))
-    out[:, 4 + int_digits:] = np.where(trailing, _PAD, chars[:, int_digits:])
+    digits = out[:, 3:3 + int_digits]
+    rest = whole
+    for k in range(int_digits - 1, -1, -1):
+        rest, d = np.divmod(rest, 10)
+        digits[:, k] = d + ord("0")
+    length = np.ones(n, np.int64)
+    for power in range(1, int_digits):
+        length += whole >= 10 ** power
+    digits[np.arange(int_digits) < (int_digits - length)[:, None]] = _PAD
+    fraction = out[:, 4 + int_digits:]
+    rest = frac
+    zeros = np.zeros(n, np.int64)  # trailing zero digits of the fraction
+    for k in range(decimals - 1, -1, -1):
+        rest, d = np.divmod(rest, 10)
+        fraction[:, k] = d + ord("0")
+        zeros += frac % 10 ** (decimals - k) == 0
+    fraction[np.arange(decimals) >= (decimals - zeros)[:, None]] = _PAD
+    out[:, 3 + int_digits] = np.where(zeros == decimals, _PAD, ord("."))
     return out
 
 
@@ -172,7 +188,7 @@ for _kind, _name in _TYPE_NAMES.items():
 
 def _type_block(kinds: np.ndarray, last_kind: int | None) -> tuple[np.ndarray | None, int | None]:
     """A `;TYPE:` comment line before each row that starts a new kind of extrusion."""
-    extruding = np.isin(kinds, mv.EXTRUDING_KINDS)
+    extruding = _EXTRUDING[kinds]
     if not extruding.any():
         return None, last_kind
     at = np.flatnonzero(extruding)

@@ -49,27 +49,22 @@ def plan_moves(layer_paths: Sequence[LayerPaths], settings: SliceSettings, machi
     """
     if sections is not None and len(sections) != len(layer_paths):
         raise ValueError(f"{len(sections)} sections for {len(layer_paths)} layers")
-    state = _State()
-    chunks: list[np.ndarray] = []
-    starts = [0]
+    pos = None
+    points, kinds, counts = [], [], []
     for n, paths in enumerate(layer_paths):
-        pts, kinds = _ordered_strokes(paths, settings, machine, state.xy, skirt=(n == 0))
-        section = sections[n] if sections is not None else None
-        rows = _layer_rows(pts, kinds, paths, section, settings, machine, state, first=(n == 0))
-        rows["layer"] = paths.index
-        chunks.append(rows)
-        starts.append(starts[-1] + len(rows))
-    moves = np.concatenate(chunks) if chunks else mv.empty()
-    return moves, np.asarray(starts, dtype=np.int64)
-
-
-class _State:
-    """Where the nozzle is between layers."""
-
-    def __init__(self) -> None:
-        self.xy: np.ndarray | None = None
-        self.z: float | None = None
-        self.e = 0.0
+        pts, k = _ordered_strokes(paths, settings, machine, pos, skirt=(n == 0))
+        points.append(pts)
+        kinds.append(k)
+        counts.append(len(pts))
+        if len(pts):
+            pos = pts[-1]
+    if not layer_paths or not sum(counts):
+        return mv.empty(), np.zeros(len(layer_paths) + 1, dtype=np.int64)
+    order = np.repeat(np.arange(len(layer_paths)), counts)  # layer position of each point
+    moves, row_layer = _rows(np.concatenate(points), np.concatenate(kinds), order, layer_paths,
+                             sections, settings, machine)
+    starts = np.searchsorted(row_layer, np.arange(len(layer_paths) + 1))
+    return moves, starts.astype(np.int64)
 
 
 def _ordered_strokes(paths: LayerPaths, settings: SliceSettings, machine: MachineSpec,
@@ -79,11 +74,11 @@ def _ordered_strokes(paths: LayerPaths, settings: SliceSettings, machine: Machin
     parts: list[tuple[np.ndarray, np.ndarray]] = []
     if skirt and settings.skirt_loops:
         for loop in _skirt_loops(paths.walls, settings, machine):
-            pts = _closed_from_nearest(loop, pos)
+            pts = _closed_from(loop, _nearest(loop, pos))
             parts.append((pts, _stroke_kinds(len(pts), mv.SKIRT)))
             pos = pts[-1]
-    for loop in _wall_order(paths.walls, pos):
-        pts = _closed_from_nearest(loop.points, pos)
+    for loop, first in _wall_order(paths.walls, pos):
+        pts = _closed_from(loop.points, first)
         parts.append((pts, _stroke_kinds(len(pts), loop.kind)))
         pos = pts[-1]
     for segments, kind in ((paths.skin, mv.SKIN), (paths.infill, mv.INFILL)):
@@ -103,27 +98,31 @@ def _stroke_kinds(n: int, kind: int) -> np.ndarray:
     return kinds
 
 
-def _closed_from_nearest(points: np.ndarray, pos: np.ndarray | None) -> np.ndarray:
-    """The loop rotated to start at the vertex nearest `pos`, closed (first point repeated)."""
+def _nearest(points: np.ndarray, pos: np.ndarray | None) -> int:
+    return 0 if pos is None else int(np.argmin(((points - pos) ** 2).sum(axis=1)))
+
+
+def _closed_from(points: np.ndarray, first: int) -> np.ndarray:
+    """The loop starting at vertex `first` and closed (that vertex repeated at the end)."""
     points = np.asarray(points, dtype=float)
-    if pos is not None:
-        first = int(np.argmin(((points - pos) ** 2).sum(axis=1)))
-        points = np.roll(points, -first, axis=0)
-    return np.vstack([points, points[:1]])
+    return np.concatenate([points[first:], points[:first + 1]])
 
 
-def _wall_order(walls: Sequence[Loop], start: np.ndarray | None) -> list[Loop]:
-    """Islands nearest first; in each, deeper (inner) loops first, nearest first among equals."""
+def _wall_order(walls: Sequence[Loop], start: np.ndarray | None) -> list[tuple[Loop, int]]:
+    """Islands nearest first; in each, deeper (inner) loops first, nearest first among equals.
+    Each loop comes with the vertex to start it at: the one nearest the nozzle."""
     loops = [w for w in walls if len(w.points) >= 2]
     if not loops:
         return []
     pts = np.concatenate([np.asarray(w.points, float) for w in loops])
-    owner = np.repeat(np.arange(len(loops)), [len(w.points) for w in loops])
+    sizes = np.array([len(w.points) for w in loops])
+    owner = np.repeat(np.arange(len(loops)), sizes)
+    offset = np.concatenate([[0], np.cumsum(sizes)[:-1]])
     island = np.array([w.island for w in loops])[owner]
     depth = np.array([w.depth for w in loops])[owner]
     alive = np.ones(len(loops), bool)
     pos = pts[0] if start is None else start
-    order: list[Loop] = []
+    order: list[tuple[Loop, int]] = []
     current_island = None
     while alive.any():
         live = alive[owner]
@@ -136,7 +135,7 @@ def _wall_order(walls: Sequence[Loop], start: np.ndarray | None) -> list[Loop]:
         nearest = int(np.argmin(d2))
         chosen = owner[nearest]
         alive[chosen] = False
-        order.append(loops[chosen])
+        order.append((loops[chosen], nearest - int(offset[chosen])))
         pos = pts[nearest]  # the loop starts and ends here
     return order
 
@@ -192,7 +191,7 @@ def _chains(segs: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
     line_first = np.concatenate([[0], np.flatnonzero(new_line) + 1])
     column = np.arange(len(segs)) - line_first[line]
     gaps = np.diff(offset[by_line][line_first]) if len(line_first) > 1 else np.zeros(0)
-    spacing = float(np.median(gaps)) if len(gaps) else 0.0
+    spacing = float(np.sort(gaps)[len(gaps) // 2]) if len(gaps) else 0.0  # the usual one
     by_chain = np.lexsort((line, column))
     seq = by_line[by_chain]
     ln, col, lo, hi, off = line[by_chain], column[by_chain], along[seq, 0], along[seq, 1], \
@@ -249,32 +248,36 @@ def extrusion_per_mm(settings: SliceSettings, machine: MachineSpec, thickness: f
             * settings.extrusion_multiplier)
 
 
-def _layer_rows(pts: np.ndarray, kinds: np.ndarray, paths: LayerPaths, section,
-                settings: SliceSettings, machine: MachineSpec, state: _State,
-                first: bool) -> np.ndarray:
-    """Rows of one layer: a row per point, travels expanded with Z change and retraction."""
+def _rows(pts: np.ndarray, kinds: np.ndarray, layer_of: np.ndarray,
+          layer_paths: Sequence[LayerPaths], sections: Sequence | None,
+          settings: SliceSettings, machine: MachineSpec) -> tuple[np.ndarray, np.ndarray]:
+    """The move rows of the whole job from its points in order, and each row's layer position.
+
+    A row per point, travels expanded with the layer change's Z move and, where the rule says,
+    retraction and lift; all layers at once.
+    """
     n = len(pts)
-    if n == 0:
-        return mv.empty()
-    z = paths.layer.top
-    prev_xy = np.vstack([pts[:1] if state.xy is None else state.xy[None], pts[:-1]])
-    prev_z = np.full(n, z)
-    if state.z is not None:
-        prev_z[0] = state.z
+    tops = np.array([p.layer.top for p in layer_paths])
+    per_mm = np.array([extrusion_per_mm(settings, machine, p.layer.thickness)
+                       for p in layer_paths])
+    z = tops[layer_of]
+    prev_xy = np.concatenate([pts[:1], pts[:-1]])
+    prev_z = np.concatenate([z[:1], z[:-1]])
+    new_layer = np.concatenate([[False], layer_of[1:] != layer_of[:-1]])
     length = np.hypot(*(pts - prev_xy).T)
     travel = kinds == mv.TRAVEL
     event = travel & (length > RETRACT_MIN_TRAVEL)
-    if section is not None and event.any():
+    if sections is not None and event.any():
         at = np.flatnonzero(event)
+        geoms = np.asarray(list(sections) + [None], dtype=object)[:-1]
+        shapely.prepare(geoms)
         lines = shapely.linestrings(np.stack([prev_xy[at], pts[at]], axis=1))
-        shapely.prepare(section)
-        event[at[shapely.covers(section, lines)]] = False
+        event[at[shapely.covers(geoms[layer_of[at]], lines)]] = False
     lift, retract = machine.retract_lift, machine.retract_length
     lifted = event & (lift > 0)
     z_speed = min(settings.travel_speed, machine.max_feedrate[2])
-    speed = settings.first_layer_speed if first else settings.print_speed
+    speed = np.where(layer_of == 0, settings.first_layer_speed, settings.print_speed)
     idx = np.arange(n)
-
     keys, cols = [], []
 
     def add(sub, where, xy, zz, de, f, kind):
@@ -282,10 +285,8 @@ def _layer_rows(pts: np.ndarray, kinds: np.ndarray, paths: LayerPaths, section,
         cols.append((xy[where], np.broadcast_to(zz, n)[where], np.broadcast_to(de, n)[where],
                      np.broadcast_to(f, n)[where], np.broadcast_to(kind, n)[where]))
 
-    main_z = np.where(lifted, z + lift, z)
-    de_main = np.where(travel, 0.0, length * extrusion_per_mm(settings, machine, paths.layer
-                                                                .thickness))
-    add(_MAIN, np.ones(n, bool), pts, main_z, de_main,
+    add(_MAIN, np.ones(n, bool), pts, np.where(lifted, z + lift, z),
+        np.where(travel, 0.0, length * per_mm[layer_of]),
         np.where(travel, settings.travel_speed, speed), kinds)
     if retract > 0:
         add(_RETRACT, event, prev_xy, prev_z, -retract, machine.retract_speed, mv.RETRACT)
@@ -293,16 +294,17 @@ def _layer_rows(pts: np.ndarray, kinds: np.ndarray, paths: LayerPaths, section,
     if lift > 0:
         add(_LIFT, lifted, prev_xy, np.maximum(prev_z, z) + lift, 0.0, z_speed, mv.TRAVEL)
         add(_LOWER, lifted, pts, z, 0.0, z_speed, mv.TRAVEL)
-    if state.z is not None and state.z != z and not lifted[0]:
-        add(_LIFT, idx == 0, prev_xy, z, 0.0, z_speed, mv.TRAVEL)  # the layer change
+    add(_LIFT, new_layer & ~lifted, prev_xy, z, 0.0, z_speed, mv.TRAVEL)  # the layer change
 
-    order = np.argsort(np.concatenate(keys), kind="stable")
+    key = np.concatenate(keys)
+    order = np.argsort(key, kind="stable")
     rows = mv.empty(len(order))
     rows["x"] = np.concatenate([c[0][:, 0] for c in cols])[order]
     rows["y"] = np.concatenate([c[0][:, 1] for c in cols])[order]
     rows["z"] = np.concatenate([c[1] for c in cols])[order]
-    rows["e"] = state.e + np.cumsum(np.concatenate([c[2] for c in cols])[order])
+    rows["e"] = np.cumsum(np.concatenate([c[2] for c in cols])[order])
     rows["f"] = np.concatenate([c[3] for c in cols])[order]
     rows["kind"] = np.concatenate([c[4] for c in cols])[order]
-    state.xy, state.z, state.e = pts[-1].copy(), float(rows["z"][-1]), float(rows["e"][-1])
-    return rows
+    row_layer = layer_of[key[order] // 5]
+    rows["layer"] = np.array([p.index for p in layer_paths])[row_layer]
+    return rows, row_layer
