@@ -287,8 +287,8 @@ def test_select_then_start_through_octoprint(daemon, printers, tmp_path):
 
 def test_same_name_twice_through_v1_keeps_both_files(daemon, printers, tmp_path):
     printers.latest("beta").hold_at = 2
-    first = gcode_file(tmp_path / "first" / "same.gcode", moves=3) if (
-        tmp_path / "first").mkdir() is None else None
+    (tmp_path / "first").mkdir()
+    first = gcode_file(tmp_path / "first" / "same.gcode", moves=3)
     second = gcode_file(tmp_path / "same.gcode", moves=9)
     names = []
     for part in (first, second):

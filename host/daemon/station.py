@@ -1,7 +1,8 @@
 """The print station: the configured printers, their workers, the job store, the event hub.
 
-This is what both HTTP layers (api_v1, octoprint) call; neither touches a worker or the store
-directly, so the rules (what may be cancelled, what counts as busy) live in one place.
+Both HTTP layers (api_v1, octoprint) go through it for anything that changes a job, so the
+rules (what may be cancelled or deleted, what counts as busy) live in one place; they read
+the store and the workers directly only to list and to report.
 """
 from __future__ import annotations
 
@@ -19,8 +20,6 @@ from host.daemon.store import ACTIVE, FINISHED, Job, JobStore
 from host.daemon.uploads import kind_of
 from host.daemon.worker import (PrinterWorker, SessionFactory, Slicer, open_printer_session,
                                 temperature_dict)
-
-HISTORY_LIMIT = 300
 
 
 class Station:
