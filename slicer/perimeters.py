@@ -109,7 +109,14 @@ def _islands(sections: Sequence) -> tuple[np.ndarray, np.ndarray]:
     """Every non-empty polygon of every section, and the layer each belongs to."""
     geoms = np.empty(len(sections), dtype=object)
     geoms[:] = list(sections)
+    bad = ~shapely.is_valid(geoms)
+    if bad.any():
+        # an offset of a self-intersecting ring keeps only part of it; repair such input first
+        geoms[bad] = shapely.make_valid(geoms[bad])
     parts, layer = shapely.get_parts(geoms, return_index=True)
+    if bad.any():  # repairs may nest collections
+        parts, sub = shapely.get_parts(parts, return_index=True)
+        layer = layer[sub]
     keep = (shapely.get_type_id(parts) == 3) & ~shapely.is_empty(parts)
     return parts[keep], layer[keep]
 

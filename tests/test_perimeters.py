@@ -169,3 +169,10 @@ def test_shared_models_give_valid_walls_and_lines_inside_every_section(stl):
         segments = np.concatenate([p.infill, p.skin])
         if len(segments):
             assert section.buffer(1e-6).covers(shapely.multilinestrings(segments)), p.index
+
+
+def test_self_intersecting_input_is_repaired_not_half_dropped():
+    bow_tie = shapely.Polygon([(0, 0), (10, 10), (10, 0), (0, 10)])  # two triangles, invalid
+    (result,) = plan_walls([bow_tie], SliceSettings())
+    outer = [loop for loop in result.loops if loop.depth == 0]
+    assert len(outer) == 2 and {loop.island for loop in outer} == {0, 1}
