@@ -21,6 +21,7 @@ from slicer.layers import Layer
 from slicer.settings import MachineSpec, SliceSettings
 
 _PAD = 0  # a byte that never appears in G-code; dropped at the end
+BATCH_ROWS = 1 << 15  # moves formatted per numpy pass (about 2 MB of text matrix)
 _TYPE_NAMES = {mv.WALL_OUTER: "WALL-OUTER", mv.WALL_INNER: "WALL-INNER", mv.INFILL: "FILL",
                mv.SKIN: "SKIN", mv.SKIRT: "SKIRT"}
 # field letter, move-array column, scale to mm/min or mm, decimals
@@ -57,17 +58,33 @@ def gcode_blocks(moves: np.ndarray, layer_starts: np.ndarray, layers: Sequence[L
     yield "M107\n"
     elapsed = np.concatenate([[0.0], np.cumsum(times)]) if times is not None else None
     total = stats.time_s
-    last = _FieldState()
-    for n, layer in enumerate(layers):
-        lo, hi = int(layer_starts[n]), int(layer_starts[n + 1])
-        before = float(elapsed[lo]) if elapsed is not None else total * n / max(len(layers), 1)
-        head = [f";LAYER:{n}", f";Z:{_num(layer.top)}", f";HEIGHT:{_num(layer.thickness)}",
-                f"M73 P{_percent(before, total)} R{_minutes_left(before, total)}"]
-        if n == 1 and settings.fan_percent > 0:
-            head.append(f"M106 S{round(255 * settings.fan_percent / 100)}")
-        yield "\n".join(head) + "\n" + format_moves(moves[lo:hi], last)
+    state = _FieldState()
+    for first, last in _batches(layer_starts):
+        lo, hi = int(layer_starts[first]), int(layer_starts[last])
+        pieces = _format_pieces(moves[lo:hi], state, layer_starts[first:last + 1] - lo)
+        for n, piece in zip(range(first, last), pieces):
+            layer = layers[n]
+            at = int(layer_starts[n])
+            before = float(elapsed[at]) if elapsed is not None else total * n / len(layers)
+            head = [f";LAYER:{n}", f";Z:{_num(layer.top)}", f";HEIGHT:{_num(layer.thickness)}",
+                    f"M73 P{_percent(before, total)} R{_minutes_left(before, total)}"]
+            if n == 1 and settings.fan_percent > 0:
+                head.append(f"M106 S{round(255 * settings.fan_percent / 100)}")
+            yield "\n".join(head) + "\n" + piece
     yield "M73 P100 R0\nM107\n"
     yield _template(machine.end_gcode, "end_gcode", settings, machine)
+
+
+def _batches(layer_starts: np.ndarray) -> Iterator[tuple[int, int]]:
+    """Runs of whole layers [first, last) of about BATCH_ROWS rows: numpy's per-call cost is
+    paid per batch, not per layer, and memory stays a few MB whatever the job's size."""
+    n_layers = len(layer_starts) - 1
+    first = 0
+    while first < n_layers:
+        last = int(np.searchsorted(layer_starts, layer_starts[first] + BATCH_ROWS, "right")) - 1
+        last = min(max(last, first + 1), n_layers)
+        yield first, last
+        first = last
 
 
 def header_lines(stats: JobStats, source: str | None = None) -> list[str]:
@@ -92,7 +109,6 @@ class _FieldState:
     def __init__(self) -> None:
         self.values: dict[str, int | None] = {name: None for name, *_ in _FIELDS}
         self.values["E"] = 0  # the start template ends with G92 E0
-        self.kind: int | None = None
 
 
 def format_moves(rows: np.ndarray, state: _FieldState | None = None) -> str:
@@ -101,14 +117,21 @@ def format_moves(rows: np.ndarray, state: _FieldState | None = None) -> str:
     A row that moves no axis at the written precision is not sent; F is written when it differs
     from the last F sent.
     """
-    state = state or _FieldState()
+    return _format_pieces(rows, state or _FieldState(), np.array([0, len(rows)]))[0]
+
+
+def _format_pieces(rows: np.ndarray, state: _FieldState, bounds: np.ndarray) -> list[str]:
+    """The text of rows[bounds[i]:bounds[i + 1]] for each i, formatted in one pass; each piece
+    (a layer) starts its extrusion with a `;TYPE:` line."""
     quantised = {letter: np.rint(rows[column] * (scale * 10 ** decimals)).astype(np.int64)
                  for letter, column, scale, decimals in _FIELDS}
     moving = np.zeros(len(rows), bool)
     for letter in "XYZE":
         moving |= _changed(quantised[letter], state.values[letter])
+    # how many sent rows come before each bound
+    sent_before = np.concatenate([[0], np.cumsum(moving)])[np.asarray(bounds)]
     if not moving.any():
-        return ""
+        return [""] * (len(bounds) - 1)
     kinds = rows["kind"][moving]
     blocks = [_command_block(kinds)]
     for letter, _, _, decimals in _FIELDS:
@@ -124,11 +147,15 @@ def format_moves(rows: np.ndarray, state: _FieldState | None = None) -> str:
             block[at] = written
             blocks.append(block)
     blocks.append(np.full((len(kinds), 1), ord("\n"), np.uint8))
-    type_block, state.kind = _type_block(kinds, state.kind)
+    piece = np.searchsorted(sent_before[1:], np.arange(len(kinds)), side="right")
+    type_block = _type_block(kinds, piece)
     if type_block is not None:
         blocks.insert(0, type_block)
-    flat = np.concatenate(blocks, axis=1).ravel()
-    return flat[flat != _PAD].tobytes().decode("ascii")
+    matrix = np.concatenate(blocks, axis=1)
+    keep = matrix != _PAD
+    ends = np.concatenate([[0], np.cumsum(keep.sum(axis=1))])[sent_before]
+    text = matrix[keep].tobytes().decode("ascii")
+    return [text[a:b] for a, b in zip(ends[:-1], ends[1:])]
 
 
 def _changed(q: np.ndarray, before: int | None) -> np.ndarray:
@@ -186,18 +213,19 @@ for _kind, _name in _TYPE_NAMES.items():
     _TYPE_TABLE[_kind, :len(_text)] = np.frombuffer(_text, np.uint8)
 
 
-def _type_block(kinds: np.ndarray, last_kind: int | None) -> tuple[np.ndarray | None, int | None]:
-    """A `;TYPE:` comment line before each row that starts a new kind of extrusion."""
+def _type_block(kinds: np.ndarray, piece: np.ndarray) -> np.ndarray | None:
+    """A `;TYPE:` comment line before each row that starts a new kind of extrusion, and before
+    the first extrusion of each piece (layer), as Cura writes them."""
     extruding = _EXTRUDING[kinds]
     if not extruding.any():
-        return None, last_kind
+        return None
     at = np.flatnonzero(extruding)
-    ext_kinds = kinds[at].astype(np.int64)
-    previous = np.concatenate([[-1 if last_kind is None else last_kind], ext_kinds[:-1]])
+    new = np.ones(len(at), bool)
+    new[1:] = (kinds[at][1:] != kinds[at][:-1]) | (piece[at][1:] != piece[at][:-1])
     block = np.zeros((len(kinds), _TYPE_WIDTH), np.uint8)
-    starts = at[ext_kinds != previous]
+    starts = at[new]
     block[starts] = _TYPE_TABLE[kinds[starts]]
-    return block, int(ext_kinds[-1])
+    return block
 
 
 class _Compact(float):

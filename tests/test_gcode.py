@@ -141,3 +141,16 @@ def test_layer_starts_must_match_layers():
     moves, starts, layers = three_layer_job()
     with pytest.raises(ValueError, match="layer starts"):
         list(gcode_lines(moves, starts[:-1], layers, SETTINGS, MACHINE))
+
+
+def test_batching_layers_does_not_change_the_text(monkeypatch):
+    import slicer.gcode as gcode
+
+    moves, starts, layers = three_layer_job()
+    whole = list(gcode_lines(moves, starts, layers, SETTINGS, MACHINE))
+    monkeypatch.setattr(gcode, "BATCH_ROWS", 3)  # smaller than a layer: one layer a batch
+    assert list(gcode_lines(moves, starts, layers, SETTINGS, MACHINE)) == whole
+    monkeypatch.setattr(gcode, "BATCH_ROWS", 7)  # layers 0-1 together, then layer 2
+    assert list(gcode_lines(moves, starts, layers, SETTINGS, MACHINE)) == whole
+    # every layer's extrusion is announced, even when it continues the same kind
+    assert sum(line == ";TYPE:WALL-OUTER" for line in whole) == 3
