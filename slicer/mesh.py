@@ -5,7 +5,7 @@ choose the build axis among the part's axes with a rotation about it, then put i
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
@@ -14,6 +14,7 @@ import numpy as np
 
 from slicer.errors import SliceError
 from slicer.meshrepair import repair, signed_volume
+from slicer.meshtopology import edge_ids
 from slicer.settings import MachineSpec
 from slicer.stl import read_stl
 
@@ -24,13 +25,15 @@ if TYPE_CHECKING:
 _AXIS_TO_Z = {"x": (1, 2, 0), "y": (2, 0, 1), "z": (0, 1, 2)}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Mesh:
     vertices: np.ndarray  # (V, 3) float64, merged (shared vertices), mm
     faces: np.ndarray  # (F, 3) int64 indices, consistently wound, outward normals
     name: str  # file stem
     source_format: str  # "ascii" | "binary" | "generated"
     repairs: tuple[str, ...] = ()  # one short phrase per repair done
+    # (F, 3) edge ids when already known (the repair computes them); else found on first use
+    known_edges: np.ndarray | None = field(default=None, repr=False)
 
     @cached_property
     def triangles(self) -> np.ndarray:
@@ -69,11 +72,9 @@ class Mesh:
 
         The contour stage names crossing points by these ids, so chaining never compares floats.
         """
-        u = self.faces
-        v = np.roll(self.faces, -1, axis=1)
-        key = np.minimum(u, v) * np.int64(len(self.vertices)) + np.maximum(u, v)
-        _, inverse = np.unique(key.ravel(), return_inverse=True)
-        return inverse.reshape(-1, 3)
+        if self.known_edges is not None:
+            return self.known_edges
+        return edge_ids(self.faces, len(self.vertices))
 
     def to_trimesh(self) -> "trimesh.Trimesh":
         import trimesh
@@ -82,21 +83,22 @@ class Mesh:
 
     def moved(self, vertices: np.ndarray) -> "Mesh":
         """The same surface with its vertices moved by a proper rigid motion."""
-        return Mesh(vertices, self.faces, self.name, self.source_format, self.repairs)
+        return Mesh(vertices, self.faces, self.name, self.source_format, self.repairs,
+                    self.known_edges)
 
 
 def load_stl(path: str | Path) -> Mesh:
     """Read, check and repair an STL; MeshError("<file>: <problem>") on bad input."""
     path = Path(path)
     triangles, fmt = read_stl(path)
-    vertices, faces, repairs = repair(str(path), triangles)
-    return Mesh(vertices, faces, path.stem, fmt, repairs)
+    fixed = repair(str(path), triangles)
+    return Mesh(fixed.vertices, fixed.faces, path.stem, fmt, fixed.repairs, fixed.edges)
 
 
 def mesh_from_triangles(triangles: np.ndarray, name: str = "generated") -> Mesh:
     """A Mesh from an (F, 3, 3) triangle soup, checked and repaired like a file."""
-    vertices, faces, repairs = repair(name, np.asarray(triangles, dtype=np.float64))
-    return Mesh(vertices, faces, name, "generated", repairs)
+    fixed = repair(name, np.asarray(triangles, dtype=np.float64))
+    return Mesh(fixed.vertices, fixed.faces, name, "generated", fixed.repairs, fixed.edges)
 
 
 def mesh_from_trimesh(tm: "trimesh.Trimesh", name: str = "generated") -> Mesh:

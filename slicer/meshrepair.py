@@ -11,24 +11,42 @@ in the surface, and their crossing segments have zero length, which the contour 
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from slicer.errors import MeshError
-from slicer.meshtopology import consistent_winding, edge_balance, fill_small_holes
+from slicer.meshtopology import consistent_winding, edge_balance, edge_ids, fill_small_holes
 
 
 def merge_vertices(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unique vertices and (F, 3) faces indexing them; coincident means bit-identical."""
-    points = triangles.reshape(-1, 3) + 0.0  # -0.0 becomes 0.0 so both merge
-    order = np.lexsort(points.T[::-1])
-    ranked = points[order]
+    """Unique vertices and (F, 3) faces indexing them; coincident means bit-identical.
+
+    Points are grouped by a 64-bit hash of their coordinates' bits (one sort, not three); a
+    second, independent hash must then be constant within every group, else (a collision, odds
+    about 1e-10 for a million points) a full lexicographic sort decides.
+    """
+    points = np.ascontiguousarray(triangles.reshape(-1, 3) + 0.0)  # -0.0 and 0.0 merge
+    bits = points.view(np.uint64)
+    key = _hash(bits, 0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9)
+    order = np.argsort(key)
+    ranked = key[order]
     starts = np.empty(len(ranked), dtype=bool)
     starts[0] = True
-    np.any(ranked[1:] != ranked[:-1], axis=1, out=starts[1:])
+    np.not_equal(ranked[1:], ranked[:-1], out=starts[1:])
+    check = _hash(bits, 0xD6E8FEB86659FD93, 0xA0761D6478BD642F, 0xE7037ED1A0B428DB)[order]
+    if (check != check[starts][np.cumsum(starts) - 1]).any():
+        order = np.lexsort(points.T[::-1])
+        ranked_points = points[order]
+        np.any(ranked_points[1:] != ranked_points[:-1], axis=1, out=starts[1:])
     ids = np.cumsum(starts) - 1
     inverse = np.empty_like(ids)
     inverse[order] = ids
-    return ranked[starts], inverse.reshape(-1, 3)
+    return points[order[starts]], inverse.reshape(-1, 3)
+
+
+def _hash(bits: np.ndarray, a: int, b: int, c: int) -> np.ndarray:
+    return bits[:, 0] * np.uint64(a) ^ bits[:, 1] * np.uint64(b) ^ bits[:, 2] * np.uint64(c)
 
 
 def drop_collapsed(faces: np.ndarray) -> tuple[np.ndarray, int]:
@@ -74,7 +92,14 @@ def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
     return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)
 
 
-def repair(label: str, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
+class Repaired(NamedTuple):
+    vertices: np.ndarray  # (V, 3)
+    faces: np.ndarray  # (F, 3) consistently wound, outward
+    edges: np.ndarray  # (F, 3) undirected edge id of corner k -> k + 1
+    repairs: tuple[str, ...]
+
+
+def repair(label: str, triangles: np.ndarray) -> Repaired:
     """Merged vertices, consistently outward faces, and the repairs done; MeshError otherwise.
 
     `label` names the source (a file path) in every message.
@@ -98,11 +123,14 @@ def repair(label: str, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray, t
     if len(faces) == 0:
         raise MeshError(f"{label}: no facets with area (all {len(triangles)} are degenerate "
                         "or cancel out)")
-    extent = _thick_extent(label, vertices[np.unique(faces)])
-    open_edges, misoriented = edge_balance(faces, len(vertices))
+    vertices, faces = _compacted(vertices, faces)
+    extent = _thick_extent(label, vertices)
+    edges = edge_ids(faces, len(vertices))
+    open_edges, misoriented = edge_balance(faces, edges)
     if open_edges:
         faces, filled = fill_small_holes(faces, len(vertices))
-        open_edges, misoriented = edge_balance(faces, len(vertices))
+        edges = edge_ids(faces, len(vertices))
+        open_edges, misoriented = edge_balance(faces, edges)
         if open_edges:
             raise MeshError(f"{label}: not closed: {open_edges} open edges (holes in the "
                             "surface), so its sections are not closed loops; repair it in a "
@@ -110,7 +138,8 @@ def repair(label: str, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray, t
         repairs.append(f"filled {filled} missing facets")
     if misoriented:
         faces = _wound_outward(label, vertices, faces)
-        if edge_balance(faces, len(vertices))[1]:
+        edges = edge_ids(faces, len(vertices))
+        if edge_balance(faces, edges)[1]:
             raise MeshError(f"{label}: facet winding cannot be made consistent (edges shared "
                             "by more than two facets disagree)")
         repairs.append(f"made facet winding consistent ({misoriented} edges disagreed)")
@@ -118,10 +147,19 @@ def repair(label: str, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray, t
     if abs(volume) <= 1e-9 * float(np.prod(extent)):
         raise MeshError(f"{label}: encloses no volume (its shells cancel out)")
     if volume < 0:
-        faces = faces[:, ::-1].copy()
+        # reversed corners (c, b, a) have their edges in the order b-c, a-b, c-a
+        faces, edges = faces[:, ::-1].copy(), edges[:, [1, 0, 2]].copy()
         repairs.append("turned inside-out facets outward")
-    used, faces = np.unique(faces, return_inverse=True)
-    return vertices[used], faces.reshape(-1, 3).astype(np.int64), tuple(repairs)
+    return Repaired(vertices, faces.astype(np.int64), edges, tuple(repairs))
+
+
+def _compacted(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Only the vertices facets use, renumbered in the same order."""
+    used = np.zeros(len(vertices), dtype=bool)
+    used[faces] = True
+    if used.all():
+        return vertices, faces
+    return vertices[used], (np.cumsum(used) - 1)[faces]
 
 
 def _thick_extent(label: str, points: np.ndarray) -> np.ndarray:

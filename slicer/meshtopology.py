@@ -15,14 +15,22 @@ def _directed_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return faces.ravel(), np.roll(faces, -1, axis=1).ravel()
 
 
-def edge_balance(faces: np.ndarray, n_vertices: int) -> tuple[int, int]:
+def edge_ids(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """(F, 3) id of the undirected edge from corner k to corner k + 1 of each facet."""
+    u, v = _directed_edges(faces)
+    key = np.minimum(u, v) * np.int64(n_vertices) + np.maximum(u, v)
+    _, inverse = np.unique(key, return_inverse=True)
+    return inverse.reshape(-1, 3)
+
+
+def edge_balance(faces: np.ndarray, edges: np.ndarray) -> tuple[int, int]:
     """(open edges, misoriented edges): undirected edges used an odd number of times, and
     edges used an even number of times but not equally often in each direction."""
     u, v = _directed_edges(faces)
-    key = np.minimum(u, v) * np.int64(n_vertices) + np.maximum(u, v)
-    uniq, inverse = np.unique(key, return_inverse=True)
-    uses = np.bincount(inverse, minlength=len(uniq))
-    net = np.bincount(inverse, weights=np.where(u < v, 1, -1), minlength=len(uniq))
+    ids = edges.ravel()
+    n_edges = int(ids.max()) + 1
+    uses = np.bincount(ids, minlength=n_edges)
+    net = np.bincount(ids, weights=np.where(u < v, 1, -1), minlength=n_edges)
     odd = uses % 2 == 1
     return int(odd.sum()), int(((net != 0) & ~odd).sum())
 

@@ -226,3 +226,18 @@ def test_every_shared_model_loads_closed_and_outward(path):
     assert mesh.name == path.stem
     placed = place_on_bed(mesh, load_printer("raise3d_n2").machine)
     assert placed.bounds[0, 2] == 0.0
+
+
+def test_vertex_merge_survives_a_hash_collision(monkeypatch):
+    import slicer.meshrepair as meshrepair
+
+    real = meshrepair._hash
+
+    def colliding(bits, a, b, c):
+        # the grouping hash puts every point in one bucket; the check hash stays honest
+        return np.zeros(len(bits), np.uint64) if a == 0x9E3779B97F4A7C15 else real(bits, a, b, c)
+
+    monkeypatch.setattr(meshrepair, "_hash", colliding)
+    vertices, faces = meshrepair.merge_vertices(box_triangles((2.0, 3.0, 4.0)))
+    assert len(vertices) == 8
+    assert np.array_equal(vertices[faces], box_triangles((2.0, 3.0, 4.0)))

@@ -1,0 +1,96 @@
+#!/usr/bin/env python3
+"""Time the mesh and contour stages on every shared model (missing ones are skipped).
+
+Prints, per model: load (read + repair), intersection + chaining, polygon building, the
+section_areas pass the adaptive schedule makes, and peak traced memory; all at 0.2 mm layers
+(slices at mid-layer). Usage: .venv/bin/python bench/bench_contours.py [--layer 0.2] [STL ...]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from slicer.contours import polygons_by_plane, section_areas, slice_sections  # noqa: E402
+from slicer.intersect import _Spans, segments, sorted_heights  # noqa: E402
+from slicer.loops import chain  # noqa: E402
+from slicer.mesh import load_stl  # noqa: E402
+
+MODELS = ROOT.parent / "shared" / "models"
+REPEATS = 3
+
+
+def best_of(fn, repeats=REPEATS):
+    """(best wall time in s, last result)."""
+    best, result = float("inf"), None
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = fn()
+        best = min(best, time.perf_counter() - start)
+    return best, result
+
+
+def peak_mib(fn) -> float:
+    tracemalloc.start()
+    fn()
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    return peak / 2**20
+
+
+def bench(path: Path, layer: float) -> dict:
+    t_load, mesh = best_of(lambda: load_stl(path))
+    lo, hi = mesh.bounds[:, 2]
+    zs = np.arange(lo + layer / 2, hi, layer)
+    zs_sorted, _ = sorted_heights(zs)
+    spans = _Spans(mesh, zs_sorted)
+    n_edges = int(mesh.face_edges.max()) + 1
+
+    t_chain, loops = best_of(lambda: chain(segments(mesh, spans, 0, len(zs)), n_edges))
+    t_poly, _ = best_of(lambda: polygons_by_plane(loops, 0, len(zs)))
+    t_sections, _ = best_of(lambda: slice_sections(mesh, zs))
+    fine = np.arange(lo + 0.005, hi, 0.01)  # what an adaptive schedule probes
+    t_areas, _ = best_of(lambda: section_areas(mesh, fine))
+    return {
+        "model": path.stem, "facets": mesh.facet_count, "layers": len(zs),
+        "segments": len(loops.points), "load": t_load, "chain": t_chain, "polygons": t_poly,
+        "sections": t_sections, "areas@0.01": t_areas, "areas_planes": len(fine),
+        "peak_load_MiB": peak_mib(lambda: load_stl(path)),
+        "peak_sections_MiB": peak_mib(lambda: slice_sections(mesh, zs)),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("models", nargs="*", type=Path)
+    parser.add_argument("--layer", type=float, default=0.2)
+    args = parser.parse_args()
+    paths = args.models or (sorted(MODELS.glob("*.stl")) if MODELS.is_dir() else [])
+    if not paths:
+        print(f"no models: {MODELS} is absent and none were given")
+        return
+    head = (f"{'model':28} {'facets':>7} {'layers':>6} {'points':>7} {'load s':>7} "
+            f"{'chain s':>7} {'poly s':>7} {'sect s':>7} {'areas s':>8} {'MiB ld':>7} "
+            f"{'MiB sec':>7}")
+    print(head)
+    for path in paths:
+        if not path.is_file():
+            print(f"{path.stem:28} (missing, skipped)")
+            continue
+        r = bench(path, args.layer)
+        print(f"{r['model'][:28]:28} {r['facets']:7d} {r['layers']:6d} {r['segments']:7d} "
+              f"{r['load']:7.3f} {r['chain']:7.3f} {r['polygons']:7.3f} {r['sections']:7.3f} "
+              f"{r['areas@0.01']:8.3f} {r['peak_load_MiB']:7.1f} {r['peak_sections_MiB']:7.1f}")
+    print(f"(best of {REPEATS}; sections = intersection + chaining + polygons at {args.layer} mm;"
+          " areas = section_areas at 0.01 mm steps; CuraEngine: ~2 s for 3DBenchy to G-code)")
+
+
+if __name__ == "__main__":
+    main()
