@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import shapely
+from hypothesis import given, settings as hsettings, strategies as st
 
 from slicer.errors import SliceError
 from slicer.layers import Layer
@@ -62,6 +63,26 @@ def test_mixed_thickness_schedule_keeps_the_skin_thickness_in_mm(bottom, top):
         assert top_skin == list(range(top_skin[0], len(layers)))
     else:
         assert top_skin == []
+
+
+@hsettings(max_examples=25, deadline=None)
+@given(thicknesses=st.lists(st.sampled_from([0.05, 0.075, 0.1, 0.15, 0.2]), min_size=30,
+                            max_size=80),
+       bottom=st.floats(0.0, 1.5), top=st.floats(0.0, 1.5))
+def test_any_schedule_gets_skins_as_thick_as_asked(thicknesses, bottom, top):
+    layers = stack(thicknesses)
+    height = layers[-1].top
+    paths = plan_regions(box_sections(layers, side=6.0), layers,
+                         SliceSettings(bottom_thickness=bottom, top_thickness=top))
+    for p in paths:
+        layer = p.layer
+        # solid exactly when the bed lies less than `bottom` below the layer's bottom or the
+        # air less than `top` above its top (up to float noise in the boundaries)
+        if abs(layer.bottom - bottom) < 1e-6 or abs(height - layer.top - top) < 1e-6:
+            continue
+        solid = (bottom > 0 and layer.bottom < bottom) or (top > 0 and height - layer.top < top)
+        assert (len(p.skin) > 0) == solid, (p.index, layer)
+        assert (len(p.infill) > 0) != solid, (p.index, layer)
 
 
 def test_thin_layers_need_more_skin_layers_for_the_same_thickness():
