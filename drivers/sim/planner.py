@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from drivers.sim.profiles import FirmwareProfile, MachineFacts
 from drivers.sim.record import Executed
 
-FIRST_MOVE_DELAY = 0.1  # Marlin 2 BLOCK_DELAY_FOR_1ST_MOVE: wait for 3 blocks or 100 ms
 
 
 def trapezoid_time(v0: float, v1: float, vn: float, accel: float, length: float) -> float:
@@ -63,7 +62,7 @@ class Planner:
         block.start = at
         block.end = at + trapezoid_time(min(block.entry, block.nominal), exit_speed,
                                         block.nominal, block.accel, block.length)
-        if nxt:
+        if nxt and self.fw.busy_pins_next_entry:
             nxt.entry = exit_speed
             nxt.entry_fixed = True
         self.stepper_free = block.end
@@ -161,8 +160,8 @@ class Planner:
             block.max_entry = self._jerk_entry(block, prev)
         else:
             block.max_entry = self._junction_entry(block, prev)
-        if not self.blocks and self.fw.name != "um2":
-            self.first_move_deadline = now + FIRST_MOVE_DELAY
+        if not self.blocks and self.fw.first_move_delay > 0:
+            self.first_move_deadline = now + self.fw.first_move_delay
         self.blocks.append(block)
         self.prev = block
         if (self.first_move_deadline is not None and len(self.blocks) >= 3

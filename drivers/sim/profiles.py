@@ -59,6 +59,10 @@ class FirmwareProfile:
     homing_feedrate: tuple[float, float, float] = (50.0, 50.0, 4.0)  # mm/s, HOMING_FEEDRATE_MM_M
     home_to_max: tuple[bool, bool, bool] = (False, False, False)
     advanced_ok: bool = False
+    # Marlin 2 pins the next block's entry to the running block's exit; Marlin 1.0 only skips
+    # the busy block in its passes, so the next entry may jump (within the jerk limit)
+    busy_pins_next_entry: bool = True
+    first_move_delay: float = 0.1  # Marlin 2 BLOCK_DELAY_FOR_1ST_MOVE: 3 blocks or 100 ms
 
 
 _MARLIN2_CAPS = (
@@ -102,6 +106,7 @@ UM2 = FirmwareProfile(
     keepalive=False, autoreport=False, emergency_parser=False,
     temp_decimals=1, wait_line_leading_space=False, residency_bed=0.0,
     classic_jerk=True, homing_feedrate=(100.0, 100.0, 40.0), home_to_max=(True, True, True),
+    busy_pins_next_entry=False, first_move_delay=0.0,
 )
 
 RAISE3D = replace(
