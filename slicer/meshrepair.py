@@ -22,31 +22,37 @@ from slicer.meshtopology import consistent_winding, edge_balance, edge_ids, fill
 def merge_vertices(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unique vertices and (F, 3) faces indexing them; coincident means bit-identical.
 
-    Points are grouped by a 64-bit hash of their coordinates' bits (one sort, not three); a
-    second, independent hash must then be constant within every group, else (a collision, odds
-    about 1e-10 for a million points) a full lexicographic sort decides.
+    Points are grouped by a 64-bit hash of their coordinates' bits (one sort, not three) and
+    every group is then checked to hold one point; on a collision a full sort decides.
     """
     points = np.ascontiguousarray(triangles.reshape(-1, 3) + 0.0)  # -0.0 and 0.0 merge
-    bits = points.view(np.uint64)
-    key = _hash(bits, 0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9)
+    key = _hash(points.view(np.uint64))
     order = np.argsort(key)
     ranked = key[order]
     starts = np.empty(len(ranked), dtype=bool)
     starts[0] = True
     np.not_equal(ranked[1:], ranked[:-1], out=starts[1:])
-    check = _hash(bits, 0xD6E8FEB86659FD93, 0xA0761D6478BD642F, 0xE7037ED1A0B428DB)[order]
-    if (check != check[starts][np.cumsum(starts) - 1]).any():
+    ranked_points = np.take(points, order, axis=0)  # take: 3x faster than points[order] here
+    same_as_previous = (ranked_points[1:] == ranked_points[:-1]).all(axis=1)
+    if (same_as_previous == starts[1:]).any():  # a group holding two different points
         order = np.lexsort(points.T[::-1])
         ranked_points = points[order]
         np.any(ranked_points[1:] != ranked_points[:-1], axis=1, out=starts[1:])
     ids = np.cumsum(starts) - 1
     inverse = np.empty_like(ids)
     inverse[order] = ids
-    return points[order[starts]], inverse.reshape(-1, 3)
+    return ranked_points[starts], inverse.reshape(-1, 3)
 
 
-def _hash(bits: np.ndarray, a: int, b: int, c: int) -> np.ndarray:
-    return bits[:, 0] * np.uint64(a) ^ bits[:, 1] * np.uint64(b) ^ bits[:, 2] * np.uint64(c)
+def _mix(x: np.ndarray) -> np.ndarray:
+    """The splitmix64 finaliser: every input bit reaches every output bit."""
+    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return x ^ (x >> np.uint64(31))
+
+
+def _hash(bits: np.ndarray) -> np.ndarray:
+    return _mix(_mix(_mix(bits[:, 0]) ^ bits[:, 1]) ^ bits[:, 2])
 
 
 def drop_collapsed(faces: np.ndarray) -> tuple[np.ndarray, int]:

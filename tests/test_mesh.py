@@ -231,13 +231,20 @@ def test_every_shared_model_loads_closed_and_outward(path):
 def test_vertex_merge_survives_a_hash_collision(monkeypatch):
     import slicer.meshrepair as meshrepair
 
-    real = meshrepair._hash
-
-    def colliding(bits, a, b, c):
-        # the grouping hash puts every point in one bucket; the check hash stays honest
-        return np.zeros(len(bits), np.uint64) if a == 0x9E3779B97F4A7C15 else real(bits, a, b, c)
-
-    monkeypatch.setattr(meshrepair, "_hash", colliding)
-    vertices, faces = meshrepair.merge_vertices(box_triangles((2.0, 3.0, 4.0)))
+    # every point in one hash bucket: the check must notice and sort for real
+    monkeypatch.setattr(meshrepair, "_hash", lambda bits: np.zeros(len(bits), np.uint64))
+    tris = box_triangles((2.0, 3.0, 4.0))
+    vertices, faces = meshrepair.merge_vertices(tris)
     assert len(vertices) == 8
-    assert np.array_equal(vertices[faces], box_triangles((2.0, 3.0, 4.0)))
+    assert np.array_equal(vertices[faces], tris)
+
+
+def test_vertex_merge_keeps_mirror_images_apart():
+    """Points that differ only in signs or by swapped coordinates stay distinct."""
+    pts = np.array([[x, y, z] for x in (-1.5, 1.5) for y in (-1.5, 1.5) for z in (-2.0, 2.0)]
+                   + [[1.5, 2.0, -1.5], [2.0, 1.5, -1.5], [-0.0, 0.0, 1.0], [0.0, -0.0, 1.0]])
+    from slicer.meshrepair import merge_vertices
+
+    vertices, faces = merge_vertices(pts[np.arange(12).reshape(4, 3)])
+    assert len(vertices) == 11
+    assert np.array_equal(vertices[faces].reshape(-1, 3), pts + 0.0)
