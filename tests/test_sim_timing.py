@@ -88,11 +88,9 @@ def test_max_feedrate_caps_a_z_move():
 def test_a_full_planner_delays_the_ok():
     """BLOCK_BUFFER_SIZE 16 holds 15 moves: the 16th G1 is taken (and acknowledged) only once
     the first move has run."""
-    with pty_printer("marlin2") as (server, port):
-        send(port, "G92 X0")
-        until_ok(port)
-        for i in range(17):
-            send(port, f"G1 X{10 * (i + 1)} F600")  # 1 s moves
+    with pty_printer("marlin2", rx_buffer=1024) as (server, port):  # room for all lines
+        send(port, "G92 X0", *(f"G1 X{10 * (i + 1)} F600" for i in range(17)))  # 1 s moves
+        for _ in range(18):
             until_ok(port)
         sim = server.simulator
         ok_times = [t for t, d, text in sim.transcript if d == "<" and text == "ok"]
