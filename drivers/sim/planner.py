@@ -193,7 +193,8 @@ class Planner:
             theta = ((math.radians(-40) * cos_theta * cos_theta - math.radians(50)) * cos_theta
                      + math.radians(90) - 0.18)
             if theta > math.radians(135):
-                vmax_sq = min(vmax_sq, block.length * junction_accel / theta)
+                # Marlin 2.0.x: limit_sqr = millimeters / (RADIANS(180) - junction_theta) * accel
+                vmax_sq = min(vmax_sq, block.length * junction_accel / (math.pi - theta))
         return math.sqrt(min(vmax_sq, block.nominal ** 2, prev.nominal ** 2))
 
     def _jerk_entry(self, block: Block, prev: Block | None) -> float:
