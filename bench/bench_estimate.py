@@ -29,18 +29,21 @@ def best_of(fn, runs: int = 3) -> tuple[float, object]:
 
 
 def simulated_motion_time(run_gcode, lines, profile: str) -> float | None:
-    """The simulator's executed time for `lines` (its own planner and heaters)."""
+    """The simulator's executed time for `lines` less its heat-up waits and homing, which the
+    estimate does not model (it has no heater model and homes nowhere)."""
     outcome = run_gcode(lines, printer=profile)
-    total = getattr(outcome, "total_time", outcome)
-    return float(total) if total else None
+    waits = outcome.time_of("M109", "M190", "M116", "G28")
+    return float(outcome.total_time - waits) if outcome.total_time else None
 
 
 def simulator_entry():
-    try:
-        from drivers.sim import run_gcode  # type: ignore[attr-defined]
-    except ImportError:
-        return None
-    return run_gcode
+    """drivers.sim's offline runner, or None while it does not exist."""
+    for module in ("drivers.sim", "drivers.sim.offline"):
+        try:
+            return getattr(__import__(module, fromlist=["run_gcode"]), "run_gcode")
+        except (ImportError, AttributeError):
+            continue
+    return None
 
 
 def main() -> None:
@@ -51,6 +54,7 @@ def main() -> None:
     args = parser.parse_args()
 
     from host.config import load_preset, load_printer
+    from slicer.errors import SliceError
     from slicer.estimate import plan_moves
     from slicer.gcode_reader import read_moves
     from slicer.jobstats import naive_move_times
@@ -75,7 +79,11 @@ def main() -> None:
         machine = load_printer(profile).machine
         for path in paths:
             for preset in args.presets.split(","):
-                result = slice_file(path, load_preset(preset), machine)
+                try:
+                    result = slice_file(path, load_preset(preset), machine)
+                except SliceError as exc:
+                    print(f"{path.stem:24} {profile:15} {preset:8} cannot slice: {exc}")
+                    continue
                 moves = result.moves
                 secs, plan = best_of(lambda: plan_moves(moves, machine))
                 lines = list(result.gcode_lines())

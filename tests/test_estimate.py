@@ -334,3 +334,39 @@ def test_estimate_of_written_gcode_matches_the_move_array_it_came_from():
     # the reader's first row is the origin; start the array's estimate there too
     direct = move_times(arr, m, start=(0.0, 0.0, 0.0, 0.0)).sum()
     assert move_times(moves, m).sum() == pytest.approx(direct, rel=1e-6)
+
+
+# --- against the simulator's own planner (drivers.sim), on the shared models ------------------
+
+from conftest import shared_model_params  # noqa: E402
+
+
+def _simulator():
+    for module in ("drivers.sim", "drivers.sim.offline"):
+        try:
+            return getattr(__import__(module, fromlist=["run_gcode"]), "run_gcode")
+        except (ImportError, AttributeError):
+            continue
+    pytest.skip("the simulator's offline entry (drivers.sim run_gcode) is not there yet")
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("profile", ["generic_marlin", "ultimaker2plus"])
+@pytest.mark.parametrize("model", shared_model_params())
+def test_estimate_within_5_percent_of_the_simulated_print(model, profile):
+    """The estimate of the written G-code against the simulator executing it with its own
+    planner, less the heat-up waits and homing that the estimate does not model."""
+    run_gcode = _simulator()
+    from host.config import load_preset, load_printer
+    from slicer.pipeline import slice_file
+
+    machine = load_printer(profile).machine
+    result = slice_file(model, load_preset("paper"), machine)
+    lines = list(result.gcode_lines())
+    moves, meta = read_moves(lines)
+    estimate = plan_moves(moves, machine, stops=meta.stops).total + meta.dwell_s
+    executed = run_gcode(lines, printer=profile)
+    simulated = executed.total_time - executed.time_of("M109", "M190", "M116", "G28")
+    assert not executed.halted
+    assert estimate == pytest.approx(simulated, rel=0.05), \
+        f"estimate {estimate:.1f} s, simulator {simulated:.1f} s"
