@@ -21,9 +21,15 @@ UNIFORM = load_preset("uniform")
 PAPER = load_preset("paper")
 
 
+def off_origin(tm: trimesh.Trimesh) -> trimesh.Trimesh:
+    """Moved into the positive octant (bed placement moves it back), so these tests do not
+    depend on how the mesh stage treats coordinates symmetric about the origin."""
+    return tm.apply_translation(-tm.bounds[0] + 5.0)
+
+
 @pytest.fixture(scope="module")
 def cube():
-    mesh = mesh_from_trimesh(trimesh.creation.box(extents=(20, 20, 20)), "cube")
+    mesh = mesh_from_trimesh(off_origin(trimesh.creation.box(extents=(20, 20, 20))), "cube")
     result = slice_mesh(mesh, UNIFORM, MACHINE)
     return result, list(result.gcode_lines())
 
@@ -93,9 +99,18 @@ def test_cube_moves_stay_inside_the_build_volume(cube):
     assert_inside_build_volume(result.moves)
 
 
+def test_a_part_centred_on_the_origin_slices():
+    # STLs are often modelled about the origin: corners like (10, 10, 10) and (-10, -10, 10)
+    # are different vertices
+    result = slice_mesh(mesh_from_trimesh(trimesh.creation.box(extents=(20, 20, 20)), "cube"),
+                        UNIFORM, MACHINE)
+    assert result.stats.layer_count == 100
+    assert result.mesh.extents == pytest.approx([20, 20, 20])
+
+
 def test_a_tube_hole_stays_empty():
     tube = trimesh.creation.annulus(r_min=5, r_max=10, height=6, sections=96)
-    result = slice_mesh(mesh_from_trimesh(tube, "tube"), UNIFORM, MACHINE)
+    result = slice_mesh(mesh_from_trimesh(off_origin(tube), "tube"), UNIFORM, MACHINE)
     centre = (MACHINE.bed_x / 2, MACHINE.bed_y / 2)
     moves = result.moves
     ext = np.flatnonzero(np.isin(moves["kind"], mv.EXTRUDING_KINDS))
@@ -138,7 +153,7 @@ def test_progress_reports_each_stage_in_order():
 
 
 def test_failed_write_leaves_neither_half_file_nor_tmp(tmp_path):
-    mesh = mesh_from_trimesh(trimesh.creation.box(extents=(10, 10, 2)), "plate")
+    mesh = mesh_from_trimesh(off_origin(trimesh.creation.box(extents=(10, 10, 2))), "plate")
     bad = MACHINE.model_copy(update={"end_gcode": "M104 S{oops}\n"})
     result = slice_mesh(mesh, UNIFORM, bad)
     out = tmp_path / "plate.gcode"
@@ -152,7 +167,7 @@ def test_failed_write_leaves_neither_half_file_nor_tmp(tmp_path):
 
 
 def test_a_part_too_big_for_the_printer_is_a_slice_error():
-    mesh = mesh_from_trimesh(trimesh.creation.box(extents=(300, 20, 5)), "plank")
+    mesh = mesh_from_trimesh(off_origin(trimesh.creation.box(extents=(300, 20, 5))), "plank")
     with pytest.raises(SliceError, match="build volume"):
         slice_mesh(mesh, UNIFORM, MACHINE)
 
@@ -164,7 +179,8 @@ def test_every_shared_model_slices(stl):
     s = result.stats
     assert s.layer_count == len(result.layers) > 10
     assert s.filament_mm > 0 and s.time_s > 0
-    assert 0.05 - 1e-9 <= s.thickness_min <= s.thickness_max <= 0.2 + 1e-9
+    # within float32 noise: the last top snaps to the STL's (single precision) top
+    assert 0.05 - 1e-5 <= s.thickness_min <= s.thickness_max <= 0.2 + 1e-5
     assert_inside_build_volume(result.moves)
     # z never goes down, E only goes back on retractions
     assert (np.diff(result.moves["z"]) >= 0).all()  # the generic profile does not lift
