@@ -13,6 +13,9 @@ centred half a line inside it, so it gets nothing; the offset simply comes out e
 the offset leaves behind and would only retrace itself is dropped as well: specks of less than a
 quarter line width squared, and hairlines whose mean width (2 * area / perimeter) is under a
 quarter line width, for a loop around those would put twice the plastic in the same place.
+Where such a loop is dropped, the strip it would have covered (up to a line wide) is handed on
+as a gap, for the region stage to fill with solid lines, so a wall 2.5 lines thick is not left
+hollow in the middle.
 """
 from __future__ import annotations
 
@@ -39,6 +42,7 @@ MITRE_LIMIT = 2.0
 class LayerWalls:
     loops: list[Loop]  # outer-to-inner per island; exteriors counter-clockwise, holes clockwise
     inner: shapely.MultiPolygon  # the region inside the last wall (empty if nothing fits)
+    gaps: shapely.Geometry = shapely.MultiPolygon()  # between walls, too narrow for a loop
 
 
 def wall_count(settings: SliceSettings) -> int:
@@ -82,6 +86,7 @@ def plan_walls(sections: Sequence, settings: SliceSettings,
     island_no = _index_within_group(island_layer)
 
     loops: list[list[Loop]] = [[] for _ in range(n_layers)]
+    dropped: list[tuple[np.ndarray, np.ndarray]] = []
     region = simplify_regions(islands, tolerance)
     for depth in range(count):
         # each wall offsets the last one: short offsets of simplified rings are several times
@@ -91,6 +96,7 @@ def plan_walls(sections: Sequence, settings: SliceSettings,
         region = simplify_regions(offset_regions(region, -step), tolerance)
         pieces, piece_island = shapely.get_parts(region, return_index=True)
         keep = _printable(pieces, w)
+        dropped.append((pieces[~keep], piece_island[~keep]))
         pieces, piece_island = pieces[keep], piece_island[keep]
         kind = WALL_OUTER if depth == 0 else WALL_INNER
         for points, island in _ring_points(pieces, piece_island):
@@ -102,7 +108,31 @@ def plan_walls(sections: Sequence, settings: SliceSettings,
     for layer_loops in loops:
         # outer walls first within an island, the order the toolpath stage starts from
         layer_loops.sort(key=lambda loop: (loop.island, loop.depth))
-    return [LayerWalls(loops=lp, inner=inr) for lp, inr in zip(loops, inner)]
+    gaps = _gaps(dropped, islands, island_layer, n_layers, w)
+    return [LayerWalls(loops=lp, inner=inr, gaps=gap) for lp, inr, gap in zip(loops, inner, gaps)]
+
+
+def _gaps(dropped, islands: np.ndarray, island_layer: np.ndarray, n_layers: int,
+          line_width: float) -> list:
+    """Per layer, the strips the dropped loops would have covered: each dropped centre-line
+    region grown by half a line width. It lies a line inside the wall before it, so a round
+    growth (unlike a mitred one, whose corners reach further) stays clear of that wall; the
+    clip to the island takes care of the simplification's hundredths."""
+    gaps = [shapely.MultiPolygon()] * n_layers
+    pieces = np.concatenate([p for p, _ in dropped]) if dropped else np.empty(0, dtype=object)
+    if len(pieces) == 0:
+        return gaps
+    island = np.concatenate([i for _, i in dropped])
+    layer = island_layer[island]
+    strips = shapely.intersection(shapely.buffer(pieces, 0.5 * line_width, quad_segs=4),
+                                  islands[island])
+    order = np.argsort(layer, kind="stable")
+    layer, strips = layer[order], strips[order]
+    bounds = np.flatnonzero(np.r_[True, layer[1:] != layer[:-1], True])
+    for s, e in zip(bounds[:-1], bounds[1:]):
+        # strips of different depths may touch; a union keeps the layer's gaps one valid shape
+        gaps[layer[s]] = shapely.union_all(strips[s:e])
+    return gaps
 
 
 def _islands(sections: Sequence) -> tuple[np.ndarray, np.ndarray]:

@@ -7,7 +7,8 @@ so the benchmark can time each one.
 
 Infill and skin are clipped to the inner region grown by `infill_overlap` line widths into the
 last wall, so they bond with it. The skin area grows by the same overlap into the sparse infill
-next to it. Thin layers are not combined for sparse infill: every layer gets its own lines,
+next to it. Gaps between walls too narrow for another loop (slicer/perimeters.py) are filled
+with solid lines as well. Thin layers are not combined for sparse infill: every layer gets its own lines,
 at its own thickness (the toolpath stage extrudes for each layer's thickness).
 """
 from __future__ import annotations
@@ -61,6 +62,11 @@ class RegionStages:
         self.skin_area = solid.copy()
         self.skin_area[has_skin] = intersect_regions(offset_regions(solid[has_skin], overlap),
                                                      grown[has_skin])
+        gaps = np.empty(len(self.walls), dtype=object)
+        gaps[:] = [lw.gaps for lw in self.walls]
+        has_gap = ~shapely.is_empty(gaps)
+        # gaps between walls are filled solid, like skin
+        self.skin_area[has_gap] = shapely.union(self.skin_area[has_gap], gaps[has_gap])
         sparse = inner.copy()
         sparse[has_skin] = subtract_regions(inner[has_skin], solid[has_skin])
         # what is left between skin and walls may be a hairline; a raster line falling along it

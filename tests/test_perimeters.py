@@ -176,3 +176,26 @@ def test_self_intersecting_input_is_repaired_not_half_dropped():
     (result,) = plan_walls([bow_tie], SliceSettings())
     outer = [loop for loop in result.loops if loop.depth == 0]
     assert len(outer) == 2 and {loop.island for loop in outer} == {0, 1}
+
+
+@pytest.mark.parametrize("angle", [0.0, 90.0])
+def test_gap_left_by_a_dropped_loop_is_filled_solid(angle):
+    from slicer.layers import Layer
+    from slicer.regions import plan_regions
+
+    # 1.25 mm wide: one loop covers 0..0.4 and 0.85..1.25; the 0.45 mm between is a gap
+    strip = shapely.box(0, 0, 1.25, 20)
+    (result,) = plan_walls([strip], SliceSettings())
+    assert result.gaps.area == pytest.approx(0.45 * (20 - 0.8), rel=0.02)
+    assert strip.buffer(-W + 1e-6).covers(result.gaps)
+    (paths,) = plan_regions([strip], [Layer(0.0, 0.2)],
+                            SliceSettings(infill_angles=(angle,), top_thickness=0,
+                                          bottom_thickness=0))
+    assert len(paths.infill) == 0 and len(paths.skin)
+    lines = shapely.linestrings(paths.skin)
+    assert shapely.covers(result.gaps.buffer(1e-6), lines).all()
+
+
+def test_regions_with_room_for_all_walls_have_no_gaps():
+    (result,) = plan_walls([square_with_hole()], SliceSettings())
+    assert result.gaps.is_empty
