@@ -150,6 +150,9 @@ def inspect(part: Annotated[Path, typer.Argument(help="The STL to judge.")],
             region: RegionOpt = None, set_: SetOpt = None,
             plot: Annotated[Optional[Path], typer.Option(
                 "--plot", help="Write the accuracy plot to this PNG.")] = None,
+            exact: Annotated[bool, typer.Option(
+                "--exact", help="Also measure the staircase volume from the sections "
+                "(slicer.staircase: symmetric differences, slower) as a check.")] = False,
             as_json: JsonOpt = False) -> None:
     """Predicted dimensional accuracy of the uniform and adaptive schedules, before printing."""
     from slicer.accuracy import compare
@@ -163,27 +166,38 @@ def inspect(part: Annotated[Path, typer.Argument(help="The STL to judge.")],
     schedules = {"uniform": build_schedule(mesh, uniform),
                  "adaptive": build_schedule(mesh, adaptive_settings)}
     reports = compare(mesh, schedules)
+    sections = None
+    if exact:
+        from slicer.staircase import staircase_error
+
+        sections = {label: staircase_error(mesh, layers, method="exact").total
+                    for label, layers in schedules.items()}
     if plot is not None:
         from slicer.preview import plot_accuracy
 
         plot_accuracy(reports, plot, title=f"{part.name}: predicted staircase and feature errors")
     if as_json:
-        json.dump({"part": str(part), "reports": [r.summary() for r in reports]}, sys.stdout,
-                  indent=2)
+        summaries = [r.summary() for r in reports]
+        for summary in summaries:
+            if sections:
+                summary["volume_sections_mm3"] = sections[summary["label"]]
+        json.dump({"part": str(part), "reports": summaries}, sys.stdout, indent=2)
         print()
         return
-    print(_accuracy_table(part.name, reports))
+    print(_accuracy_table(part.name, reports, sections))
     if plot is not None:
         print(f"plot written to {plot}")
 
 
-def _accuracy_table(name: str, reports) -> str:
+def _accuracy_table(name: str, reports, sections: dict[str, float] | None = None) -> str:
     rows = [("layers", lambda r: f"{r.layer_count}"),
             ("staircase volume (mm³)", lambda r: f"{r.volume_mm3:.2f}"),
-            ("  per mm of height (mm³/mm)", lambda r: f"{r.volume_per_mm:.3f}"),
-            ("cusp height max (mm)", lambda r: f"{r.cusp_max:.4f}"),
-            ("cusp height mean (mm)", lambda r: f"{r.cusp_mean:.4f}"),
-            ("feature height error max (mm)", lambda r: f"{r.feature_error_max:.4f}")]
+            ("  per mm of height (mm³/mm)", lambda r: f"{r.volume_per_mm:.3f}")]
+    if sections:
+        rows.append(("  from the sections (mm³)", lambda r: f"{sections[r.label]:.2f}"))
+    rows += [("cusp height max (mm)", lambda r: f"{r.cusp_max:.4f}"),
+             ("cusp height mean (mm)", lambda r: f"{r.cusp_mean:.4f}"),
+             ("feature height error max (mm)", lambda r: f"{r.feature_error_max:.4f}")]
     for k in range(3):
         rows.append((f"worst Z range {k + 1} (mm: mm³/mm)", lambda r, k=k: (
             f"{r.worst[k].z0:.1f}-{r.worst[k].z1:.1f}: {r.worst[k].volume_per_mm:.2f}"
@@ -222,7 +236,7 @@ def preview(part: Annotated[Path, typer.Argument(help="An STL to slice, or a G-c
     """PNG previews: chosen layers' walls, skin, infill and travel; the layer thickness plot."""
     from host.cli import fail
     from host.slice_options import resolve_settings
-    from slicer.preview import pick_layers, plot_thickness, plot_toolpaths
+    from slicer.preview import pick_layers, plot_toolpaths
 
     printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
                                          strategy, region, set_)
@@ -232,7 +246,7 @@ def preview(part: Annotated[Path, typer.Argument(help="An STL to slice, or a G-c
         moves, _ = read_moves(part)
         count = int(moves["layer"].max()) + 1 if len(moves) else 0
         heights = None
-        schedule = None
+        schedule = result = None
     else:
         from slicer.pipeline import slice_file
 
@@ -251,9 +265,25 @@ def preview(part: Annotated[Path, typer.Argument(help="An STL to slice, or a G-c
     if thickness is not None:
         if schedule is None:
             raise fail("--thickness needs an STL (a G-code file has no schedule)")
-        plot_thickness({"adaptive" if settings.adaptive else "uniform": schedule}, thickness,
-                       title=part.name)
+        _thickness_figure(result.mesh, settings, thickness, part.name)
         print(f"layer thickness plot written to {thickness}")
+
+
+def _thickness_figure(mesh, settings, path: Path, title: str) -> None:
+    """The paper's Figure 10 (slicer.layer_plot): uniform beside adaptive with the silhouette."""
+    import numpy as np
+
+    from host.config import apply_overrides
+    from slicer.intersect import section_areas
+    from slicer.layer_plot import save_figure_10
+    from slicer.schedule import build_schedule
+
+    uniform = build_schedule(mesh, apply_overrides(settings, adaptive=False))
+    strategy = settings.strategy if settings.strategy != "uniform" else "paper"
+    adaptive = build_schedule(mesh, apply_overrides(settings, adaptive=True, strategy=strategy))
+    z = np.linspace(mesh.bounds[0, 2], mesh.bounds[1, 2], 400)[1:-1]
+    save_figure_10(path, uniform, adaptive, z, section_areas(mesh, z), title=title,
+                   adaptive_label=f"adaptive ({strategy})")
 
 
 def register(app: typer.Typer) -> None:

@@ -1,5 +1,6 @@
-"""PNG previews with matplotlib (Agg, no display): chosen layers' toolpaths from the move array,
-layer thickness against Z, and the predicted accuracy of `adahost inspect`.
+"""PNG previews with matplotlib (Agg, no display): chosen layers' toolpaths from the move array
+and the predicted accuracy of `adahost inspect`. The layer thickness figure (the paper's Figure
+10) is slicer.layer_plot's.
 
 Toolpaths are drawn as one LineCollection per kind, so a layer of 100k moves is one draw call
 per colour, not one per move.
@@ -92,18 +93,6 @@ def plot_toolpaths(moves: np.ndarray, layers: Sequence[int], path: str | Path,
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout(rect=(0, 0.05 if handles else 0, 1, 0.96 if title else 1))
-    return _save(fig, path)
-
-
-def plot_thickness(schedules: Mapping[str, Sequence[Layer]], path: str | Path,
-                   title: str | None = None) -> Path:
-    """Layer thickness against Z for each schedule (the paper's Figure 10 style)."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4))
-    _thickness_axes(ax, schedules)
-    if title:
-        ax.set_title(title, fontsize=10)
-    fig.tight_layout()
     return _save(fig, path)
 
 
