@@ -49,7 +49,7 @@ def raster(regions: Sequence, angles: Sequence[float], spacing: float,
     filled = ~shapely.is_empty(geoms)
     if not filled.any():
         return out
-    lines, line_layer, line_k = _scan_lines(geoms, filled, along, normal, spacing)
+    lines, line_layer = _scan_lines(geoms, filled, along, normal, spacing)
     if len(lines) == 0:
         return out
     present = np.unique(line_layer)
@@ -83,7 +83,7 @@ def raster(regions: Sequence, angles: Sequence[float], spacing: float,
 
 
 def _scan_lines(geoms, filled, along, normal, spacing):
-    """Every grid line crossing each region's box, as LineStrings tagged with layer and k."""
+    """Every grid line crossing each region's box, as LineStrings tagged with their layer."""
     idx = np.flatnonzero(filled)
     x0, y0, x1, y1 = shapely.bounds(geoms[idx]).T
     corners = np.stack([np.stack([x0, y0], 1), np.stack([x1, y0], 1),
@@ -95,7 +95,7 @@ def _scan_lines(geoms, filled, along, normal, spacing):
     counts = np.maximum(k_hi - k_lo + 1, 0)
     layer = np.repeat(idx, counts)
     if len(layer) == 0:
-        return np.empty(0, dtype=object), layer, layer
+        return np.empty(0, dtype=object), layer
     first = np.repeat(np.cumsum(counts) - counts, counts)
     k = np.repeat(k_lo, counts) + (np.arange(len(layer)) - first)
     row = np.repeat(np.arange(len(idx)), counts)
@@ -104,7 +104,7 @@ def _scan_lines(geoms, filled, along, normal, spacing):
     offset = ((k + 0.5) * spacing)[:, None] * normal[layer]
     start = offset + u_lo[:, None] * along[layer]
     end = offset + u_hi[:, None] * along[layer]
-    return shapely.linestrings(np.stack([start, end], axis=1)), layer, k
+    return shapely.linestrings(np.stack([start, end], axis=1)), layer
 
 
 def _zigzag(seg, layer, along, normal, spacing):

@@ -8,8 +8,8 @@ so the benchmark can time each one.
 Infill and skin are clipped to the inner region grown by `infill_overlap` line widths into the
 last wall, so they bond with it. The skin area grows by the same overlap into the sparse infill
 next to it. Gaps between walls too narrow for another loop (slicer/perimeters.py) are filled
-with solid lines as well. Thin layers are not combined for sparse infill: every layer gets its own lines,
-at its own thickness (the toolpath stage extrudes for each layer's thickness).
+with solid lines as well. Thin layers are not combined for sparse infill: every layer gets its
+own lines, at its own thickness (the toolpath stage extrudes for each layer's thickness).
 """
 from __future__ import annotations
 
