@@ -33,8 +33,8 @@ from slicer.settings import SliceSettings
 # Loops are simplified to this (mm): far below what a 0.4 mm line can show, and it drops the
 # collinear points of finely tessellated curves that would only bloat the G-code.
 SIMPLIFY_TOLERANCE = 0.01
-# Mitred corners keep square holes square; the limit bevels needle-sharp reflex corners so an
-# offset never shoots a spike far out of the part.
+# Mitred corners keep square holes square; the limit bevels the offset at needle-sharp reflex
+# corners so it never shoots a spike far into the material.
 MITRE_LIMIT = 2.0
 
 
@@ -48,9 +48,9 @@ class LayerWalls:
 def wall_count(settings: SliceSettings) -> int:
     """Walls for the shell thickness: Cura's rule max(1, round((t - w) / w) + 1), 0 for t = 0.
 
-    Halves round up (1.0 mm of 0.4 mm lines gives 3 walls): when the shell thickness falls
-    between two counts the thicker shell wins, so a wall is never thinner than asked. The small
-    epsilon keeps float noise ((1.0 - 0.4) / 0.4 = 1.4999999999999998) from deciding.
+    Halves round up (1.0 mm of 0.4 mm lines gives 3 walls, 1.2 mm): when the shell thickness
+    lies exactly between two counts, the thicker shell wins. The small epsilon keeps float noise
+    ((1.0 - 0.4) / 0.4 = 1.4999999999999998) from deciding that tie.
     """
     if settings.wall_thickness <= 0:
         return 0
