@@ -145,3 +145,16 @@ def test_connection_lost_raised_by_connect_is_offline_not_a_crash(tmp_path):
         assert status["state"] == "offline" and "no such device" in status["error"]
     finally:
         d.close()
+
+
+def test_slicer_estimates_are_read_from_the_header(tmp_path):
+    from host.daemon.worker import estimated_seconds, scan_gcode
+
+    assert estimated_seconds(b";TIME:2232\n") == 2232.0
+    assert estimated_seconds(b"; estimated printing time (normal mode) = 1d 2h 3m 4s\n") == (
+        ((24 + 2) * 60 + 3) * 60 + 4)
+    assert estimated_seconds(b"; estimated printing time (normal mode) = 42s\n") == 42.0
+    assert estimated_seconds(b";LAYER:3\n") is None
+    path = tmp_path / "j.gcode"
+    path.write_text(";FLAVOR:Marlin\n;TIME:95\nG28\nM190 S60\nM109 S200\nG1 X1\n")
+    assert scan_gcode(path) == (6, 5, 95.0)

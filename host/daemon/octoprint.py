@@ -303,14 +303,18 @@ def job_info(request: Request) -> dict:
                                 "printTimeLeft": None, "printTimeLeftOrigin": None}
     if job is not None and job.progress is not None:
         fraction = job.progress
+        left, origin = job.remaining_s, "estimate"
+        if left is None and job.estimated_s is not None:
+            left, origin = job.estimated_s * (1.0 - fraction), "analysis"
         progress = {
             "completion": 100.0 * fraction,
             "filepos": int(fraction * job.size) if job.kind == "gcode" else None,
             "printTime": int(time.time() - job.started) if job.started else None,
-            "printTimeLeft": int(job.remaining_s) if job.remaining_s is not None else None,
-            "printTimeLeftOrigin": "estimate" if job.remaining_s is not None else None}
+            "printTimeLeft": int(left) if left is not None else None,
+            "printTimeLeftOrigin": origin if left is not None else None}
     answer = {"job": {"file": _job_file(request, job, station.selected.get(w.name)),
-                      "estimatedPrintTime": None, "lastPrintTime": None,
+                      "estimatedPrintTime": job.estimated_s if job else None,
+                      "lastPrintTime": None,
                       "filament": None, "user": None},
               "progress": progress, "state": _STATE_TEXT.get(state, "Operational")}
     if w.error:

@@ -39,6 +39,7 @@ CREATE TABLE IF NOT EXISTS jobs (
     layer INTEGER,
     layer_count INTEGER,
     remaining_s REAL,
+    estimated_s REAL,
     reason TEXT NOT NULL DEFAULT '',
     created REAL NOT NULL,
     started REAL,
@@ -47,7 +48,7 @@ CREATE TABLE IF NOT EXISTS jobs (
 CREATE INDEX IF NOT EXISTS jobs_by_printer_state ON jobs (printer, state, id);
 """
 _UPDATABLE = frozenset({"gcode_path", "state", "lines_total", "lines_confirmed", "layer",
-                        "layer_count", "remaining_s", "reason", "started", "finished"})
+                        "layer_count", "remaining_s", "estimated_s", "reason", "started", "finished"})
 
 
 @dataclass(frozen=True)
@@ -66,6 +67,7 @@ class Job:
     layer: int | None = None
     layer_count: int | None = None
     remaining_s: float | None = None
+    estimated_s: float | None = None  # the slicer's estimate of the whole job
     reason: str = ""
     created: float = 0.0
     started: float | None = None

@@ -10,6 +10,7 @@ a reconnect, because resetting a halted board on our own could hide a real hazar
 from __future__ import annotations
 
 import os
+import re
 import threading
 import time
 from collections import deque
@@ -72,14 +73,32 @@ def open_printer_session(printer: PrinterSettings, profile: PrinterProfile) -> S
                           rx_buffer=profile.serial.rx_buffer)
 
 
-def scan_gcode(path: Path) -> tuple[int, int]:
-    """(number of lines, 1-based index of the last heat-and-wait line or 0)."""
+_CURA_TIME = re.compile(rb"^;TIME:(\d+)")
+_PRUSA_TIME = re.compile(rb"^; estimated printing time[^=]*= *(?:(\d+)d )?(?:(\d+)h )?"
+                         rb"(?:(\d+)m )?(\d+)s")
+
+
+def estimated_seconds(raw: bytes) -> float | None:
+    """The slicer's own estimate from a header comment (Cura/adahost `;TIME:`, PrusaSlicer)."""
+    if m := _CURA_TIME.match(raw):
+        return float(m.group(1))
+    if m := _PRUSA_TIME.match(raw):
+        d, h, mins, secs = (int(g or 0) for g in m.groups())
+        return float(((d * 24 + h) * 60 + mins) * 60 + secs)
+    return None
+
+
+def scan_gcode(path: Path) -> tuple[int, int, float | None]:
+    """(number of lines, 1-based index of the last heat-and-wait line or 0, estimate in s)."""
     count = heat_line = 0
+    estimate = None
     with path.open("rb") as fh:
         for count, raw in enumerate(fh, 1):
             if raw[:4] in (b"M109", b"M190"):
                 heat_line = count
-    return count, heat_line
+            elif raw[:1] == b";" and estimate is None:
+                estimate = estimated_seconds(raw)
+    return count, heat_line, estimate
 
 
 def gcode_lines(path: Path) -> Iterator[str]:
@@ -275,8 +294,8 @@ class PrinterWorker:
             if self.store.claim(job.id, "slicing", "heating", gcode_path=str(gcode)) is None:
                 return
             self.hub.publish("job", printer=self.name, job=job.id, state="heating")
-        total, heat_line = scan_gcode(gcode)
-        self.store.update(job.id, lines_total=total)
+        total, heat_line, estimate = scan_gcode(gcode)
+        self.store.update(job.id, lines_total=total, estimated_s=estimate)
         tracker = _ProgressTracker(self, job.id, total, heat_line)
         session = self.session
         assert session is not None
