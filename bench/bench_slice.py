@@ -36,17 +36,27 @@ def one(path: str, schedule: str, memory: bool) -> dict:
     settings = load_preset("uniform" if schedule == "uniform" else "paper")
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "job.gcode"
-        t0 = time.perf_counter()
-        result = slice_file(path, settings, machine)
+        cpu_marks: list[tuple[str, float]] = []
+
+        def mark(stage: str, _fraction: float) -> None:
+            cpu_marks.append((stage, time.process_time()))
+
+        t0, c0 = time.perf_counter(), time.process_time()
+        result = slice_file(path, settings, machine, progress=mark)
+        mark("gcode", 1.0)
         lines = write_gcode(result, out)
-        total = time.perf_counter() - t0
+        mark("end", 1.0)
+        total, cpu_total = time.perf_counter() - t0, time.process_time() - c0
+        cpu = {a: tb - ta for (a, ta), (_, tb) in zip(cpu_marks, cpu_marks[1:])
+               if a in STAGES}
         size = out.stat().st_size
     t = time.perf_counter()
     streamed = sum(1 for _ in result.gcode_lines())
     stream_s = time.perf_counter() - t
     row = {"model": Path(path).stem, "schedule": schedule, "layers": len(result.layers),
            "facets": result.mesh.facet_count, "moves": len(result.moves), "lines": lines,
-           "mb": size / 1e6, "total": total, "stream_lps": streamed / stream_s,
+           "mb": size / 1e6, "total": total, "cpu_total": cpu_total,
+           **{f"c_{k}": v for k, v in cpu.items()}, "stream_lps": streamed / stream_s,
            "write_lps": lines / result.timings["gcode"], "print_h": result.stats.time_s / 3600,
            **{f"t_{k}": v for k, v in result.timings.items()},
            "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
@@ -111,6 +121,13 @@ def main(argv: list[str]) -> None:
                   f"{r['total']:7.2f} {r['rss_mb']:7.0f}", flush=True)
     if not rows:
         return
+    print("\nCPU seconds per stage (this process only: steadier than wall time on a busy "
+          "machine)")
+    print(f"{'model':24} {'sched':8}" + "".join(f"{s[:7]:>8}" for s in STAGES) + f"{'total':>8}")
+    for r in rows:
+        print(f"{r['model'][:24]:24} {r['schedule']:8}"
+              + "".join(f"{r.get('c_' + s, 0.0):8.3f}" for s in STAGES)
+              + f"{r['cpu_total']:8.2f}")
     if memory:
         print("\npeak traced MB per stage (numpy + Python; GEOS not traced)")
         print(f"{'model':24} {'sched':8}" + "".join(f"{s[:7]:>8}" for s in STAGES))
@@ -124,9 +141,12 @@ def main(argv: list[str]) -> None:
         print(f"{r['model'][:24]:24} {r['schedule']:8} {r['mb']:6.1f} {r['write_lps']:10.0f} "
               f"{r['stream_lps']:11.0f} {r['print_h']:8.2f}")
     benchy = [r for r in rows if r["model"] == "3DBenchy"]
+    if benchy:
+        print()
     for r in benchy:
-        print(f"\n3DBenchy {r['schedule']}: {r['total']:.2f} s to G-code, "
-              f"{r['total'] / CURA_BENCHY_S:.1f}x CuraEngine's ~{CURA_BENCHY_S:g} s")
+        print(f"3DBenchy {r['schedule']}: {r['total']:.2f} s wall ({r['cpu_total']:.2f} s CPU) to "
+              f"G-code: {r['total'] / CURA_BENCHY_S:.1f}x ({r['cpu_total'] / CURA_BENCHY_S:.1f}x)"
+              f" CuraEngine's ~{CURA_BENCHY_S:g} s")
 
 
 if __name__ == "__main__":

@@ -15,12 +15,18 @@ from pathlib import Path
 
 import numpy as np
 
+from slicer.contours import slice_sections
 from slicer.errors import SliceError
+from slicer.estimate import move_times
+from slicer.gcode import gcode_blocks, gcode_lines
 from slicer.jobstats import JobStats, job_stats
 from slicer.layers import Layer
-from slicer.mesh import Mesh
+from slicer.mesh import Mesh, load_stl, orient, place_on_bed
 from slicer.paths import LayerPaths
+from slicer.regions import plan_regions
+from slicer.schedule import build_schedule
 from slicer.settings import MachineSpec, SliceSettings
+from slicer.toolpath import bed_bounds, plan_moves
 
 Progress = Callable[[str, float], None]
 
@@ -50,15 +56,11 @@ class SliceResult:
 
     def gcode_lines(self) -> Iterator[str]:
         """The job's G-code, a line at a time (a generator: nothing is held in memory)."""
-        from slicer.gcode import gcode_lines
-
         return gcode_lines(self.moves, self.layer_starts, self.layers, self.settings,
                            self.machine, self._meta())
 
     def gcode_blocks(self) -> Iterator[str]:
         """The same text in newline-terminated blocks of a layer each (fast for files)."""
-        from slicer.gcode import gcode_blocks
-
         return gcode_blocks(self.moves, self.layer_starts, self.layers, self.settings,
                             self.machine, self._meta())
 
@@ -84,8 +86,6 @@ class _Stages:
 def slice_file(path: str | Path, settings: SliceSettings, machine: MachineSpec,
                progress: Progress | None = None) -> SliceResult:
     """Read an STL and slice it (MeshError naming the file when it is broken)."""
-    from slicer.mesh import load_stl
-
     timings: dict[str, float] = {}
     stages = _Stages(progress, timings)
     mesh = stages.run("load", load_stl, path)
@@ -102,13 +102,6 @@ def slice_mesh(mesh: Mesh, settings: SliceSettings, machine: MachineSpec,
 
 def _slice(mesh: Mesh, settings: SliceSettings, machine: MachineSpec, stages: _Stages,
            source: str | None) -> SliceResult:
-    from slicer.contours import slice_sections
-    from slicer.estimate import move_times
-    from slicer.mesh import orient, place_on_bed
-    from slicer.regions import plan_regions
-    from slicer.schedule import build_schedule
-    from slicer.toolpath import plan_moves
-
     placed = stages.run("orient", lambda: place_on_bed(
         orient(mesh, settings.axis, settings.rotate_deg), machine))
     layers = stages.run("schedule", build_schedule, placed, settings)
@@ -132,8 +125,6 @@ def _slice(mesh: Mesh, settings: SliceSettings, machine: MachineSpec, stages: _S
 
 def check_inside_build_volume(moves: np.ndarray, machine: MachineSpec, name: str) -> None:
     """SliceError naming the axis when a move would leave the printer's build volume."""
-    from slicer.toolpath import bed_bounds
-
     if len(moves) == 0:
         raise SliceError(f"part {name}: nothing to print (every section is empty)")
     x0, y0, x1, y1 = bed_bounds(machine)
