@@ -12,6 +12,7 @@ counter-clockwise and holes clockwise, and it names its two end points by mesh e
 """
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,47 +21,127 @@ from slicer.mesh import Mesh
 
 # pairs (facet, plane) handled at once; bounds memory when thousands of planes are asked for
 CHUNK_PAIRS = 1 << 20
+# planes per chunk, so a plane index fits in int16 and sorts by radix
+CHUNK_PLANES = (1 << 15) - 1
 
 
 @dataclass(frozen=True)
 class Segments:
     """Crossing segments of a run of planes, ordered by plane.
 
-    plane[i] indexes the sorted heights given; start/end are the (x, y) crossing points on the
-    edges start_edge/end_edge, and material lies to the left going from start to end.
+    plane[i] indexes the sorted heights given; a segment runs from the crossing on mesh edge
+    start_edge to the crossing on end_edge with material on its left. Only the start point is
+    kept: the end point is the next segment's start.
     """
     plane: np.ndarray  # (S,) int64
     start_edge: np.ndarray  # (S,) int64 mesh edge ids
     end_edge: np.ndarray  # (S,) int64
-    start: np.ndarray  # (S, 2)
-    end: np.ndarray  # (S, 2)
+    start: np.ndarray  # (S, 2) (x, y) of the crossing on start_edge
+
+
+class FacetTable:
+    """Each facet's corners sorted by z (lo, mid, hi), what the crossings need of them.
+
+    A plane at z with lo < z <= hi crosses the long edge lo-hi and one short edge: lo-mid when
+    mid is above (z <= z_mid, the lower half) and mid-hi when mid is below (the upper half).
+    Built once per mesh and kept while the mesh lives.
+    """
+
+    def __init__(self, mesh: Mesh):
+        z = mesh.vertices[:, 2][mesh.faces]
+        rank = np.argsort(z, axis=1, kind="stable")  # corner positions of lo, mid, hi
+        corners = np.take_along_axis(mesh.faces, rank, axis=1)
+        self.z = np.take_along_axis(z, rank, axis=1)  # (F, 3) z of lo, mid, hi
+        # centred: shoelace products stay small, and translation leaves closed loops' areas
+        self.centre = 0.5 * (mesh.bounds[0, :2] + mesh.bounds[1, :2])
+        self.xy = mesh.vertices[corners][:, :, :2] - self.centre  # (F, 3, 2)
+        # winding lo -> mid -> hi (an even permutation) runs the segment from the long edge
+        # to the short one; the odd permutation runs it back
+        self.long_first = (rank[:, 1] - rank[:, 0]) % 3 == 1
+        edge_of = mesh.face_edges
+        rows = np.arange(len(z))[:, None]
+        pos = np.stack([rank[:, [0, 2]], rank[:, [0, 1]], rank[:, [1, 2]]], axis=1)  # (F,3,2)
+        # edge k joins corners k and k+1: the pair {a, b} is edge a if b == a+1 (mod 3), else b
+        a, b = pos[..., 0], pos[..., 1]
+        self.edges = edge_of[rows, np.where((a + 1) % 3 == b, a, b)]  # long, lower, upper
+        # contiguous columns (6, 2F), row 2f + half: gathers and arithmetic on them are fast
+        self.area_columns = np.ascontiguousarray(self._area_terms().reshape(-1, 6).T)
+        self.z_mid = np.ascontiguousarray(self.z[:, 1])
+
+    def _area_terms(self) -> np.ndarray:
+        """(F, 2, 6): per half, (z0, w_long, w_short, k_short, k_long, k_both) so that with
+        t_l = (z - z0) / w_long and t_s = (z - z0) / w_short the facet adds
+        t_s k_short + t_l k_long + t_l t_s k_both to twice the signed section area.
+
+        Both crossing points move linearly from the half's end vertex v (lo, or hi for the
+        upper half): P = v + t d, so cross(P_long, P_short) is bilinear in the fractions
+        t in [0, 1]; no slope dz/dxy appears, so thin facets cannot overflow.
+        """
+        z, xy = self.z, self.xy
+        lo, mid, hi = xy[:, 0], xy[:, 1], xy[:, 2]
+        sign = np.where(self.long_first, 1.0, -1.0)
+        terms = np.zeros((len(z), 2, 6))
+        for half, (v, w, s, z0, zw, zs) in enumerate([
+                (lo, hi, mid, z[:, 0], z[:, 2], z[:, 1]),  # lower: long lo->hi, short lo->mid
+                (hi, lo, mid, z[:, 2], z[:, 0], z[:, 1])]):  # upper: long hi->lo, short hi->mid
+            d_long, d_short = w - v, s - v
+            terms[:, half] = np.column_stack([
+                z0, zw - z0, zs - z0, sign * _cross(v, d_short), sign * _cross(d_long, v),
+                sign * _cross(d_long, d_short)])
+        return terms
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+
+
+_TABLES: "weakref.WeakKeyDictionary[Mesh, FacetTable]" = weakref.WeakKeyDictionary()
+
+
+def facet_table(mesh: Mesh) -> FacetTable:
+    table = _TABLES.get(mesh)
+    if table is None:
+        table = _TABLES[mesh] = FacetTable(mesh)
+    return table
 
 
 class _Spans:
-    """Per-facet z range and the run of sorted planes inside it (z_min, z_max]."""
+    """Per-facet run of sorted planes inside its z range (z_lo, z_hi]."""
 
     def __init__(self, mesh: Mesh, zs: np.ndarray):
-        z = mesh.vertices[:, 2][mesh.faces]
-        self.lo = np.searchsorted(zs, z.min(axis=1), side="right")
-        self.hi = np.searchsorted(zs, z.max(axis=1), side="right")
+        self.table = facet_table(mesh)
+        self.lo = np.searchsorted(zs, self.table.z[:, 0], side="right")
+        self.hi = np.searchsorted(zs, self.table.z[:, 2], side="right")
         self.zs = zs
 
     def plane_counts(self) -> np.ndarray:
-        """Segments cut on each plane (facets with z_min < z <= z_max)."""
+        """Segments cut on each plane (facets with z_lo < z <= z_hi)."""
         n = len(self.zs)
         delta = np.bincount(self.lo, minlength=n + 1) - np.bincount(self.hi, minlength=n + 1)
         return np.cumsum(delta)[:n]
 
     def chunks(self) -> list[tuple[int, int]]:
         """Runs of planes [p0, p1) each holding about CHUNK_PAIRS segments at most."""
-        counts = self.plane_counts()
-        total = np.cumsum(counts)
+        total = np.cumsum(self.plane_counts())
         bounds = [0]
         while bounds[-1] < len(self.zs):
             done = total[bounds[-1] - 1] if bounds[-1] else 0
             nxt = int(np.searchsorted(total, done + CHUNK_PAIRS, side="right"))
-            bounds.append(min(max(nxt, bounds[-1] + 1), len(self.zs)))
+            bounds.append(min(max(nxt, bounds[-1] + 1), bounds[-1] + CHUNK_PLANES,
+                              len(self.zs)))
         return list(zip(bounds[:-1], bounds[1:]))
+
+    def pairs(self, p0: int, p1: int, by_plane: bool) -> tuple[np.ndarray, np.ndarray]:
+        """(facet, plane) of every crossing on planes p0..p1-1, optionally plane-major."""
+        lo = np.maximum(self.lo, p0)
+        count = np.maximum(np.minimum(self.hi, p1) - lo, 0)
+        facet = np.repeat(np.arange(len(count)), count)
+        first = np.cumsum(count) - count
+        local = (lo - p0)[facet] + (np.arange(len(facet)) - first[facet])
+        if by_plane:
+            order = np.argsort(local.astype(np.int16), kind="stable")  # a radix sort
+            facet, local = facet[order], local[order]
+        return facet, local + p0
 
 
 def sorted_heights(zs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -72,64 +153,58 @@ def sorted_heights(zs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def segments(mesh: Mesh, spans: _Spans, p0: int, p1: int) -> Segments:
     """All crossing segments on planes p0..p1-1, vectorised over (facet, plane) pairs."""
-    lo = np.maximum(spans.lo, p0)
-    count = np.maximum(np.minimum(spans.hi, p1) - lo, 0)
-    facet = np.repeat(np.arange(len(count)), count)
-    first = np.cumsum(count) - count
-    plane = lo[facet] + (np.arange(len(facet)) - first[facet])
-    order = np.argsort(plane, kind="stable")
-    facet, plane = facet[order], plane[order]
-
-    corners = mesh.faces[facet]  # (S, 3) vertex ids in winding order
+    table = spans.table
+    facet, plane = spans.pairs(p0, p1, by_plane=True)
     zp = spans.zs[plane]
-    below = mesh.vertices[corners, 2] < zp[:, None]
-    below_next = np.roll(below, -1, axis=1)
-    # edge k runs from corner k to corner k+1; the segment enters the solid's section where the
-    # winding goes down through the plane and leaves where it comes back up
-    k_start = np.argmax(~below & below_next, axis=1)
-    k_end = np.argmax(below & ~below_next, axis=1)
-    rows = np.arange(len(facet))
-    edges = mesh.face_edges[facet]
-    start = _crossing(mesh.vertices, corners, rows, k_start, zp, start_down=True)
-    end = _crossing(mesh.vertices, corners, rows, k_end, zp, start_down=False)
-    return Segments(plane, edges[rows, k_start], edges[rows, k_end], start, end)
+    z = table.z[facet]
+    xy = table.xy[facet]
+    upper = z[:, 1] < zp  # mid is below: the short edge is mid-hi
+    p_long = _crossing(xy[:, 0], xy[:, 2], z[:, 0], z[:, 2], zp)
+    up = upper[:, None]
+    p_short = _crossing(np.where(up, xy[:, 1], xy[:, 0]), np.where(up, xy[:, 2], xy[:, 1]),
+                        np.where(upper, z[:, 1], z[:, 0]), np.where(upper, z[:, 2], z[:, 1]), zp)
+    edges = table.edges[facet]
+    e_short = np.where(upper, edges[:, 2], edges[:, 1])
+    long_first = table.long_first[facet]
+    start = np.where(long_first[:, None], p_long, p_short) + table.centre
+    return Segments(plane, np.where(long_first, edges[:, 0], e_short),
+                    np.where(long_first, e_short, edges[:, 0]), start)
 
 
-def _crossing(vertices: np.ndarray, corners: np.ndarray, rows: np.ndarray, k: np.ndarray,
-              zp: np.ndarray, start_down: bool) -> np.ndarray:
-    """The (x, y) where edge k of each facet meets its plane.
+def _crossing(below: np.ndarray, above: np.ndarray, z_below: np.ndarray, z_above: np.ndarray,
+              zp: np.ndarray) -> np.ndarray:
+    """Where the edge from its lower to its upper end meets the plane.
 
-    Computed from the edge's lower end to its upper end whichever facet asks, so the two facets
-    sharing an edge get bit-identical points, and a vertex on the plane is hit exactly.
+    Every facet sharing the edge computes it the same way round, so the points are
+    bit-identical, and a vertex on the plane (t = 1) is hit exactly.
     """
-    a = corners[rows, k]
-    b = corners[rows, (k + 1) % 3]
-    low, high = (b, a) if start_down else (a, b)
-    pl, ph = vertices[low], vertices[high]
-    t = ((zp - pl[:, 2]) / (ph[:, 2] - pl[:, 2]))[:, None]
-    return pl[:, :2] * (1.0 - t) + ph[:, :2] * t
+    t = ((zp - z_below) / (z_above - z_below))[:, None]
+    return below * (1.0 - t) + above * t
 
 
 def section_areas(mesh: Mesh, zs: np.ndarray) -> np.ndarray:
     """The paper's S_i at every height: the shoelace sum of the oriented crossing segments.
 
-    No loops or polygons are built, so thousands of heights cost little more than the
-    segments themselves. Equals the area of slice_sections' polygons for a closed mesh whose
-    shells do not overlap each other.
+    Each facet's share of the sum is a quadratic in z, tabulated once per mesh, so a height
+    costs a few multiplications per facet crossing it: no points, loops or polygons. Equals the area
+    of slice_sections' polygons for a closed mesh whose shells do not overlap each other.
     """
     zs_sorted, order = sorted_heights(zs)
     spans = _Spans(mesh, zs_sorted)
-    # translation does not change a closed loop's area; centring keeps the products small
-    centre = 0.5 * (mesh.bounds[0, :2] + mesh.bounds[1, :2])
+    table = spans.table
+    terms = table.area_columns
     areas = np.zeros(len(zs_sorted))
     for p0, p1 in spans.chunks():
-        seg = segments(mesh, spans, p0, p1)
-        a = seg.start - centre
-        b = seg.end - centre
-        cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-        areas += 0.5 * np.bincount(seg.plane, weights=cross, minlength=len(zs_sorted))
+        facet, plane = spans.pairs(p0, p1, by_plane=False)
+        zp = zs_sorted[plane]
+        row = 2 * facet + (table.z_mid[facet] < zp)
+        z0, w_long, w_short, k_short, k_long, k_both = (column[row] for column in terms)
+        s = zp - z0
+        t_long, t_short = s / w_long, s / w_short
+        twice = t_short * k_short + t_long * (k_long + t_short * k_both)
+        areas += np.bincount(plane, weights=twice, minlength=len(zs_sorted))
     out = np.empty_like(areas)
-    out[order] = areas
+    out[order] = 0.5 * areas
     return out
 
 

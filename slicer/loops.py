@@ -54,31 +54,30 @@ def successor(seg: Segments, n_edges: int) -> np.ndarray:
 
 def cycle_order(nxt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The segments in loop order and each loop's length; a loop is headed by its smallest
-    index, so loops come out in the order of their first segment."""
+    index, so loops come out in the order of their first segment.
+
+    Pointer jumping over windows of doubling length finds, for every segment, the smallest
+    index on its cycle (the head) and how many steps ahead it lies; that places the segment
+    in the output without a sort.
+    """
     n = len(nxt)
-    index = np.arange(n)
-    # label = smallest index on the cycle: the min over windows of doubling length
-    label, jump = index.copy(), nxt.copy()
+    label = np.arange(n)
+    ahead = np.zeros(n, dtype=np.int64)  # steps from i forward to label[i]
+    jump, step = nxt.copy(), 1
     while True:
-        new = np.minimum(label, label[jump])
-        if np.array_equal(new, label):
+        further = label[jump]
+        better = further < label  # ties keep the nearer occurrence once a window wraps
+        if not better.any():
             break
-        label, jump = new, jump[jump]
-    # rank = steps from the head, by pointer jumping backwards (Wyllie's list ranking)
-    head = label == index
-    back = np.empty(n, dtype=np.int64)
-    back[nxt] = index
-    back[head] = index[head]
-    rank = (~head).astype(np.int64)
-    while True:
-        further = back[back]
-        if np.array_equal(further, back):
-            break
-        rank = rank + rank[back]
-        back = further
-    order = np.lexsort((rank, label))
-    _, lengths = np.unique(label[order], return_counts=True)
-    return order, lengths
+        label = np.where(better, further, label)
+        ahead = np.where(better, ahead[jump] + step, ahead)
+        jump, step = jump[jump], 2 * step
+    lengths = np.bincount(label, minlength=n)
+    first = np.cumsum(lengths) - lengths
+    rank = (lengths[label] - ahead) % lengths[label]  # steps from the head to i
+    order = np.empty(n, dtype=np.int64)
+    order[first[label] + rank] = np.arange(n)
+    return order, lengths[lengths > 0]
 
 
 def chain(seg: Segments, n_edges: int) -> Loops:
