@@ -14,7 +14,7 @@ import trimesh
 
 @dataclass
 class BareMesh:
-    """What the schedule reads of slicer.mesh.Mesh, built from a trimesh."""
+    """What the schedule reads of a mesh, for shapes slicer.mesh would refuse to build."""
 
     vertices: np.ndarray
     faces: np.ndarray
@@ -36,13 +36,11 @@ class BareMesh:
 
 
 def placed(tm: trimesh.Trimesh):
-    """A mesh standing on z = 0: slicer.mesh's Mesh when it exists, else the stand-in."""
+    """A slicer.mesh.Mesh standing on z = 0."""
+    from slicer.mesh import mesh_from_trimesh
+
     tm = tm.copy()
     tm.apply_translation([0, 0, -tm.bounds[0, 2]])
-    try:
-        from slicer.mesh import mesh_from_trimesh
-    except ImportError:
-        return BareMesh(np.asarray(tm.vertices, float), np.asarray(tm.faces, int))
     return mesh_from_trimesh(tm)
 
 
@@ -105,8 +103,8 @@ def flat_face_heights(triangles: np.ndarray) -> np.ndarray:
     return np.unique(np.round(z[flat, 0], 7))
 
 
-def stand_in_section_areas(mesh, zs):
-    """Section areas until slicer.contours lands: the reference, vectorised over facets."""
+def reference_section_areas(mesh, zs):
+    """reference_area vectorised over facets (one height at a time): the checker's S_i."""
     tri = np.asarray(mesh.triangles, float)
     zs = np.atleast_1d(np.asarray(zs, float))
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])

@@ -261,3 +261,22 @@ def test_region_leaving_no_thickness_is_an_error():
 def test_unknown_strategy_is_rejected_by_the_settings():
     with pytest.raises(ValueError):
         SliceSettings(strategy="fancy")
+
+
+def test_region_box_restricts_the_cusp_check_to_facets_in_the_box():
+    block = trimesh.creation.cone(radius=10, height=20, sections=64)  # shallow slope everywhere
+    tower = trimesh.creation.box([10, 10, 20])
+    tower.apply_translation([40, 0, 10])
+    mesh = placed(trimesh.util.concatenate([block, tower]))
+    settings = SliceSettings(strategy="cusp", max_cusp=0.1)
+    plain = build_schedule(mesh, settings)
+    # a tight cusp over the tower only: its walls are vertical, so nothing changes
+    tower_box = (30.0, -10.0, 50.0, 10.0)
+    over_tower = ToleranceRegion(z_min=0, z_max=20, xy_box=tower_box, max_cusp=0.02)
+    same = build_schedule(mesh, settings.model_copy(update={"regions": (over_tower,)}))
+    assert [(l.bottom, l.top) for l in same] == [(l.bottom, l.top) for l in plain]
+    # the same limit over the cone thins the layers
+    over_cone = ToleranceRegion(z_min=0, z_max=20, xy_box=(-12, -12, 12, 12), max_cusp=0.03)
+    thin = build_schedule(mesh, settings.model_copy(update={"regions": (over_cone,)}))
+    assert len(thin) > 1.5 * len(plain)
+    assert "region" in {layer.reason for layer in thin}

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from conftest import shared_model_params
-from schedule_checks import flat_face_heights, load_placed, stand_in_section_areas
+from schedule_checks import flat_face_heights, load_placed, reference_section_areas
 from slicer.schedule import plan_schedule
 from slicer.settings import SliceSettings
 
@@ -49,8 +49,8 @@ def test_paper_layers_pass_both_criteria_or_sit_at_th_min(path):
     mesh, layers = model(path), plan(path, "paper").layers
     b = np.array([layer.bottom for layer in layers])
     t = np.array([layer.top for layer in layers])
-    s_lo = stand_in_section_areas(mesh, b + EPS)
-    s_hi = stand_in_section_areas(mesh, t - EPS)
+    s_lo = reference_section_areas(mesh, b + EPS)
+    s_hi = reference_section_areas(mesh, t - EPS)
     scale = max(np.abs(s_lo).max(), 1.0)
     with np.errstate(divide="ignore", invalid="ignore"):
         dev = np.where(s_hi > 1e-9 * scale, np.abs(s_lo - s_hi) / s_hi,
