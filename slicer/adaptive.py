@@ -21,9 +21,10 @@ and cannot be halved without going under Th_min stays, with reason "min".
 Halving lands exactly on Th_min only when thicknesses are whole multiples of it, so each portion
 is tiled on a grid of Th_min units: blocks of M = floor(Th_max / Th_min) units, halved as
 floor(m/2) + ceil(m/2) units (exact halves for the paper's 0.2 -> 0.1 -> 0.05). A portion's
-length is rarely a whole number of units; the leftover (< Th_min) joins the top block of the
+length is rarely a whole number of units; the leftover (< Th_min) joins one block of the
 portion, the one layer per portion whose thickness is set by the feature spacing (reason
-"feature"). Every layer stays within [Th_min, Th_max], to 1 µm (SLACK: STL coordinates are
+"feature"). It goes on top; if it then fails where it cannot be halved, the portion is tiled
+again with the leftover beside blocks that passed at Th_max, and the better tiling is kept. Every layer stays within [Th_min, Th_max], to 1 µm (SLACK: STL coordinates are
 float32, so a length that should be a whole number of units may miss it by a fraction of a µm).
 """
 from __future__ import annotations
@@ -67,12 +68,15 @@ def layer_cusp(probe, bottom: np.ndarray, top: np.ndarray) -> np.ndarray:
     return (top - bottom) * probe.max_slope(bottom + SLOPE_EPS, top - SLOPE_EPS)
 
 
-def _blocks(p: Portion) -> list[tuple[float, float, int, str]]:
-    """The initial layers of a portion: (bottom, top, units, reason)."""
+def _blocks(p: Portion, odd_at: int | None = None) -> list[tuple[float, float, int, str, bool]]:
+    """The initial layers of a portion: (bottom, top, units, reason, holds the leftover).
+
+    The block holding the leftover goes after `odd_at` full blocks (default: on top).
+    """
     lim = p.limits
     length = p.hi - p.lo
     if p.fixed:
-        return [(p.lo, p.hi, 1, p.fixed)]
+        return [(p.lo, p.hi, 1, p.fixed, False)]
     unit = lim.th_min
     m_full = int(np.floor(lim.th_max / unit + TOL))
     n_units = int(np.floor((length + SLACK) / unit + TOL))
@@ -82,42 +86,93 @@ def _blocks(p: Portion) -> list[tuple[float, float, int, str]]:
         n = max(1, int(np.ceil(length / lim.th_max - TOL)))
         z = p.lo + length * np.arange(n + 1) / n
         reason = full_reason if abs(length / n - lim.th_max) < 1e-9 else "feature"
-        return [(float(a), float(b), 1, reason) for a, b in zip(z[:-1], z[1:])]
+        return [(float(a), float(b), 1, reason, False) for a, b in zip(z[:-1], z[1:])]
     n_full, rest_units = divmod(n_units, m_full)
     leftover = length - n_units * unit  # in [-SLACK, unit - SLACK)
+    if rest_units:
+        odd = [(rest_units, leftover)]
+    elif leftover > 1e-9:
+        # a full block plus the leftover is thicker than th_max: that block starts halved
+        n_full -= 1
+        odd = [(m_full // 2, 0.0), (m_full - m_full // 2, leftover)]
+    else:
+        odd = []
+    at = n_full if odd_at is None else min(odd_at, n_full)
+    sizes = [(m_full, 0.0, full_reason)] * at + [(m, extra, "feature") for m, extra in odd] \
+        + [(m_full, 0.0, full_reason)] * (n_full - at)
     out = []
     z = p.lo
-    for _ in range(n_full):
-        out.append((z, z + m_full * unit, m_full, full_reason))
-        z += m_full * unit
-    if rest_units:
-        out.append((z, p.hi, rest_units, "feature"))
-    elif leftover > 1e-9:
-        # the leftover would make the top full block thicker than th_max: halve that block now
-        b, _, m, _ = out.pop()
-        mid = b + (m // 2) * unit
-        out += [(b, mid, m // 2, "feature"), (mid, p.hi, m - m // 2, "feature")]
-    if out:
-        out[-1] = (out[-1][0], p.hi, out[-1][2], out[-1][3])
+    for m, extra, reason in sizes:
+        out.append((z, z + (m * unit + extra), m, reason, extra != 0.0))
+        z = out[-1][1]
+    out[-1] = (out[-1][0], p.hi, *out[-1][2:])
     return out
 
 
 def paper_layers(portions: list[Portion], probes: Probes) -> list[Layer]:
-    """The paper's schedule over the given portions."""
-    rows = [(b, t, m, r, i) for i, p in enumerate(portions) for (b, t, m, r) in _blocks(p)]
+    """The paper's schedule over the given portions.
+
+    Where a portion's leftover layer ends up failing (it cannot be halved), the portion is
+    tiled again with the leftover moved next to blocks that passed at Th_max, and the better
+    tiling kept (fewer failing layers, then fewer layers).
+    """
+    result = _refine(portions, probes, {})
+    retry: dict[int, list[int]] = {}
+    for i in result.odd_failing:
+        passed = [k for k, ok in enumerate(result.coarse[i]) if ok]
+        retry[i] = list(dict.fromkeys([0] + passed[:1] + passed[-1:]))
+    for attempt in range(max((len(v) for v in retry.values()), default=0)):
+        odd_at = {i: spots[attempt] for i, spots in retry.items() if attempt < len(spots)}
+        other = _refine(portions, probes, odd_at, only=set(odd_at))
+        for i in odd_at:
+            if _score(other.layers[i], other.failing[i]) < _score(result.layers[i],
+                                                                  result.failing[i]):
+                result.layers[i], result.failing[i] = other.layers[i], other.failing[i]
+    return [layer for i in range(len(portions)) for layer in result.layers[i]]
+
+
+def _score(layers: list[Layer], failing: int) -> tuple[int, int]:
+    return failing, len(layers)
+
+
+@dataclass
+class _Refined:
+    layers: dict[int, list[Layer]]  # per portion, bottom to top
+    failing: dict[int, int]  # per portion: failing layers thicker than th_min
+    odd_failing: set[int]  # portions whose leftover layer fails
+    coarse: dict[int, list[bool]]  # per portion: which initial blocks passed
+
+
+def _refine(portions: list[Portion], probes: Probes, odd_at: dict[int, int],
+            only: set[int] | None = None) -> _Refined:
+    """Halve failing layers level by level, every portion's layers of a level at once."""
+    rows = [(*block, i) for i, p in enumerate(portions) if only is None or i in only
+            for block in _blocks(p, odd_at.get(i))]
     bottom = np.array([r[0] for r in rows])
     top = np.array([r[1] for r in rows])
     units = np.array([r[2] for r in rows], dtype=int)
     reason = np.array([r[3] for r in rows], dtype=object)
-    owner = np.array([r[4] for r in rows], dtype=int)
+    odd = np.array([r[4] for r in rows], dtype=bool)
+    owner = np.array([r[5] for r in rows], dtype=int)
     fixed = np.array([portions[i].fixed is not None for i in owner], dtype=bool)
-    done: list[Layer] = []
+    out = _Refined({i: [] for i in set(owner.tolist())}, {i: 0 for i in set(owner.tolist())},
+                   set(), {})
+    level = 0
     while len(bottom):
         cause = failure_cause(portions, probes, bottom, top, owner)
         failing = cause != ""
+        if level == 0:
+            for i in out.layers:
+                out.coarse[i] = (~failing[owner == i]).tolist()
         split = failing & (units >= 2) & ~fixed
-        for b, t, r, f in zip(bottom[~split], top[~split], reason[~split], failing[~split]):
-            done.append(Layer(float(b), float(t), "min" if f and r != "first" else r))
+        for k in np.flatnonzero(~split):
+            i = int(owner[k])
+            b, t, r = float(bottom[k]), float(top[k]), reason[k]
+            out.layers[i].append(Layer(b, t, "min" if failing[k] and r != "first" else r))
+            if failing[k] and not fixed[k] and t - b > portions[i].limits.th_min + SLACK:
+                out.failing[i] += 1
+                if odd[k]:
+                    out.odd_failing.add(i)
         if not split.any():
             break
         b, t, m, o = bottom[split], top[split], units[split], owner[split]
@@ -127,10 +182,13 @@ def paper_layers(portions: list[Portion], probes: Probes) -> list[Layer]:
         top = np.concatenate([mid, t])
         units = np.concatenate([m // 2, m - m // 2])
         reason = np.concatenate([cause[split], cause[split]])
+        odd = np.concatenate([np.zeros(len(b), dtype=bool), odd[split]])  # the top half keeps it
         owner = np.concatenate([o, o])
         fixed = np.zeros(len(bottom), dtype=bool)
-    done.sort(key=lambda layer: layer.bottom)
-    return done
+        level += 1
+    for layers in out.layers.values():
+        layers.sort(key=lambda layer: layer.bottom)
+    return out
 
 
 def failure_cause(portions: list[Portion], probes: Probes, bottom: np.ndarray, top: np.ndarray,
