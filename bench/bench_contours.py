@@ -19,8 +19,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from slicer.contours import polygons_by_plane, section_areas, slice_sections  # noqa: E402
-from slicer.intersect import _Spans, segments, sorted_heights  # noqa: E402
-from slicer.loops import chain  # noqa: E402
+from slicer.intersect import PlaneSpans, segments, sorted_heights  # noqa: E402
+from slicer.contours import chain  # noqa: E402
 from slicer.mesh import load_stl  # noqa: E402
 
 MODELS = ROOT.parent / "shared" / "models"
@@ -50,7 +50,7 @@ def bench(path: Path, layer: float) -> dict:
     lo, hi = mesh.bounds[:, 2]
     zs = np.arange(lo + layer / 2, hi, layer)
     zs_sorted, _ = sorted_heights(zs)
-    spans = _Spans(mesh, zs_sorted)
+    spans = PlaneSpans(mesh, zs_sorted)
     n_edges = int(mesh.face_edges.max()) + 1
 
     t_chain, loops = best_of(lambda: chain(segments(mesh, spans, 0, len(zs)), n_edges))

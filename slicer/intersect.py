@@ -105,7 +105,7 @@ def facet_table(mesh: Mesh) -> FacetTable:
     return table
 
 
-class _Spans:
+class PlaneSpans:
     """Per-facet run of sorted planes inside its z range (z_lo, z_hi]."""
 
     def __init__(self, mesh: Mesh, zs: np.ndarray):
@@ -151,7 +151,7 @@ def sorted_heights(zs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return zs[order], order
 
 
-def segments(mesh: Mesh, spans: _Spans, p0: int, p1: int) -> Segments:
+def segments(mesh: Mesh, spans: PlaneSpans, p0: int, p1: int) -> Segments:
     """All crossing segments on planes p0..p1-1, vectorised over (facet, plane) pairs."""
     table = spans.table
     facet, plane = spans.pairs(p0, p1, by_plane=True)
@@ -190,7 +190,7 @@ def section_areas(mesh: Mesh, zs: np.ndarray) -> np.ndarray:
     of slice_sections' polygons for a closed mesh whose shells do not overlap each other.
     """
     zs_sorted, order = sorted_heights(zs)
-    spans = _Spans(mesh, zs_sorted)
+    spans = PlaneSpans(mesh, zs_sorted)
     table = spans.table
     terms = table.area_columns
     areas = np.zeros(len(zs_sorted))

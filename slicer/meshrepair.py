@@ -6,6 +6,10 @@ twin cancel, like an internal double wall), inconsistent winding is made consist
 inside-out surface is turned outward, and one- or two-facet holes are filled. What remains
 open, flat or without volume is refused, since it cannot be sliced into closed loops.
 
+A closed, consistently wound surface uses every edge as often in one direction as in the
+other (a manifold edge once each way; where two bodies touch along an edge, twice each way):
+that balance is the closedness and winding check.
+
 Zero-area facets whose three vertices are distinct stay: dropping one would open a sliver hole
 in the surface, and their crossing segments have zero length, which the contour stage drops.
 """
@@ -16,7 +20,6 @@ from typing import NamedTuple
 import numpy as np
 
 from slicer.errors import MeshError
-from slicer.meshtopology import consistent_winding, edge_balance, edge_ids, fill_small_holes
 
 
 def merge_vertices(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -57,7 +60,7 @@ def _hash(bits: np.ndarray) -> np.ndarray:
 
 def drop_collapsed(faces: np.ndarray) -> tuple[np.ndarray, int]:
     """Facets with two equal vertex indices; their two real edges cancel, so removing is safe."""
-    keep = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
+    keep = (faces != np.roll(faces, -1, axis=1)).all(axis=1)
     return faces[keep], int((~keep).sum())
 
 
@@ -96,6 +99,106 @@ def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
     centred = vertices - 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
     a, b, c = (centred[faces[:, k]] for k in range(3))
     return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)
+
+
+# a boundary loop this short is a missing facet or two; anything longer is a real hole
+MAX_FILLED_LOOP = 4
+
+
+def _directed_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return faces.ravel(), np.roll(faces, -1, axis=1).ravel()
+
+
+def edge_ids(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """(F, 3) id of the undirected edge from corner k to corner k + 1 of each facet."""
+    u, v = _directed_edges(faces)
+    key = np.minimum(u, v) * np.int64(n_vertices) + np.maximum(u, v)
+    _, inverse = np.unique(key, return_inverse=True)
+    return inverse.reshape(-1, 3)
+
+
+def edge_balance(faces: np.ndarray, edges: np.ndarray) -> tuple[int, int]:
+    """(open edges, misoriented edges): undirected edges used an odd number of times, and
+    edges used an even number of times but not equally often in each direction."""
+    u, v = _directed_edges(faces)
+    ids = edges.ravel()
+    n_edges = int(ids.max()) + 1
+    uses = np.bincount(ids, minlength=n_edges)
+    net = np.bincount(ids, weights=np.where(u < v, 1, -1), minlength=n_edges)
+    odd = uses % 2 == 1
+    return int(odd.sum()), int(((net != 0) & ~odd).sum())
+
+
+def fill_small_holes(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, int]:
+    """Faces with every boundary loop of 3 or 4 edges closed by a fan; and how many were added.
+
+    Longer loops are left open (the caller refuses the mesh): guessing a large missing patch
+    would change the part.
+    """
+    u, v = _directed_edges(faces)
+    n = np.int64(n_vertices)
+    forward, backward = u * n + v, v * n + u
+    # boundary: a directed edge whose reverse is not used (counts, for repeated edges)
+    fwd_keys = np.unique(forward)
+    rev_pos = np.searchsorted(fwd_keys, backward)
+    rev_pos = np.minimum(rev_pos, len(fwd_keys) - 1)
+    has_reverse = fwd_keys[rev_pos] == backward
+    boundary = ~has_reverse
+    if not boundary.any():
+        return faces, 0
+    start, end = u[boundary], v[boundary]
+    if len(np.unique(start)) != len(start):
+        return faces, 0  # boundary loops that touch: not a simple missing facet
+    step = dict(zip(start.tolist(), end.tolist()))
+    added: list[list[int]] = []
+    seen: set[int] = set()
+    for first in step:
+        if first in seen:
+            continue
+        loop = [first]
+        while len(loop) <= MAX_FILLED_LOOP:
+            nxt = step.get(loop[-1])
+            if nxt is None or nxt == first:
+                break
+            loop.append(nxt)
+        seen.update(loop)
+        if step.get(loop[-1]) == first and 3 <= len(loop) <= MAX_FILLED_LOOP:
+            # the missing facets run against the boundary's direction
+            added += [[loop[0], loop[k + 1], loop[k]] for k in range(1, len(loop) - 1)]
+    if not added:
+        return faces, 0
+    return np.concatenate([faces, np.array(added, dtype=faces.dtype)]), len(added)
+
+
+def consistent_winding(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Faces flipped so neighbours agree, and a body number per face; None if the surface is
+    not orientable (a Moebius strip, a Klein bottle). Which way each body faces is arbitrary."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n_faces = len(faces)
+    u, v = _directed_edges(faces)
+    owner = np.repeat(np.arange(n_faces), 3)
+    undirected = np.minimum(u, v) * np.int64(faces.max() + 1) + np.maximum(u, v)
+    order = np.argsort(undirected, kind="stable")
+    key = undirected[order]
+    pairs = np.flatnonzero(key[1:] == key[:-1])  # consecutive uses of the same edge
+    a, b = order[pairs], order[pairs + 1]
+    same_direction = u[a] == u[b]  # they disagree: one of the two facets must turn
+    fa, fb = owner[a], owner[b]
+    # 2-colouring on the doubled graph: node f is "f as is", node f + F is "f flipped"
+    src = np.concatenate([fa, fa + n_faces])
+    dst = np.concatenate([np.where(same_direction, fb + n_faces, fb),
+                          np.where(same_direction, fb, fb + n_faces)])
+    graph = coo_matrix((np.ones(len(src)), (src, dst)), shape=(2 * n_faces, 2 * n_faces))
+    _, label = connected_components(graph, directed=False)
+    if (label[:n_faces] == label[n_faces:]).any():
+        return None
+    flip = label[:n_faces] > label[n_faces:]
+    fixed = faces.copy()
+    fixed[flip] = fixed[flip][:, ::-1]
+    _, body = np.unique(np.minimum(label[:n_faces], label[n_faces:]), return_inverse=True)
+    return fixed, body
 
 
 class Repaired(NamedTuple):
@@ -174,7 +277,8 @@ def _thick_extent(label: str, points: np.ndarray) -> np.ndarray:
     if (extent <= 1e-9 * max(float(extent.max()), 1e-300)).any():
         axis = "xyz"[int(np.argmin(extent))]
         raise MeshError(f"{label}: flat part: zero thickness along {axis} (extent "
-                        f"{extent[0]:.4g} x {extent[1]:.4g} x {extent[2]:.4g} mm), nothing to print")
+                        f"{extent[0]:.4g} x {extent[1]:.4g} x {extent[2]:.4g} mm), "
+                        "nothing to print")
     return extent
 
 

@@ -101,7 +101,7 @@ def test_chunked_planes_give_the_same_sections(monkeypatch, example_stl):
     whole_areas = section_areas(mesh, zs)
     whole = slice_sections(mesh, zs)
     monkeypatch.setattr(slicer.intersect, "CHUNK_PAIRS", 500)
-    assert len(slicer.intersect._Spans(mesh, zs).chunks()) > 10
+    assert len(slicer.intersect.PlaneSpans(mesh, zs).chunks()) > 10
     assert section_areas(mesh, zs) == pytest.approx(whole_areas, rel=1e-12)
     assert all(a.equals(b) for a, b in zip(slice_sections(mesh, zs), whole))
 

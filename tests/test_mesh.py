@@ -128,6 +128,12 @@ def test_a_missing_facet_is_filled():
     assert "filled 1 missing facets" in mesh.repairs
 
 
+def test_a_missing_square_of_two_facets_is_filled():
+    mesh = mesh_from_triangles(box_triangles()[2:])
+    assert mesh.facet_count == 12 and mesh.volume == pytest.approx(1.0)
+    assert "filled 2 missing facets" in mesh.repairs
+
+
 def test_a_large_hole_is_refused():
     with pytest.raises(MeshError, match="not closed: 6 open edges"):
         mesh_from_triangles(box_triangles()[2:-2], name="two-sides-missing")
