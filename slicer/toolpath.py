@@ -115,28 +115,34 @@ def _wall_order(walls: Sequence[Loop], start: np.ndarray | None) -> list[tuple[L
     if not loops:
         return []
     pts = np.concatenate([np.asarray(w.points, float) for w in loops])
+    px, py = pts[:, 0].copy(), pts[:, 1].copy()
     sizes = np.array([len(w.points) for w in loops])
-    owner = np.repeat(np.arange(len(loops)), sizes)
     offset = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    island = np.array([w.island for w in loops])[owner]
-    depth = np.array([w.depth for w in loops])[owner]
+    owner = np.repeat(np.arange(len(loops)), sizes)
+    island = np.array([w.island for w in loops])
+    depth = np.array([w.depth for w in loops])
     alive = np.ones(len(loops), bool)
-    pos = pts[0] if start is None else start
+    pos = pts[0] if start is None else np.asarray(start, float)
     order: list[tuple[Loop, int]] = []
-    current_island = None
+
+    def nearest_of(candidates: np.ndarray) -> int:
+        d2 = (px[candidates] - pos[0]) ** 2 + (py[candidates] - pos[1]) ** 2
+        return int(candidates[int(np.argmin(d2))])
+
     while alive.any():
-        live = alive[owner]
-        if current_island is None or not (live & (island == current_island)).any():
-            d2 = np.where(live, ((pts - pos) ** 2).sum(axis=1), np.inf)
-            current_island = island[int(np.argmin(d2))]
-        here = live & (island == current_island)
-        here &= depth == depth[here].max()
-        d2 = np.where(here, ((pts - pos) ** 2).sum(axis=1), np.inf)
-        nearest = int(np.argmin(d2))
-        chosen = owner[nearest]
-        alive[chosen] = False
-        order.append((loops[chosen], nearest - int(offset[chosen])))
-        pos = pts[nearest]  # the loop starts and ends here
+        here = island[owner[nearest_of(np.flatnonzero(alive[owner]))]]
+        members = np.flatnonzero(alive & (island == here))
+        for level in np.unique(depth[members])[::-1]:
+            group = list(members[depth[members] == level])
+            while group:
+                candidates = np.concatenate([np.arange(offset[g], offset[g] + sizes[g])
+                                             for g in group])
+                at = nearest_of(candidates)
+                chosen = int(owner[at])
+                group.remove(chosen)
+                alive[chosen] = False
+                order.append((loops[chosen], at - int(offset[chosen])))
+                pos = pts[at]  # the loop starts and ends here
     return order
 
 
