@@ -1,9 +1,10 @@
 """G-code text: the move array written as Marlin-flavour G-code, a layer at a time.
 
 `gcode_lines` is a generator, so a 100 MB job is never held in memory. Formatting is the hot
-loop on a Pi, so each layer's moves become text in one vectorised pass: every row is laid out as
-a fixed-width byte matrix (command, then F X Y Z E fields with their digits computed by integer
-arithmetic), fields that did not change and padding are blanked, and the blanks are dropped.
+loop on a Pi, so a batch of layers (~32k moves) becomes text in one vectorised pass: every row
+is laid out as a fixed-width byte matrix (command, then F X Y Z E fields with their digits
+computed by integer arithmetic), fields that did not change and padding are blanked, and the
+blanks are dropped; the text is then cut back into layers.
 Numbers are compact: 3 decimals for F X Y Z and 5 for E, trailing zeros stripped.
 """
 from __future__ import annotations
@@ -98,7 +99,7 @@ def header_lines(stats: JobStats, source: str | None = None) -> list[str]:
     lines += [f";MAX{a}:{_num(v)}" for a, v in zip("XYZ", hi)]
     lines.append(";Generated with adahost")
     if source:
-        lines.append(f";Source: {source}")
+        lines.append(";Source: " + " ".join(source.splitlines()))
     return lines
 
 
