@@ -39,7 +39,8 @@ def layers_command(
         "--plot", metavar="PNG", help="Draw Figure 10 (thickness against Z, uniform beside "
         "adaptive, with the part's silhouette) to this file.", show_default=False)] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
-    all_layers: Annotated[bool, typer.Option("--all", help="With --json: every layer too.")] = False,
+    all_layers: Annotated[bool, typer.Option(
+        "--all", help="With --json: every layer too.")] = False,
 ) -> None:
     from slicer.mesh import load_stl, orient, place_on_bed
     from slicer.schedule import plan_schedule

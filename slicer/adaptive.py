@@ -24,8 +24,9 @@ floor(m/2) + ceil(m/2) units (exact halves for the paper's 0.2 -> 0.1 -> 0.05). 
 length is rarely a whole number of units; the leftover (< Th_min) joins one block of the
 portion, the one layer per portion whose thickness is set by the feature spacing (reason
 "feature"). It goes on top; if it then fails where it cannot be halved, the portion is tiled
-again with the leftover beside blocks that passed at Th_max, and the better tiling is kept. Every layer stays within [Th_min, Th_max], to 1 µm (SLACK: STL coordinates are
-float32, so a length that should be a whole number of units may miss it by a fraction of a µm).
+again with the leftover beside blocks that passed at Th_max, and the better tiling is kept.
+Every layer stays within [Th_min, Th_max], to 1 µm (SLACK: STL coordinates are float32, so a
+length that should be a whole number of units may miss it by a fraction of a µm).
 """
 from __future__ import annotations
 

@@ -96,7 +96,8 @@ def portion_boundaries(z0: float, z1: float, th_min: float, *, first_top: float 
             continue  # the bottom and top are boundaries already
         into = try_keep(f.z)
         if into is not None and abs(into - f.z) > SAME_HEIGHT:
-            why = "closer than th_min to a boundary kept for a larger face, the first layer or the part's end"
+            why = ("closer than th_min to a boundary kept for a larger face, the first layer "
+                   "or the part's end")
             merges.append(Merge(f.z, into, why))
     for z in soft:
         if z0 < z < z1:

@@ -12,9 +12,9 @@ Every adaptive strategy fills the same portions: the part's Z range cut at its f
 faces come out at their true height and the last layer ends exactly at the top of the part.
 
 First layer, adaptive: with `first_layer_height` set, the first layer is exactly that thick,
-clamped into [th_min, th_max] (reason "first"); its top is a boundary that outranks features. Without
-it the first layer is an ordinary layer of the first portion: the criteria decide (Th_max on a
-flat-bottomed part, thinner on a sphere), so no thickness leaves the printer's range.
+clamped into [th_min, th_max] (reason "first"); its top is a boundary that outranks features.
+Without it the first layer is an ordinary layer of the first portion: the criteria decide (Th_max
+on a flat-bottomed part, thinner on a sphere), so no thickness leaves the printer's range.
 
 Uniform schedule: layers of `layer_height` from the bed. When `first_layer_height` is set the
 first layer has that thickness (reason "first"). The last layer ends exactly at the top of the

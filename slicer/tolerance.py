@@ -81,7 +81,7 @@ def limits_for(settings: SliceSettings, lo: float, hi: float) -> Limits:
 
 
 def region_heights(settings: SliceSettings) -> list[float]:
-    """Heights where a region starts or ends: worth a boundary so a portion has one set of limits."""
+    """Heights where a region starts or ends: boundaries, so a portion has one set of limits."""
     heights: list[float] = []
     for region in settings.regions:
         if region.xy_box is not None:

@@ -146,7 +146,8 @@ def test_combined_is_never_thicker_than_either_strategy_allows():
         assert cusp <= 0.05 * (1 + 1e-9) or layer.thickness <= 0.05 + 1e-9
     reasons = {layer.reason for layer in combined}
     assert "cusp" in reasons and ("area" in reasons or "min" in reasons)
-    assert len(combined) >= max(len(paper), len(build_schedule(mesh, SliceSettings(strategy="cusp"))))
+    cusp_only = build_schedule(mesh, SliceSettings(strategy="cusp"))
+    assert len(combined) >= max(len(paper), len(cusp_only))
 
 
 # --- feature heights -------------------------------------------------------------------------
@@ -225,7 +226,9 @@ def test_region_delta_leaves_the_schedule_outside_unchanged(strategy):
     # below the region the walk or the tiling from z = 0 is the same (the cusp walk may re-fit
     # its last layers to end on the region's bottom)
     margin = 0.0 if strategy == "paper" else 0.5
-    below = lambda ls: [(round(l.bottom, 9), round(l.top, 9)) for l in ls if l.top <= 5 - margin + 1e-9]
+    def below(ls):
+        return [(round(l.bottom, 9), round(l.top, 9)) for l in ls if l.top <= 5 - margin + 1e-9]
+
     assert below(tight) == below(plain) and len(below(plain)) > 10
     inside_plain = [l for l in plain if 5 < l.slice_z < 10]
     inside_tight = [l for l in tight if 5 < l.slice_z < 10]

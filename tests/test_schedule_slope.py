@@ -1,9 +1,9 @@
-"""slicer.slope.SlopeProfile against a brute-force scan of the facets."""
+"""slicer.layer_probe.SlopeProfile against a brute-force scan of the facets."""
 import numpy as np
 import pytest
 import trimesh
 
-from slicer.slope import SlopeProfile
+from slicer.layer_probe import SlopeProfile
 
 
 def brute(tri, normals, lo, hi, box=None):
