@@ -61,10 +61,12 @@ def resolve_settings(profile: str = DEFAULT_PROFILE, preset: str = DEFAULT_PRESE
                           f"{', '.join(ADAPTIVE_STRATEGIES)}")
     if axis is not None:
         axis = axis.lower()
-    if adaptive is None and strategy is not None:
-        adaptive = True
-    elif adaptive is None and layer_height is not None:
-        adaptive = False
+    set_keys = {item.partition("=")[0].strip() for item in sets or ()}
+    if adaptive is None and "adaptive" not in set_keys:  # implied only when not said
+        if strategy is not None:
+            adaptive = True
+        elif layer_height is not None:
+            adaptive = False
     region_values = tuple(parse_region(r) for r in regions) if regions else None
     settings = apply_overrides(settings, list(sets or ()), layer_height=layer_height, axis=axis,
                                rotate_deg=rotate, adaptive=adaptive, strategy=strategy,

@@ -115,3 +115,19 @@ def test_the_console_script_itself(tmp_path):
                           text=True, timeout=120)
     assert done.returncode == 1 and len(done.stderr.splitlines()) == 1
     assert "not_an_stl.stl" in done.stderr
+
+
+def test_resolve_settings_precedence():
+    from host.slice_options import resolve_settings
+
+    _, s = resolve_settings(layer_height=0.1)
+    assert (s.adaptive, s.layer_height) == (False, 0.1)  # --layer-height alone: uniform
+    _, s = resolve_settings(layer_height=0.1, sets=["adaptive=true"])
+    assert s.adaptive  # what --set says explicitly is not overridden by an implication
+    _, s = resolve_settings(preset="uniform", strategy="combined")
+    assert (s.adaptive, s.strategy) == (True, "combined")
+    _, s = resolve_settings(sets=["infill_density=0.3"], axis="X", rotate=45)
+    assert (s.infill_density, s.axis, s.rotate_deg) == (0.3, "x", 45)
+    profile, s = resolve_settings(profile="ultimaker2plus", regions=["z=1:2,delta=0.01"])
+    assert profile.machine.filament_diameter == 2.85
+    assert s.regions[0].z_min == 1 and s.regions[0].delta == 0.01
