@@ -4,9 +4,9 @@
 
 Each (model, schedule) runs in a fresh Python process so its peak RSS is its own. Per stage:
 wall seconds (load, orient, schedule, sections, regions, toolpath, estimate, gcode text written
-to a temporary file), then, in a second run under tracemalloc, the peak memory each stage
-allocates (numpy and Python objects; GEOS' own C++ heap is not traced, the RSS column includes
-it). Also the G-code rate in lines/s, both for the file writer (blocks) and for the
+to a temporary file) and CPU seconds, then, in a second run under tracemalloc, the peak of
+all traced memory while each stage runs (what earlier stages keep alive included; numpy and
+Python objects, not GEOS' own C++ heap, which the RSS column includes). Also the G-code rate in lines/s, both for the file writer (blocks) and for the
 line-by-line generator the streamer uses. Ends with 3DBenchy against CuraEngine's ~2 s.
 """
 from __future__ import annotations
@@ -129,7 +129,7 @@ def main(argv: list[str]) -> None:
               + "".join(f"{r.get('c_' + s, 0.0):8.3f}" for s in STAGES)
               + f"{r['cpu_total']:8.2f}")
     if memory:
-        print("\npeak traced MB per stage (numpy + Python; GEOS not traced)")
+        print("\npeak traced MB while each stage runs (all live numpy + Python; GEOS not traced)")
         print(f"{'model':24} {'sched':8}" + "".join(f"{s[:7]:>8}" for s in STAGES))
         for r in rows:
             print(f"{r['model'][:24]:24} {r['schedule']:8}"
