@@ -11,6 +11,8 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Iterable
 
+PROBE_RESERVE = 16  # bytes of `N123456 M105*123\n`
+
 
 @dataclass(frozen=True)
 class SentLine:
@@ -19,7 +21,7 @@ class SentLine:
     number: int
     command: str
     wire: bytes
-    origin: str  # "job", "user", "poll", "probe", "handshake", "safety"
+    origin: str  # "job", "user", "host", "handshake", "safety"; "poll", "probe", "fence" (M105)
     source_index: int | None = None  # 1-based line of the job file, for job lines
     markers: tuple[tuple[str, float], ...] = ()  # progress comments just before it: ("LAYER", 3)
     waits: str = ""  # "" for a quick command, "long" (G28, M109...) or "user" (M600, M0)
@@ -35,6 +37,9 @@ class FlowWindow:
         self.rx_buffer = rx_buffer
         self._lines: deque[SentLine] = deque()
         self.bytes = 0
+        # Bytes of lines the firmware threw away whose copies may still be on the wire or in
+        # its receive buffer; they are known gone once the line resent after them is confirmed.
+        self.ghost_bytes = 0
 
     def __len__(self) -> int:
         return len(self._lines)
@@ -45,13 +50,20 @@ class FlowWindow:
     def fits(self, wire_length: int) -> bool:
         """Whether a line of that many bytes may go out now without overrunning a buffer.
 
-        A ring buffer of N bytes holds N - 1, hence the strict comparison. A line longer than
-        the whole buffer goes out alone, when nothing else is in flight.
+        Room for one probe (`PROBE_RESERVE` bytes) is always kept free, so the host can ask
+        "are you there?" even when an ok was lost with the window full. A ring buffer of N
+        bytes holds N - 1, hence the strict comparison. A line longer than the whole buffer
+        goes out alone, when nothing else is in flight.
         """
         if not self._lines:
             return True
-        return (len(self._lines) < self.command_buffer
-                and self.bytes + wire_length < self.rx_buffer)
+        return (len(self._lines) < self.command_buffer and self.bytes + self.ghost_bytes
+                + wire_length + PROBE_RESERVE < self.rx_buffer)
+
+    def fits_probe(self, wire_length: int) -> bool:
+        """A probe goes beyond the command buffer (the firmware takes lines into its receive
+        buffer while its queue is full) but never beyond the receive buffer."""
+        return self.bytes + wire_length < self.rx_buffer
 
     def add(self, line: SentLine) -> None:
         self._lines.append(line)
@@ -80,13 +92,14 @@ class FlowWindow:
         while self._lines and self._lines[-1].number >= number:
             line = self._lines.pop()
             self.bytes -= len(line.wire)
+            self.ghost_bytes += len(line.wire)
             dropped.append(line)
         dropped.reverse()
         return dropped
 
     def clear(self) -> None:
         self._lines.clear()
-        self.bytes = 0
+        self.bytes = self.ghost_bytes = 0
 
     def find(self, predicate) -> SentLine | None:
         return next((line for line in self._lines if predicate(line)), None)

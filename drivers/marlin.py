@@ -34,6 +34,7 @@ LONG_COMMANDS = frozenset({"G28", "G29", "G33", "G34", "G35", "G4", "G76", "M109
                            "M191", "M303", "M400", "M48", "M226"})
 USER_WAIT_COMMANDS = frozenset({"M0", "M1", "M600", "M25", "M125"})
 SAFE_STOP_COMMANDS = ("M104 S0", "M140 S0", "M84")  # heaters off, motors off
+QUERIES = ("poll", "probe", "fence")  # origins of the host's own M105 lines
 
 State = str  # "new", "connecting", "idle", "printing", "halted", "disconnected"
 
@@ -87,6 +88,7 @@ class _Job:
     exhausted: bool = False
     paused: bool = False
     cancelling: str = ""  # the reason, once cancel() was called
+    fenced: bool = False  # the closing M105 is queued
     last_confirmed: int = 0
     resends: int = 0
 
@@ -209,7 +211,9 @@ class MarlinProtocol:
             return
         error = parse_error(line)
         if error is not None:
-            if error.kind == "fatal":
+            if error.kind == "line":
+                self._on_line_error(error)
+            elif error.kind == "fatal":
                 self._end_job("printer_error", f"the printer stopped: {error.text}")
                 self._halt()
             self._emit(Message(f"firmware: {error.text}", "warning"))
@@ -247,6 +251,7 @@ class MarlinProtocol:
                 return
         elif self._resend_oks:
             self._resend_oks -= 1  # the ok Marlin prints after each `Resend:`
+            self._error_counted = False
             return
         sent = self.window.retire_oldest()
         if sent is None:
@@ -254,10 +259,21 @@ class MarlinProtocol:
             return
         self._confirm(sent)
 
+    def _on_line_error(self, error) -> None:
+        """Marlin answers a bad line with Error:, Resend: and ok; count that ok once, here,
+        so it is not taken for a line's even when the Resend line arrives garbled."""
+        if "no line number" in error.text.lower():
+            return  # a line without N is dropped with neither resend nor ok
+        if self.resend_sends_ok:
+            self._resend_oks += 1
+            self._error_counted = True
+
     def _on_resend(self, number: int, now: float) -> None:
         self.stats.resend_requests += 1
         self._last_progress = now
-        if self.resend_sends_ok:
+        if self._error_counted:
+            self._error_counted = False
+        elif self.resend_sends_ok:
             self._resend_oks += 1
         if number >= self._next_number:
             self._emit(Message(f"ignored a request to resend line {number}, never sent", "warning"))
@@ -275,6 +291,10 @@ class MarlinProtocol:
                           f"older than the {self.ring.size} lines kept")
             self._halt()
             return
+        self._rewind(number)
+
+    def _rewind(self, number: int) -> None:
+        self._requested.append(number)
         dropped = self.window.drop_from(number)
         self._echo_budget = max(0, len(dropped) - 1)
         self._rewind_target = number
@@ -284,11 +304,27 @@ class MarlinProtocol:
             self._job.resends += 1
 
     def _on_stale_resend(self, number: int) -> None:
-        """A request for a line the firmware already confirmed: late, duplicated, or a reset."""
+        """A request for a line the host counted as confirmed: late, duplicated, or true.
+
+        A repeat of a request already served is an old reply arriving late, ignored unless it
+        keeps coming. A first request for a recent line means an ok was taken for the wrong
+        line (a line whose `N` got corrupted runs unchecked and is acknowledged): the count is
+        corrected and the line resent. Never far back though: a firmware asking for line 1,
+        or for a line many buffers ago, has lost its numbering (a reset whose banner got lost)
+        and must not be fed the job again.
+        """
         self.stats.stale_ignored += 1
         self._stale_repeats = self._stale_repeats + 1 if number == self._stale_number else 1
         self._stale_number = number
-        if self._stale_repeats >= 3 and self._job is not None:
+        horizon = 2 * self.window.command_buffer + 4
+        near = number > 1 and number > self._confirmed - horizon and self.ring.get(number)
+        if near and (number not in self._requested or self._stale_repeats >= 3):
+            self._emit(Message(f"the printer asks for line {number} again: resending from it",
+                               "warning"))
+            self._confirmed = number - 1
+            self._stale_number, self._stale_repeats = None, 0
+            self._rewind(number)
+        elif not near and self._stale_repeats >= 3 and self._job is not None:
             self._end_job("reset", f"the printer keeps asking for line {number}, which it "
                           "already executed: it lost its line numbers (did it restart?)")
             self._halt()
@@ -305,6 +341,7 @@ class MarlinProtocol:
     def _confirm(self, sent: SentLine) -> None:
         if sent.number == self._rewind_target:
             self._rewind_target, self._echo_budget = None, 0
+            self.window.ghost_bytes = 0
         self._confirmed = max(self._confirmed, sent.number)
         self._stale_number, self._probes_unanswered = None, 0
         job = self._job
@@ -315,7 +352,7 @@ class MarlinProtocol:
             self._emit(Ready(self.firmware_info.get("FIRMWARE_NAME", ""),
                              dict(self.capabilities), dict(self.firmware_info)))
             if self.capabilities.get("AUTOREPORT_TEMP"):
-                self._host_queue.append((f"M155 S{max(1, round(self.poll_interval))}", "poll"))
+                self._host_queue.append((f"M155 S{max(1, round(self.poll_interval))}", "host"))
                 self._autoreport = True
         self._emit(Confirmed(sent))
         self._maybe_finish()
@@ -329,8 +366,7 @@ class MarlinProtocol:
             was_empty = not len(self.window)
             while True:
                 sent = self._next_line()
-                if sent is None or not (self.window.fits(len(sent.wire)) or
-                                        sent.origin == "probe"):
+                if sent is None or not self._may_send(sent):
                     break
                 self._commit(sent)
                 out.append(sent.wire)
@@ -341,6 +377,14 @@ class MarlinProtocol:
         data = b"".join(out)
         self.stats.bytes_sent += len(data)
         return data
+
+    def _may_send(self, sent: SentLine) -> bool:
+        if sent.origin != "probe":
+            return self.window.fits(len(sent.wire))
+        if self._cursor < self._next_number:  # a probe served again: mind the old copies
+            return self.window.bytes + self.window.ghost_bytes + len(sent.wire) \
+                < self.window.rx_buffer
+        return self.window.fits_probe(len(sent.wire))
 
     def _next_line(self) -> SentLine | None:
         """The line that goes out next, built but not yet committed."""
@@ -431,8 +475,8 @@ class MarlinProtocol:
         return min(times) if times else None
 
     def _next_poll(self) -> float | None:
-        if any(origin == "poll" for _, origin in self._host_queue) or self.window.find(
-                lambda sent: sent.origin in ("poll", "probe")):
+        if any(origin in QUERIES for _, origin in self._host_queue) or self.window.find(
+                lambda sent: sent.origin in QUERIES):
             return None
         last = max(self._last_temp, self._last_poll)
         interval = self.poll_interval * (3 if self._autoreport else 1)
@@ -450,6 +494,10 @@ class MarlinProtocol:
 
     def _on_stall(self, now: float) -> None:
         self._last_progress = now
+        # After so long every old copy has arrived: what comes now is no echo, and no copy
+        # of a dropped line can still sit in the receive buffer.
+        self._echo_budget = 0
+        self.window.ghost_bytes = 0
         if self.state == "connecting":
             self.connect(now)  # the board may have been booting: say hello again
             return
@@ -463,15 +511,14 @@ class MarlinProtocol:
         self._probe()
 
     def _probe(self) -> None:
-        queued = [i for i, (_, origin) in enumerate(self._host_queue)
-                  if origin in ("poll", "probe") and self._host_queue[i][0] == "M105"]
-        if queued:
+        if any(origin in QUERIES for _, origin in self._host_queue):
             return  # a queued temperature poll is as good a probe
         self._host_queue.appendleft(("M105", "probe"))
 
     def _probe_outstanding(self) -> bool:
-        return self.window.find(lambda sent: sent.origin in ("probe", "poll")
-                                and sent.command == "M105") is not None
+        """An M105 of the host's own is in flight or waiting to go."""
+        return (self.window.find(lambda sent: sent.origin in QUERIES) is not None
+                or any(origin in QUERIES for _, origin in self._host_queue))
 
     # ------------------------------------------------------------------ endings
 
@@ -479,7 +526,13 @@ class MarlinProtocol:
         job = self._job
         if (job is None or not job.exhausted or job.pending is not None or len(self.window)
                 or self._cursor < self._next_number
-                or any(origin == "safety" for _, origin in self._host_queue)):
+                or any(origin in ("safety", "fence") for _, origin in self._host_queue)):
+            return
+        if not job.fenced:
+            # A last line whose N got corrupted runs unchecked and is acknowledged; a numbered
+            # M105 after it makes the firmware say so (or prove, with `ok T:`, that all is done).
+            job.fenced = True
+            self._host_queue.append(("M105", "fence"))
             return
         if job.cancelling:
             self._end_job("cancelled", job.cancelling)
@@ -510,8 +563,10 @@ class MarlinProtocol:
         self._rewind_target: int | None = None
         self._echo_budget = 0
         self._resend_oks = 0
+        self._error_counted = False
         self._stale_number: int | None = None
         self._stale_repeats = 0
+        self._requested: deque[int] = deque(maxlen=64)  # numbers resent on request lately
         self._probes_unanswered = 0
         self._last_progress = 0.0
         self._built: SentLine | None = None

@@ -41,6 +41,11 @@ class FirmwareModel:
         if not candidates:
             return False
         i = candidates[position % len(candidates)]
+        start = self.wire.rfind(b"\n", 0, i) + 1
+        end = self.wire.find(b"\n", i)
+        line = self.wire[start:end if end >= 0 else len(self.wire)]
+        if b"#" in line or b"%" in line:
+            return False  # two changes in one line can cancel out in an XOR checksum
         self.wire[i] = ord("#") if self.wire[i] != ord("#") else ord("%")
         return True
 
@@ -69,8 +74,15 @@ class FirmwareModel:
             if line.startswith("M112"):
                 self.halted = True
                 self.replies.append("Error:Printer halted. kill() called!")
-            elif line.split()[0] not in ("M108",):
+            elif "*" in line:
+                # the tail of a line cut by a flush; Marlin 1.0 refuses it without resend or ok
+                self.replies.append(f"Error:No Line Number with checksum, Last Line: {self.last_n}")
+            elif re.match(r"[GMT]\d", line):
                 self.queue.append(line)
+            elif line.split()[0] != "M108":
+                # a line whose N was corrupted: Marlin runs it unchecked, as an unknown command
+                self.replies.append(f'echo:Unknown command: "{line}"')
+                self.replies.append("ok")
             return True
         m110 = "M110" in line
         npos = line.find("N", 4) if m110 else 0

@@ -162,18 +162,34 @@ def test_a_second_fault_on_the_resent_line_is_honoured():
     assert [n for n, _ in numbered(proto.bytes_to_send(1.0))][:1] == [2]
 
 
-def test_stale_and_impossible_requests_are_ignored():
+def test_late_duplicates_and_impossible_requests_are_ignored():
     proto = connected()
     proto.start_job(f"G1 X{i}" for i in range(10))
-    proto.bytes_to_send(1.0)
+    proto.bytes_to_send(1.0)  # 2..5
+    for line in ["Error:checksum mismatch, Last Line: 1", "Resend: 2", "ok"]:
+        proto.receive_line(line, 1.0)
+    assert [n for n, _ in numbered(proto.bytes_to_send(1.0))] == [2, 3, 4, 5]
     proto.receive_line("ok", 1.0)
     proto.receive_line("ok", 1.0)  # 2 and 3 confirmed
-    proto.receive_line("Resend: 2", 1.0)  # late duplicate of an old request
+    proto.receive_line("Resend: 2", 1.0)  # a late duplicate of the served request
     proto.receive_line("ok", 1.0)
     proto.receive_line("Resend: 999", 1.0)  # garbled
     proto.receive_line("ok", 1.0)
     assert [n for n, _ in numbered(proto.bytes_to_send(1.0))] == [6, 7]
     assert proto.stats.stale_ignored == 1
+
+
+def test_a_request_for_a_line_whose_ok_was_misattributed_is_served():
+    # N2's "N" was corrupted: Marlin ran it as an unknown command and said ok, which the
+    # host took for line 2; line 3 then meets "Resend: 2"
+    proto = connected()
+    proto.start_job(f"G1 X{i}" for i in range(10))
+    proto.bytes_to_send(1.0)  # 2..5
+    proto.receive_line('echo:Unknown command: "#2 G1 X0*99"', 1.0)
+    proto.receive_line("ok", 1.0)
+    for line in ["Error:Line Number is not Last Line Number+1, Last Line: 1", "Resend: 2", "ok"]:
+        proto.receive_line(line, 1.0)
+    assert [n for n, _ in numbered(proto.bytes_to_send(1.0))] == [2, 3, 4, 5]
 
 
 def test_a_firmware_that_forgot_its_line_numbers_stops_the_job():
@@ -212,8 +228,11 @@ def test_a_lost_ok_is_recovered_by_a_numbered_probe_without_sending_any_line_twi
     probe = numbered(proto.bytes_to_send(6.1))
     assert probe == [(6, "M105")]
     proto.receive_line(TEMPERATURE_OK, 6.2)
+    fence = numbered(proto.bytes_to_send(6.2))  # the job closes with an M105 of its own
+    assert fence == [(7, "M105")] and proto.job_active
+    proto.receive_line(TEMPERATURE_OK, 6.3)
     assert ended(proto) == JobEnded("done", "", 4, 0)
-    assert sorted(n for n, _ in sent + probe) == [2, 3, 4, 5, 6]
+    assert sorted(n for n, _ in sent + probe + fence) == [2, 3, 4, 5, 6, 7]
 
 
 def test_a_lost_line_is_found_by_the_probe():

@@ -1,0 +1,204 @@
+"""Property-based tests: the protocol against random interleavings of firmware behaviour and faults.
+
+Hypothesis drives tests/marlin_model.py (Marlin 2's serial input) one step at a time: bytes
+arriving, lines parsed, commands executed, replies read, and faults between them (corrupted
+and lost lines, lost and garbled replies, duplicated and stale resend requests, noise, busy
+keepalives, long silences). Whatever happens, the protocol must
+  - give each number one command forever, and new numbers in sequence;
+  - send a line again only after the firmware asked for it (or for an earlier one) again;
+  - keep the lines in flight within the command buffer and never overrun the receive buffer;
+  - finish the job with every command executed exactly once, in order, or stop with a reason.
+"""
+from __future__ import annotations
+
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+
+from drivers.marlin import JobEnded, MarlinProtocol
+from drivers.marlin_parse import parse_resend
+from marlin_model import FirmwareModel, numbered
+
+COMMANDS = [f"G1 X{i % 50}.{i % 7} Y{(i * 3) % 40} E{i * 0.031:.3f}" for i in range(40)]
+JOB = [";LAYER:0", *COMMANDS[:20], ";LAYER:1", "G28", *COMMANDS[20:], "M117 Done"]
+EXPECTED = [line for line in JOB if not line.startswith(";")]
+
+step = st.one_of(
+    st.tuples(st.just("deliver"), st.integers(1, 80)),
+    st.tuples(st.just("parse"), st.integers(1, 3)),
+    st.tuples(st.just("execute"), st.integers(1, 3)),
+    st.tuples(st.just("reply"), st.integers(1, 4)),
+    st.tuples(st.just("corrupt"), st.integers(0, 10_000)),
+    st.just(("lose_line", 0)),
+    st.just(("lose_reply", 0)),
+    st.tuples(st.just("garble_reply"), st.integers(0, 100)),
+    st.just(("duplicate_resend", 0)),
+    st.tuples(st.just("stale_resend"), st.integers(0, 50)),
+    st.tuples(st.just("noise"), st.sampled_from(["echo:Unknown command: \"#\"", "", "\x00\xff",
+                                                   "o", "T:", "echo:busy: processing", "wait",
+                                                   " T:20.0 /0.0 B:20.0 /0.0 @:0 B@:0"])),
+    st.tuples(st.just("time"), st.floats(0.1, 8.0)),
+)
+
+
+class Run:
+    """The protocol and the model wired together, with the checks on every write."""
+
+    def __init__(self, command_buffer: int, rx_buffer: int) -> None:
+        self.proto = MarlinProtocol(command_buffer=command_buffer, rx_buffer=rx_buffer,
+                                    timeout=5.0, poll_interval=1e9, max_probes=3)
+        self.firmware = FirmwareModel(bufsize=command_buffer, rx_size=rx_buffer)
+        self.command_buffer = command_buffer
+        self.now = 0.0
+        self.sent: dict[int, str] = {}  # number -> command
+        self.last_sent_seq: dict[int, int] = {}  # number -> requests seen when last sent
+        self.requests: list[int] = []  # resend numbers the protocol has read
+        self.highest = -1
+        self.silences = self.stale = 0
+        self.events = []
+
+    def pump_out(self) -> None:
+        data = self.proto.bytes_to_send(self.now)
+        if not data:
+            return
+        for number, command in numbered(data):
+            if number in self.sent:
+                assert self.sent[number] == command, f"line {number} changed its command"
+                since = self.requests[self.last_sent_seq[number]:]
+                assert any(k <= number for k in since), f"line {number} sent twice unasked"
+            else:
+                assert number == self.highest + 1, f"line {number} skipped a number"
+                self.highest = number
+                self.sent[number] = command
+            self.last_sent_seq[number] = len(self.requests)
+        in_flight = [s for s in self.proto.window if s.origin != "probe"]
+        assert len(in_flight) <= self.command_buffer
+        self.firmware.write(data)
+
+    def read(self, line: str) -> None:
+        number = parse_resend(line)
+        if number is not None:
+            self.requests.append(number)
+        self.proto.receive_line(line, self.now)
+        self.events += self.proto.events()
+
+    def step(self, kind: str, arg) -> None:
+        fw = self.firmware
+        if kind == "deliver":
+            fw.deliver(arg)
+        elif kind == "parse":
+            for _ in range(arg):
+                fw.parse()
+        elif kind == "execute":
+            for _ in range(arg):
+                fw.execute()
+        elif kind == "reply":
+            for _ in range(arg):
+                if fw.replies:
+                    self.read(fw.replies.popleft())
+        elif kind == "corrupt":
+            fw.corrupt(arg)
+        elif kind == "lose_line" and b"\n" in fw.wire:
+            fw.wire = fw.wire[fw.wire.index(b"\n") + 1:]
+        elif kind == "lose_reply" and fw.replies and fw.replies[0].startswith("ok"):
+            fw.replies.popleft()
+        elif kind == "garble_reply" and fw.replies and not fw.replies[0].startswith("Error"):
+            text = fw.replies.popleft()
+            i = arg % len(text)
+            fw.replies.appendleft(text[:i] + "#" + text[i + 1:])
+        elif kind == "duplicate_resend" and fw.replies and fw.replies[0].startswith("Resend"):
+            fw.replies.appendleft(fw.replies[0])
+        elif kind == "stale_resend" and self.proto._confirmed > 1:
+            self.stale += 1
+            self.read(f"Resend: {1 + arg % self.proto._confirmed}")
+            self.read("ok")
+        elif kind == "noise":
+            self.read(arg)
+        elif kind == "time":
+            self.silences += 1
+            self.now += arg
+            self.proto.poll(self.now)
+            self.events += self.proto.events()
+        self.now += 0.001
+        self.pump_out()
+
+    def drain(self) -> None:
+        """No more faults: let everything flow until the job ends."""
+        fw = self.firmware
+        for _ in range(20_000):
+            if not self.proto.job_active:
+                return
+            self.pump_out()
+            moved = bool(fw.wire or fw.replies)
+            fw.deliver(len(fw.wire))
+            while fw.parse():
+                moved = True
+            moved |= fw.execute()
+            while fw.replies:
+                self.read(fw.replies.popleft())
+            self.now += 0.01
+            deadline = self.proto.next_deadline()
+            if not moved and deadline is not None:
+                self.now = max(self.now, deadline)  # nothing moves: wait for the timeout
+            self.proto.poll(self.now)
+            self.events += self.proto.events()
+        raise AssertionError("the job never ended")
+
+
+def connect(run: Run) -> None:
+    run.proto.connect(run.now)
+    for _ in range(20):
+        run.pump_out()
+        run.firmware.deliver(1000)
+        while run.firmware.parse():
+            pass
+        while run.firmware.execute():
+            pass
+        while run.firmware.replies:
+            run.read(run.firmware.replies.popleft())
+    assert run.proto.state == "idle"
+    run.firmware.executed.clear()
+
+
+@settings(max_examples=500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(steps=st.lists(step, max_size=250), buffer=st.sampled_from([1, 2, 4, 8]),
+       rx=st.sampled_from([64, 128, 256]))
+def test_random_faults_never_duplicate_skip_or_overrun(steps, buffer, rx):
+    run = Run(buffer, rx)
+    connect(run)
+    run.proto.start_job(JOB)
+    run.pump_out()
+    for kind, arg in steps:
+        run.step(kind, arg)
+    run.drain()
+    ends = [e for e in run.events if isinstance(e, JobEnded)]
+    assert len(ends) == 1
+    end = ends[0]
+    executed = run.firmware.job_commands()
+    event(f"ended {end.state}, {'with' if end.resends else 'without'} resends")
+    assert not run.firmware.rx_overflow, "the host overran the receive buffer"
+    if end.state == "done":
+        assert executed == EXPECTED
+        assert end.last_confirmed_line == len(JOB)
+    else:
+        # only long silences or repeated stale requests may stop a job, and safely
+        assert (end.state == "connection_lost" and run.silences >= 3) or \
+               (end.state == "reset" and run.stale >= 3), end
+        assert end.reason
+        assert executed == EXPECTED[:len(executed)]
+
+
+@settings(max_examples=100, deadline=None)
+@given(steps=st.lists(st.tuples(st.sampled_from(["deliver", "parse", "execute", "reply"]),
+                                st.integers(1, 40)), max_size=300),
+       buffer=st.sampled_from([1, 4, 8]))
+def test_without_faults_nothing_is_ever_resent(steps, buffer):
+    run = Run(buffer, 128)
+    connect(run)
+    run.proto.start_job(JOB)
+    run.pump_out()
+    for kind, arg in steps:
+        run.step(kind, arg)
+    run.drain()
+    assert run.requests == []
+    assert run.proto.stats.lines_sent == len(run.sent)
+    assert run.firmware.job_commands() == EXPECTED
