@@ -306,10 +306,9 @@ class MarlinProtocol:
     def _on_stale_resend(self, number: int) -> None:
         """A request for a line the host counted as confirmed: late, duplicated, or true.
 
-        A repeat of a request already served is an old reply arriving late, ignored unless it
-        keeps coming. A first request for a recent line means an ok was taken for the wrong
-        line (a line whose `N` got corrupted runs unchecked and is acknowledged): the count is
-        corrected and the line resent. Never far back though: a firmware asking for line 1,
+        Once, it is an old reply arriving late (or a spurious one) and is ignored. Repeated,
+        it means an ok was taken for the wrong line (a line whose `N` got corrupted runs
+        unchecked and is acknowledged): the count is corrected and the line resent. Never far back though: a firmware asking for line 1,
         or for a line many buffers ago, has lost its numbering (a reset whose banner got lost)
         and must not be fed the job again.
         """
@@ -318,7 +317,7 @@ class MarlinProtocol:
         self._stale_number = number
         horizon = 2 * self.window.command_buffer + 4
         near = number > 1 and number > self._confirmed - horizon and self.ring.get(number)
-        if near and (number not in self._requested or self._stale_repeats >= 3):
+        if near and self._stale_repeats >= (3 if number in self._requested else 2):
             self._emit(Message(f"the printer asks for line {number} again: resending from it",
                                "warning"))
             self._confirmed = number - 1

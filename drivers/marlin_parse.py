@@ -49,12 +49,13 @@ def clean_command(raw: str) -> str:
 def escape_for_um2(command: str) -> str:
     """A command the UM2 firmware reads as meant.
 
-    Ultimaker2Marlin looks for `N` and `*` anywhere in the line, so a display message such as
-    `M117 Now printing` is taken for a line number; its text is shown lowercase-n instead.
+    Ultimaker2Marlin looks for `N` and `*` anywhere in the line and ends a line at `:`, so a
+    display message such as `M117 Now: layer 3` is misread; its text goes out with a
+    lowercase n, without `*` and with a space for `:`.
     """
     if command[:4].upper() != "M117":
         return command
-    return command[:4] + command[4:].replace("N", "n").replace("*", "")
+    return command[:4] + command[4:].replace("N", "n").replace("*", "").replace(":", " ")
 
 
 def command_code(command: str) -> str:

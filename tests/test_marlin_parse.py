@@ -31,6 +31,7 @@ def test_clean_command(raw, command):
 
 def test_um2_escape_only_touches_display_text():
     assert escape_for_um2("M117 Now printing NYLON*") == "M117 now printing nYLOn"
+    assert escape_for_um2("M117 Left: 5 min") == "M117 Left  5 min"
     assert escape_for_um2("G1 X1 Y2") == "G1 X1 Y2"
 
 

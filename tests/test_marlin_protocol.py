@@ -187,9 +187,20 @@ def test_a_request_for_a_line_whose_ok_was_misattributed_is_served():
     proto.bytes_to_send(1.0)  # 2..5
     proto.receive_line('echo:Unknown command: "#2 G1 X0*99"', 1.0)
     proto.receive_line("ok", 1.0)
-    for line in ["Error:Line Number is not Last Line Number+1, Last Line: 1", "Resend: 2", "ok"]:
-        proto.receive_line(line, 1.0)
+    for _ in range(2):  # lines 3 and 4 each meet the same request
+        for line in ["Error:Line Number is not Last Line Number+1, Last Line: 1", "Resend: 2",
+                     "ok"]:
+            proto.receive_line(line, 1.0)
     assert [n for n, _ in numbered(proto.bytes_to_send(1.0))] == [2, 3, 4, 5]
+
+
+def test_a_spurious_request_for_a_line_just_acknowledged_is_ignored():
+    proto = connected()
+    proto.start_job(f"G1 X{i}" for i in range(10))
+    proto.bytes_to_send(1.0)  # 2..5
+    for line in ["ok", "Resend: 2", "ok"]:  # the simulator's spurious_resend fault
+        proto.receive_line(line, 1.0)
+    assert [n for n, _ in numbered(proto.bytes_to_send(1.0))] == [6]
 
 
 def test_a_firmware_that_forgot_its_line_numbers_stops_the_job():
