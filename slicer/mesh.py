@@ -143,15 +143,48 @@ def _binary_triangles(path: Path, data: bytes, count: int) -> np.ndarray:
 
 
 def _ascii_triangles(path: Path, data: bytes) -> np.ndarray:
+    tokens = data.lower().split()  # keywords in any case; 1E-3 and INF still parse
+    regular = _regular_ascii(tokens)
+    return regular if regular is not None else _any_ascii(path, tokens)
+
+
+# a facet as nearly every exporter writes it: 21 tokens, keywords at these offsets
+_FACET_TOKENS = 21
+_KEYWORDS_AT = {0: b"facet", 1: b"normal", 5: b"outer", 6: b"loop", 7: b"vertex", 11: b"vertex",
+                15: b"vertex", 19: b"endloop", 20: b"endfacet"}
+_NUMBERS_AT = (8, 9, 10, 12, 13, 14, 16, 17, 18)
+
+
+def _regular_ascii(tokens: list[bytes]) -> np.ndarray | None:
+    """The fast path: facets in the one usual layout, read by strided slices of the token list;
+    None when the file is laid out otherwise or holds a bad number (the general path says
+    what is wrong)."""
+    try:
+        first = tokens.index(b"facet")
+        last = len(tokens) - 1 - tokens[::-1].index(b"endfacet")
+    except ValueError:
+        return None
+    body = tokens[first:last + 1]
+    n, rest = divmod(len(body), _FACET_TOKENS)
+    if rest or b"endsolid" not in tokens[last + 1:]:
+        return None
+    if any(body[k::_FACET_TOKENS].count(word) != n for k, word in _KEYWORDS_AT.items()):
+        return None
+    try:
+        columns = [np.fromiter(map(float, body[k::_FACET_TOKENS]), np.float64, n)
+                   for k in _NUMBERS_AT]
+    except ValueError:
+        return None
+    return np.column_stack(columns).reshape(-1, 3, 3)
+
+
+def _any_ascii(path: Path, tokens: list[bytes]) -> np.ndarray:
     """Vertices are the three tokens after each `vertex`; the structure is checked by counts."""
-    tokens = np.array(data.split())
-    keywords = tokens
-    if not (keywords == b"vertex").any():
-        keywords = np.char.lower(tokens)  # an exporter writing VERTEX in capitals
-    is_vertex = keywords == b"vertex"
+    tokens = np.array(tokens)
+    is_vertex = tokens == b"vertex"
     n_vertex = int(is_vertex.sum())
-    n_facet = int((keywords == b"facet").sum())
-    n_endfacet = int((keywords == b"endfacet").sum())
+    n_facet = int((tokens == b"facet").sum())
+    n_endfacet = int((tokens == b"endfacet").sum())
     if n_facet == 0 and n_vertex == 0:
         raise MeshError(f"{path}: ASCII STL with no facets")
     if n_endfacet != n_facet or n_vertex != 3 * n_facet:
@@ -159,8 +192,7 @@ def _ascii_triangles(path: Path, data: bytes) -> np.ndarray:
                         f"{n_endfacet} 'endfacet' and {n_vertex} 'vertex' keywords "
                         "(each facet needs exactly 3 vertices)")
     where = np.flatnonzero(is_vertex)
-    tail = np.char.lower(tokens[where[-1] + 1:]) if n_vertex else np.char.lower(tokens)
-    if not (tail == b"endsolid").any():
+    if not (tokens[where[-1] + 1:] == b"endsolid").any():
         raise MeshError(f"{path}: truncated ASCII STL: it does not end with 'endsolid'")
     if where[-1] + 3 >= tokens.size:
         raise MeshError(f"{path}: truncated ASCII STL: the last vertex lacks coordinates")

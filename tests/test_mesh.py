@@ -67,6 +67,18 @@ def test_capital_keywords_in_ascii_are_read(tmp_path):
     assert mesh.facet_count == 12
 
 
+def test_ascii_with_two_solids_reads_like_one(tmp_path):
+    """Not the usual 21-token layout, so the general token reader does it."""
+    tris = box_triangles((3.0, 2.0, 1.0))
+    one = write_ascii(tmp_path / "one.stl", tris).read_text()
+    first, second = write_ascii(tmp_path / "a.stl", tris[:6]).read_text(), \
+        write_ascii(tmp_path / "b.stl", tris[6:]).read_text()
+    (tmp_path / "two.stl").write_text(first + second.replace("solid part", "solid lid", 1))
+    a, b = load_stl(tmp_path / "two.stl"), load_stl(tmp_path / "one.stl")
+    assert one.count("endsolid") == 1
+    assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.faces, b.faces)
+
+
 def test_binary_whose_header_starts_with_solid_is_read_as_binary(tmp_path):
     path = write_binary(tmp_path / "sneaky.stl", box_triangles(), header=b"solid made by CAD")
     mesh = load_stl(path)
