@@ -226,3 +226,25 @@ def test_plane_through_any_vertex_of_a_turned_solid(angles, pick, scale):
     assert sec.area == pytest.approx(hull_section_area(pts, z), rel=1e-7, abs=1e-9 * scale**2)
     assert_clean(sec)
     assert_areas_agree(mesh, sec, z)
+
+
+def test_planes_through_every_vertex_height_of_a_real_part(example_stl):
+    """On the bracket, planes exactly at its vertex heights (every case at once, on curved and
+    flat faces): valid clean sections, equal to the sections an instant below."""
+    from slicer.mesh import load_stl
+
+    mesh = load_stl(example_stl)
+    heights = np.unique(mesh.vertices[:, 2])
+    heights = heights[heights > heights[0]]
+    at = slice_sections(mesh, heights)
+    below = section_areas(mesh, heights - 1e-9)
+    # abs: a facet sloping away from a ridge at the very top gives a sliver an instant below
+    assert np.array([s.area for s in at]) == pytest.approx(below, rel=1e-6, abs=1e-4)
+    for sec in at:
+        assert_clean(sec)
+    assert_areas_agree_many(mesh, at, heights)
+
+
+def assert_areas_agree_many(mesh, sections, zs):
+    fast = section_areas(mesh, zs)
+    assert fast == pytest.approx([s.area for s in sections], rel=1e-9, abs=1e-9)
