@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import weakref
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -64,9 +65,12 @@ class FacetTable:
         # edge k joins corners k and k+1: the pair {a, b} is edge a if b == a+1 (mod 3), else b
         a, b = pos[..., 0], pos[..., 1]
         self.edges = edge_of[rows, np.where((a + 1) % 3 == b, a, b)]  # long, lower, upper
-        # contiguous columns (6, 2F), row 2f + half: gathers and arithmetic on them are fast
-        self.area_columns = np.ascontiguousarray(self._area_terms().reshape(-1, 6).T)
         self.z_mid = np.ascontiguousarray(self.z[:, 1])
+
+    @cached_property
+    def area_columns(self) -> np.ndarray:
+        """The area terms as contiguous columns (6, 2F), row 2f + half: fast to gather."""
+        return np.ascontiguousarray(self._area_terms().reshape(-1, 6).T)
 
     def _area_terms(self) -> np.ndarray:
         """(F, 2, 6): per half, (z0, w_long, w_short, k_short, k_long, k_both) so that with
