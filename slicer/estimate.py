@@ -4,7 +4,9 @@ Each row is a planner block: a trapezoid (accelerate, cruise, decelerate) whose 
 the commanded feed rate cut to the per-axis maximum feed rates, whose acceleration is the
 print / travel / retract acceleration cut to the per-axis maxima, and whose entry speed is capped
 by the junction with the previous block: junction deviation (Marlin 2, with its small-segment arc
-limit) or classic jerk (the Marlin 1.0 formula the Ultimaker 2 firmware keeps). The backward and
+limit) or, when the profile's junction_deviation is 0 (or None), classic jerk as Marlin 1.0 does
+it (the Ultimaker 2 firmware): its jerk formula and its lookahead that still re-plans the entry
+of the block after the one executing. The backward and
 forward passes run in v^2 space as running minima (see `_plan_speeds`), so a million moves take
 a handful of numpy calls and no Python loop per move. The lookahead is the firmware's: a block's
 exit speed is settled when it starts to execute, knowing only the blocks in the planner's ring
@@ -127,14 +129,15 @@ def _plan_blocks(delta: np.ndarray, length: np.ndarray, e_only: np.ndarray, feed
 
     unit = delta / np.sqrt(_sum4(delta * delta))  # XYZE, as Marlin 2 normalises
     vmin2 = m.minimum_planner_speed ** 2
-    if m.junction_deviation is not None:
+    if m.junction_deviation:
         junction = _junction_deviation_sqr(unit, nominal, accel, length, m, max_acc)
     else:
         junction = _classic_jerk_sqr(unit, nominal, m)
     junction = np.where(stop, 0.0, junction)
 
-    v2 = _plan_speeds(junction, 2.0 * accel * length, vmin2, lookahead)
-    entry2, exit2 = v2[:-1], v2[1:]
+    # the classic-jerk firmware here is Marlin 1.0's (UM2), which does not pin the next entry
+    entry2, exit2 = _plan_speeds(junction, 2.0 * accel * length, vmin2, lookahead,
+                                 pinned=bool(m.junction_deviation))
     times = _trapezoid_times(length, nominal, accel, entry2, exit2)
     return nominal, accel, np.sqrt(entry2), np.sqrt(exit2), times
 
@@ -196,8 +199,8 @@ def _classic_jerk_sqr(unit, nominal, m: MachineSpec):
 
 
 def _plan_speeds(junction2: np.ndarray, reach2: np.ndarray, final2: float,
-                 lookahead: int | None) -> np.ndarray:
-    """Entry speed^2 of every block and the final exit speed^2 (N + 1 values).
+                 lookahead: int | None, pinned: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Entry and exit speed^2 of every block.
 
     Backward pass: u[i] = min(J[i], u[i+1] + 2 a_i d_i). With P the prefix sums of 2 a d this
     unrolls to u[i] = min over k >= i of (J[k] + P[k]) - P[i], a reverse running minimum.
@@ -206,22 +209,38 @@ def _plan_speeds(junction2: np.ndarray, reach2: np.ndarray, final2: float,
     over the sliding window k = i .. i+W-2 and the stop term P[i+W-1] + v_min^2.
     Forward pass: w[i] = min(u[i], w[i-1] + 2 a_{i-1} d_{i-1}) = min over k <= i of
     (u[k] - P[k]) + P[i], a running minimum. Together they give the planner's final profile.
+
+    `pinned` False is Marlin 1.0 (the Ultimaker 2 firmware): the busy block's trapezoid is
+    frozen but the next block's entry is not, so the planner may still raise it, seeing one block
+    further, when that block starts; its exit stays what it was when it started.
     """
     limit = np.concatenate([junction2, [final2]])
     prefix = np.concatenate([[0.0], np.cumsum(reach2)])
     reach = limit + prefix
+    at_previous_start = _backward(reach, prefix, final2, lookahead) - prefix
+    if pinned:
+        v2 = np.minimum.accumulate(at_previous_start - prefix) + prefix
+        v2 = np.maximum(np.minimum(v2, at_previous_start), 0.0)
+        return v2[:-1], v2[1:]
+    wider = None if lookahead is None else lookahead + 1
+    at_own_start = _backward(reach, prefix, final2, wider) - prefix
+    entry = np.minimum.accumulate(at_own_start - prefix) + prefix
+    entry = np.maximum(np.minimum(entry, at_own_start), 0.0)
+    exit_ = np.minimum(at_previous_start[1:], entry[:-1] + reach2)
+    return entry[:-1], np.maximum(exit_, 0.0)
+
+
+def _backward(reach: np.ndarray, prefix: np.ndarray, final2: float,
+              lookahead: int | None) -> np.ndarray:
+    """min over the visible k of (J[k] + P[k]), with the stop of the last buffered block."""
     n = len(reach)
     if lookahead is None or lookahead - 1 >= n:
-        seen = np.minimum.accumulate(reach[::-1])[::-1]
-    else:
-        width = lookahead - 1
-        seen = _window_min(reach, width)
-        stop = np.full(n, np.inf)
-        stop[: n - width] = prefix[width:] + final2
-        seen = np.minimum(seen, stop)
-    backward = seen - prefix
-    forward = np.minimum.accumulate(backward - prefix) + prefix
-    return np.maximum(np.minimum(forward, backward), 0.0)
+        return np.minimum.accumulate(reach[::-1])[::-1]
+    width = lookahead - 1
+    seen = _window_min(reach, width)
+    stop = np.full(n, np.inf)
+    stop[: n - width] = prefix[width:] + final2
+    return np.minimum(seen, stop)
 
 
 def _sum4(a: np.ndarray) -> np.ndarray:

@@ -123,7 +123,7 @@ class MachineSpec(_Strict):
     acceleration: float = Field(3000.0, gt=0)  # print moves, mm/s^2 (M204 P)
     travel_acceleration: float = Field(3000.0, gt=0)  # M204 T
     retract_acceleration: float = Field(3000.0, gt=0)  # M204 R
-    junction_deviation: float | None = Field(0.013, gt=0)  # Marlin 2 default; None: classic jerk
+    junction_deviation: float | None = Field(0.013, ge=0)  # Marlin 2 default; 0/None: classic jerk
     jerk: tuple[float, float, float] = (10.0, 0.3, 5.0)  # XY Z E mm/s, classic jerk firmware
     minimum_planner_speed: float = Field(0.05, ge=0)
     # retraction

@@ -370,3 +370,54 @@ def test_estimate_within_5_percent_of_the_simulated_print(model, profile):
     assert not executed.halted
     assert estimate == pytest.approx(simulated, rel=0.05), \
         f"estimate {estimate:.1f} s, simulator {simulated:.1f} s"
+
+
+def _firmware_loop(junction2, reach2, window, pinned):
+    """Entry/exit speed^2 block by block as the firmware runs them: when block i starts, the
+    buffer holds blocks i .. i+window-1 and the last must stop; Marlin 2 pins block i+1's entry
+    to block i's exit then, Marlin 1.0 lets block i+1 re-plan its entry when it starts."""
+    n = len(junction2)
+    entry, exit_ = [0.0] * n, [0.0] * n
+    fixed_next = None
+    for i in range(n):
+        last = min(i + window - 1, n - 1)
+        u = 0.0  # entry of the block after the last buffered one: a stop
+        ahead = []
+        for j in range(last, i - 1, -1):
+            u = min(junction2[j], u + reach2[j]) if j > i else u
+            ahead.append(u)
+            if j > i:
+                continue
+        # u is now the backward-limited entry of block i+1 (or 0 past the end)
+        nxt = ahead[-2] if len(ahead) > 1 else 0.0
+        own = min(junction2[i], nxt + reach2[i])
+        if pinned and fixed_next is not None:
+            own = fixed_next
+        elif i > 0:
+            own = min(own, entry[i - 1] + reach2[i - 1])
+        if pinned and i == 0:
+            own = min(own, junction2[0])
+        entry[i] = own
+        exit_[i] = min(nxt, own + reach2[i]) if i + 1 < n else 0.0
+        fixed_next = exit_[i]
+    return np.array(entry), np.array(exit_)
+
+
+@pytest.mark.parametrize("pinned", [True, False])
+@pytest.mark.parametrize("window", [2, 3, 15])
+def test_planner_passes_match_the_firmware_loop(pinned, window):
+    from slicer.estimate import _plan_speeds
+
+    rng = np.random.default_rng(3)
+    n = 300
+    junction2 = rng.choice([0.0, 25.0, 400.0, 3600.0], size=n)
+    junction2[0] = 0.0
+    reach2 = rng.choice([1.0, 50.0, 600.0, 6000.0], size=n)
+    entry, exit_ = _plan_speeds(junction2, reach2, 0.0, window, pinned=pinned)
+    ref_entry, ref_exit = _firmware_loop(junction2, reach2, window, pinned)
+    assert entry == pytest.approx(ref_entry, abs=1e-9)
+    assert exit_ == pytest.approx(ref_exit, abs=1e-9)
+    if pinned:
+        assert np.array_equal(entry[1:], exit_[:-1])
+    else:  # a re-planned entry is never below the exit the busy block settled for
+        assert np.all(entry[1:] >= exit_[:-1] - 1e-9)
