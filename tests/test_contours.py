@@ -152,6 +152,6 @@ def test_every_shared_model_slices_at_0_2_mm_into_valid_polygons(path):
     areas = np.array([s.area for s in sections])
     assert (areas > 0).all()
     fast = section_areas(mesh, zs)
-    assert fast == pytest.approx(areas, rel=1e-6)
+    assert fast == pytest.approx(areas, rel=1e-9)
     # summed slabs approximate the volume
     assert areas.sum() * 0.2 == pytest.approx(mesh.volume, rel=0.03)
