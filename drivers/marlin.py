@@ -175,9 +175,10 @@ class MarlinProtocol:
             self._urgent.append(b"M108\n")  # break out of an M109/M190 wait at once
         self._host_queue.extend((c, "safety") for c in SAFE_STOP_COMMANDS)
 
-    def emergency_stop(self) -> None:
+    def emergency_stop(self, already_sent: bool = False) -> None:
         """M112 ahead of everything; the firmware halts and needs a reset."""
-        self._urgent.insert(0, b"M112\n")
+        if not already_sent:
+            self._urgent.insert(0, b"M112\n")
         self._end_job("cancelled", "emergency stop (M112): the printer is halted until reset")
         self._halt()
 

@@ -66,3 +66,286 @@ class JobOutcome:
     reason: str = ""  # one line for the user when state != "done"
     elapsed_s: float = 0.0
     resends: int = 0
+
+
+# ---------------------------------------------------------------------------------------------
+# the implementation
+
+import queue  # noqa: E402  (the contract's dataclasses above come first, as the daemon reads them)
+import threading  # noqa: E402
+import time  # noqa: E402
+from collections import deque  # noqa: E402
+from typing import Callable, Iterable  # noqa: E402
+
+from drivers import marlin  # noqa: E402
+from drivers.errors import ConnectionLost  # noqa: E402
+from drivers.marlin_parse import hotend_and_bed  # noqa: E402
+from drivers.progress import ProgressTracker  # noqa: E402
+from drivers.serial_link import LinkClosed, SerialLink  # noqa: E402
+
+Event = FirmwareInfo | TemperatureReading | Progress | LogLine | JobOutcome
+PROGRESS_INTERVAL_S = 0.25  # Progress events at most this often (and at each new layer)
+_CLOSE = object()
+
+
+class PrinterSession:
+    """One printer on one port. The protocol runs on the session's own thread; every call from
+    outside is handed to that thread through its inbox, so nothing is shared but the queue."""
+
+    def __init__(self, port: str, baud: int = 250000, command_buffer: int = 8,
+                 rx_buffer: int = 128, *, firmware: str = "marlin2", timeout: float = 5.0,
+                 long_timeout: float = 600.0, poll_interval: float = 2.0,
+                 learn_buffer: bool = True, history: int = 300, log_traffic: bool = False) -> None:
+        self.port = port
+        self.baud = baud
+        self.log_traffic = log_traffic
+        self.protocol = marlin.MarlinProtocol(
+            command_buffer, rx_buffer, firmware=firmware, timeout=timeout,
+            long_timeout=long_timeout, poll_interval=poll_interval, learn_buffer=learn_buffer)
+        self.firmware: FirmwareInfo | None = None
+        self.temperatures: TemperatureReading | None = None
+        self._history: deque[TemperatureReading] = deque(maxlen=history)
+        self._inbox: queue.Queue = queue.Queue()
+        self._link: SerialLink | None = None
+        self._thread: threading.Thread | None = None
+        self._ready = threading.Event()
+        self._lost: str | None = None
+        self._job: _RunningJob | None = None
+        self._job_lock = threading.Lock()
+
+    # ------------------------------------------------------------------ the contract
+
+    @property
+    def temperature_history(self) -> list[TemperatureReading]:
+        return list(self._history)
+
+    @property
+    def link(self) -> SerialLink | None:
+        """The serial link (its `.serial` is the pyserial port; sim:// exposes `.simulator`)."""
+        return self._link
+
+    @property
+    def connected(self) -> bool:
+        return self._ready.is_set() and self._lost is None
+
+    def connect(self, timeout: float = 10.0) -> FirmwareInfo:
+        link = SerialLink(self.port, self.baud, self._inbox)
+        link.open()
+        self._link = link
+        self._thread = threading.Thread(target=self._pump, name=f"printer-{self.port}",
+                                        daemon=True)
+        self._thread.start()
+        self._call(self.protocol.connect)
+        if not self._ready.wait(timeout) or self._lost is not None:
+            reason = self._lost or (f"{self.port}: no answer from the printer within "
+                                    f"{timeout:g} s (is it on, and is {self.baud} baud right?)")
+            self.close()
+            raise ConnectionLost(reason)
+        assert self.firmware is not None
+        return self.firmware
+
+    def run_job(self, lines: Iterable[str], total_lines: int | None = None,
+                on_event: Callable[[Event], None] | None = None) -> JobOutcome:
+        job = _RunningJob(lines, total_lines, on_event)
+        with self._job_lock:
+            if self._job is not None:
+                raise RuntimeError("a job is already running on this printer")
+            if not self.connected:
+                return JobOutcome("connection_lost", 0, self._lost or f"{self.port} is not "
+                                  "connected")
+            self._job = job
+        self._call(job.start_in(self))
+        job.finished.wait()
+        with self._job_lock:
+            self._job = None
+        assert job.outcome is not None
+        return job.outcome
+
+    def pause(self) -> None:
+        self._call(lambda now: self.protocol.pause())
+
+    def resume(self) -> None:
+        self._call(lambda now: self.protocol.resume())
+
+    def cancel(self) -> None:
+        self._call(lambda now: self.protocol.cancel())
+
+    def emergency_stop(self) -> None:
+        """M112 straight onto the wire from the calling thread, then the protocol is told."""
+        link = self._link
+        if link is not None:
+            try:
+                link.write(b"M112\n")
+            except ConnectionLost:
+                pass
+        self._call(lambda now: self.protocol.emergency_stop(already_sent=True))
+
+    def send_command(self, command: str) -> None:
+        self._call(lambda now: self.protocol.send_command(command))
+
+    def close(self) -> None:
+        self._inbox.put(_CLOSE)
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=5.0)
+        if self._link is not None:
+            self._link.close()
+
+    # ------------------------------------------------------------------ the session's thread
+
+    def _call(self, fn: Callable[[float], None]) -> None:
+        self._inbox.put(("call", fn))
+
+    def _pump(self) -> None:
+        proto = self.protocol
+        try:
+            while True:
+                deadline = proto.next_deadline()
+                wait = 0.5 if deadline is None else min(0.5, deadline - time.monotonic())
+                try:
+                    item = self._inbox.get(timeout=wait) if wait > 0 else self._inbox.get_nowait()
+                except queue.Empty:
+                    item = None
+                while item is not None:
+                    if item is _CLOSE:
+                        proto.connection_lost("the session was closed")
+                        self._dispatch(proto.events())
+                        return
+                    self._take(item)
+                    try:
+                        item = self._inbox.get_nowait()
+                    except queue.Empty:
+                        item = None
+                now = time.monotonic()
+                proto.poll(now)
+                self._send(now)
+                self._dispatch(proto.events())
+                if self._lost is not None and proto.state == "disconnected":
+                    return
+        finally:
+            self._lost = self._lost or "the printer session stopped"
+            self._ready.set()  # wake a connect() that is still waiting
+            job = self._job
+            if job is not None and not job.finished.is_set():
+                job.end(JobOutcome("connection_lost", job.tracker.lines_confirmed
+                                   if job.tracker else 0, self._lost))
+
+    def _take(self, item) -> None:
+        if isinstance(item, LinkClosed):
+            self._lost = item.reason
+            self.protocol.connection_lost(item.reason)
+        elif item[0] == "call":
+            item[1](time.monotonic())
+        else:
+            text, at = item
+            if self.log_traffic:
+                self._emit(LogLine("received", text))
+            self.protocol.receive_line(text, at)
+
+    def _send(self, now: float) -> None:
+        try:
+            data = self.protocol.bytes_to_send(now)
+        except Exception as exc:  # the job's line source failed: stop it safely
+            self.protocol.cancel(f"the job's lines could not be read: {exc}")
+            data = self.protocol.bytes_to_send(now)
+        if not data:
+            return
+        if self.log_traffic:
+            for line in data.decode("ascii", "replace").splitlines():
+                self._emit(LogLine("sent", line))
+        try:
+            self._link.write(data)
+        except ConnectionLost as exc:
+            self._lost = str(exc)
+            self.protocol.connection_lost(str(exc))
+
+    def _dispatch(self, events: list) -> None:
+        job = self._job
+        for event in events:
+            if isinstance(event, marlin.Confirmed):
+                if job is not None and job.tracker is not None and event.line.origin == "job":
+                    job.confirmed(event.line, self)
+            elif isinstance(event, marlin.Temperatures):
+                self._temperatures(event)
+            elif isinstance(event, marlin.Message):
+                self._emit(LogLine("info", event.text))
+            elif isinstance(event, marlin.Ready):
+                self._on_ready(event)
+            elif isinstance(event, marlin.JobEnded) and job is not None:
+                job.ended(event, self)
+
+    def _on_ready(self, ready: marlin.Ready) -> None:
+        if "ultimaker2" in ready.firmware_name.lower():
+            self.protocol.firmware = "um2"  # its quirks, whatever the profile said
+        raw = " ".join(f"{k}:{v}" for k, v in ready.info.items())
+        self.firmware = FirmwareInfo(ready.firmware_name, ready.capabilities, raw)
+        self.protocol.send_command("M105")  # temperatures at once, not at the first poll
+        self._ready.set()
+
+    def _temperatures(self, event: marlin.Temperatures) -> None:
+        (hotend, hotend_target), bed = hotend_and_bed(event.readings)
+        last = self.temperatures
+        if hotend_target is None:  # M109's wait lines carry no target: keep the last one
+            hotend_target = last.hotend_target if last else 0.0
+        bed_actual, bed_target = bed if bed is not None else (None, None)
+        if bed_target is None and bed_actual is not None:
+            bed_target = last.bed_target if last else None
+        reading = TemperatureReading(event.time, hotend, hotend_target, bed_actual, bed_target)
+        self.temperatures = reading
+        self._history.append(reading)
+        self._emit(reading)
+
+    def _emit(self, event: Event) -> None:
+        job = self._job
+        if job is not None:
+            job.emit(event)
+
+
+class _RunningJob:
+    """What one run_job call waits on; only the session's thread changes it."""
+
+    def __init__(self, lines: Iterable[str], total_lines: int | None,
+                 on_event: Callable[[Event], None] | None) -> None:
+        self.lines = lines
+        self.total_lines = total_lines
+        self.on_event = on_event
+        self.tracker: ProgressTracker | None = None
+        self.finished = threading.Event()
+        self.outcome: JobOutcome | None = None
+        self._progress_at = 0.0
+
+    def start_in(self, session: PrinterSession) -> Callable[[float], None]:
+        def start(now: float) -> None:
+            self.tracker = ProgressTracker(self.total_lines, now)
+            try:
+                session.protocol.start_job(self.lines)
+            except RuntimeError as exc:  # the printer is halted or still greeting
+                self.end(JobOutcome("printer_error", 0, f"cannot start the job: {exc}"))
+        return start
+
+    def confirmed(self, line, session: PrinterSession) -> None:
+        now = time.monotonic()
+        new_layer = self.tracker.confirmed(line)
+        if new_layer or now - self._progress_at >= PROGRESS_INTERVAL_S:
+            self._progress_at = now
+            self.emit(self.tracker.snapshot(now))
+
+    def ended(self, event: marlin.JobEnded, session: PrinterSession) -> None:
+        now = time.monotonic()
+        tracker = self.tracker
+        tracker.lines_confirmed = event.last_confirmed_line
+        self.emit(tracker.snapshot(now))
+        self.end(JobOutcome(event.state, event.last_confirmed_line, event.reason,
+                            elapsed_s=now - tracker.started, resends=event.resends))
+
+    def end(self, outcome: JobOutcome) -> None:
+        self.outcome = outcome
+        self.emit(outcome)
+        self.finished.set()
+
+    def emit(self, event: Event) -> None:
+        if self.on_event is None:
+            return
+        try:
+            self.on_event(event)
+        except Exception:  # a display or store callback failing must not stop the print
+            pass
