@@ -41,8 +41,8 @@ def _hms(seconds: float) -> str:
 
 def _thickness_text(layers) -> str:
     t = [layer.thickness for layer in layers]
-    lo, hi = min(t), max(t)
-    return f"{lo:.3g}" if abs(hi - lo) < 1e-9 else f"{lo:.3g}-{hi:.3g}"
+    lo, hi = f"{min(t):.3g}", f"{max(t):.3g}"
+    return lo if lo == hi else f"{lo}-{hi}"
 
 
 def _column(layers: int, thickness: str, seconds: float, filament, settings,
