@@ -19,14 +19,21 @@ out; a fatal firmware error, a reset or a lost port ends the job at once and say
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, field
-from typing import Iterable, Iterator
+from typing import Iterable
 
+from drivers import resend
 from drivers.flow import FlowWindow, SentLine, SentRing
+from drivers.job_lines import JobLines
+from drivers.marlin_events import (Confirmed, Event, JobEnded, Message, Ready, Stats,
+                                   Temperatures)
 from drivers.marlin_parse import (clean_command, command_code, escape_for_um2, format_line,
                                   is_busy, is_start, is_wait, parse_capability, parse_error,
-                                  parse_firmware_info, parse_ok, parse_progress_comment,
-                                  parse_resend, parse_temperatures)
+                                  parse_firmware_info, parse_ok, parse_resend,
+                                  parse_temperatures)
+from drivers.resend import ResendPolicy
+
+__all__ = ["MarlinProtocol", "Confirmed", "Event", "JobEnded", "Message", "Ready", "Stats",
+           "Temperatures"]
 
 # Commands that may keep the firmware from answering for minutes (homing, probing, heating,
 # waiting for moves) and those that wait for a person (filament change, pause for user).
@@ -37,73 +44,6 @@ SAFE_STOP_COMMANDS = ("M104 S0", "M140 S0", "M84")  # heaters off, motors off
 QUERIES = ("poll", "probe", "fence")  # origins of the host's own M105 lines
 
 State = str  # "new", "connecting", "idle", "printing", "halted", "disconnected"
-
-
-@dataclass(frozen=True)
-class Ready:
-    """The handshake is done: the firmware answered M110 and M115."""
-
-    firmware_name: str
-    capabilities: dict[str, bool]
-    info: dict[str, str]
-
-
-@dataclass(frozen=True)
-class Confirmed:
-    """The firmware acknowledged a line (its `ok` arrived, or a later M105's did)."""
-
-    line: SentLine
-
-
-@dataclass(frozen=True)
-class Temperatures:
-    readings: dict[str, tuple[float, float | None]]
-    time: float
-
-
-@dataclass(frozen=True)
-class Message:
-    """Something for the log: firmware echo, a non-fatal error, what the protocol did."""
-
-    text: str
-    level: str = "info"  # "info" or "warning"
-
-
-@dataclass(frozen=True)
-class JobEnded:
-    state: str  # "done", "cancelled", "printer_error", "connection_lost", "reset"
-    reason: str
-    last_confirmed_line: int  # 1-based line of the job; 0 when none was confirmed
-    resends: int
-
-
-Event = Ready | Confirmed | Temperatures | Message | JobEnded
-
-
-@dataclass
-class _Job:
-    source: Iterator[str]
-    read: int = 0  # job lines read so far (comments and blanks included)
-    pending: tuple[str, int, tuple] | None = None  # next command, its line, markers before it
-    exhausted: bool = False
-    paused: bool = False
-    cancelling: str = ""  # the reason, once cancel() was called
-    fenced: bool = False  # the closing M105 is queued
-    last_confirmed: int = 0
-    resends: int = 0
-
-
-@dataclass
-class Stats:
-    lines_sent: int = 0
-    bytes_sent: int = 0
-    resend_requests: int = 0
-    resends_honoured: int = 0
-    echoes_ignored: int = 0
-    stale_ignored: int = 0
-    probes: int = 0
-    oks: int = 0
-    extra: dict = field(default_factory=dict)
 
 
 class MarlinProtocol:
@@ -118,14 +58,14 @@ class MarlinProtocol:
         self.poll_interval = poll_interval
         self.max_probes = max_probes
         self.learn_buffer = learn_buffer
-        self.resend_sends_ok = resend_sends_ok
+        self.resends = ResendPolicy(resend_sends_ok)
         self.ring = SentRing(ring_size)
         self.state: State = "new"
         self.stats = Stats()
         self.firmware_info: dict[str, str] = {}
         self.capabilities: dict[str, bool] = {}
         self._events: list[Event] = []
-        self._job: _Job | None = None
+        self._job: JobLines | None = None
         self._host_queue: deque[tuple[str, str]] = deque()  # (command, origin)
         self._urgent: list[bytes] = []
         self._autoreport = False
@@ -147,7 +87,7 @@ class MarlinProtocol:
     def start_job(self, lines: Iterable[str]) -> None:
         if self.state != "idle" or self._job is not None:
             raise RuntimeError(f"cannot start a job while the protocol is {self.state}")
-        self._job = _Job(source=iter(lines))
+        self._job = JobLines(source=iter(lines))
         self.state = "printing"
 
     def send_command(self, command: str) -> None:
@@ -169,8 +109,7 @@ class MarlinProtocol:
         job = self._job
         if job is None or job.cancelling:
             return
-        job.cancelling = reason
-        job.pending, job.exhausted = None, True
+        job.stop(reason)
         if self.capabilities.get("EMERGENCY_PARSER"):
             self._urgent.append(b"M108\n")  # break out of an M109/M190 wait at once
         self._host_queue.extend((c, "safety") for c in SAFE_STOP_COMMANDS)
@@ -213,7 +152,7 @@ class MarlinProtocol:
         error = parse_error(line)
         if error is not None:
             if error.kind == "line":
-                self._on_line_error(error)
+                self.resends.on_line_error(error.text)
             elif error.kind == "fatal":
                 self._end_job("printer_error", f"the printer stopped: {error.text}")
                 self._halt()
@@ -250,9 +189,7 @@ class MarlinProtocol:
                 for sent in self.window.retire_through(m105.number):
                     self._confirm(sent)
                 return
-        elif self._resend_oks:
-            self._resend_oks -= 1  # the ok Marlin prints after each `Resend:`
-            self._error_counted = False
+        elif self.resends.take_ok():  # the ok Marlin prints after each `Resend:`
             return
         sent = self.window.retire_oldest()
         if sent is None:
@@ -260,74 +197,42 @@ class MarlinProtocol:
             return
         self._confirm(sent)
 
-    def _on_line_error(self, error) -> None:
-        """Marlin answers a bad line with Error:, Resend: and ok; count that ok once, here,
-        so it is not taken for a line's even when the Resend line arrives garbled."""
-        if "no line number" in error.text.lower():
-            return  # a line without N is dropped with neither resend nor ok
-        if self.resend_sends_ok:
-            self._resend_oks += 1
-            self._error_counted = True
-
     def _on_resend(self, number: int, now: float) -> None:
         self.stats.resend_requests += 1
         self._last_progress = now
-        if self._error_counted:
-            self._error_counted = False
-        elif self.resend_sends_ok:
-            self._resend_oks += 1
-        if number >= self._next_number:
+        self.resends.on_request_line()
+        horizon = 2 * self.window.command_buffer + 4
+        decision = self.resends.decide(number, self._confirmed, self._next_number,
+                                       self.ring.get(number) is not None, horizon)
+        if decision == resend.NEVER_SENT:
             self._emit(Message(f"ignored a request to resend line {number}, never sent", "warning"))
-            return
-        if number <= self._confirmed:
-            self._on_stale_resend(number)
-            return
-        if number == self._rewind_target and self._echo_budget > 0:
-            # The lines behind the faulty one each repeat its request as they arrive.
-            self._echo_budget -= 1
+        elif decision == resend.STALE:
+            self.stats.stale_ignored += 1
+        elif decision == resend.ECHO:
             self.stats.echoes_ignored += 1
-            return
-        if self.ring.get(number) is None:
+        elif decision == resend.RESET:
+            if self._job is not None:
+                self._end_job("reset", f"the printer keeps asking for line {number}, which it "
+                              "already executed: it lost its line numbers (did it restart?)")
+                self._halt()
+        elif self.ring.get(number) is None:
             self._end_job("printer_error", f"the printer asked for line {number} again, "
                           f"older than the {self.ring.size} lines kept")
             self._halt()
-            return
-        self._rewind(number)
+        else:
+            if number <= self._confirmed:  # an ok was taken for the wrong line: recount
+                self._emit(Message(f"the printer asks for line {number} again: resending",
+                                   "warning"))
+                self._confirmed = number - 1
+            self._rewind(number)
 
     def _rewind(self, number: int) -> None:
-        self._requested.append(number)
         dropped = self.window.drop_from(number)
-        self._echo_budget = max(0, len(dropped) - 1)
-        self._rewind_target = number
+        self.resends.rewound(number, len(dropped))
         self._cursor = number
         self.stats.resends_honoured += 1
         if self._job is not None:
             self._job.resends += 1
-
-    def _on_stale_resend(self, number: int) -> None:
-        """A request for a line the host counted as confirmed: late, duplicated, or true.
-
-        Once, it is an old reply arriving late (or a spurious one) and is ignored. Repeated,
-        it means an ok was taken for the wrong line (a line whose `N` got corrupted runs
-        unchecked and is acknowledged): the count is corrected and the line resent. Never far back though: a firmware asking for line 1,
-        or for a line many buffers ago, has lost its numbering (a reset whose banner got lost)
-        and must not be fed the job again.
-        """
-        self.stats.stale_ignored += 1
-        self._stale_repeats = self._stale_repeats + 1 if number == self._stale_number else 1
-        self._stale_number = number
-        horizon = 2 * self.window.command_buffer + 4
-        near = number > 1 and number > self._confirmed - horizon and self.ring.get(number)
-        if near and self._stale_repeats >= (3 if number in self._requested else 2):
-            self._emit(Message(f"the printer asks for line {number} again: resending from it",
-                               "warning"))
-            self._confirmed = number - 1
-            self._stale_number, self._stale_repeats = None, 0
-            self._rewind(number)
-        elif not near and self._stale_repeats >= 3 and self._job is not None:
-            self._end_job("reset", f"the printer keeps asking for line {number}, which it "
-                          "already executed: it lost its line numbers (did it restart?)")
-            self._halt()
 
     def _on_start(self, now: float) -> None:
         if self._job is not None:
@@ -339,11 +244,10 @@ class MarlinProtocol:
         self.connect(now)
 
     def _confirm(self, sent: SentLine) -> None:
-        if sent.number == self._rewind_target:
-            self._rewind_target, self._echo_budget = None, 0
-            self.window.ghost_bytes = 0
+        if self.resends.confirmed(sent.number):
+            self.window.ghost_bytes = 0  # every copy sent before the resent line is gone
         self._confirmed = max(self._confirmed, sent.number)
-        self._stale_number, self._probes_unanswered = None, 0
+        self._probes_unanswered = 0
         job = self._job
         if sent.origin == "job" and job is not None:
             job.last_confirmed = sent.source_index
@@ -433,24 +337,11 @@ class MarlinProtocol:
         self.window.add(sent)
         self.stats.lines_sent += 1
 
-    def _read_job_line(self, job: _Job) -> None:
-        markers = []
+    def _read_job_line(self, job: JobLines) -> None:
         try:
-            for raw in job.source:
-                job.read += 1
-                command = clean_command(raw)
-                if not command:
-                    if ";" in raw and (marker := parse_progress_comment(raw)) is not None:
-                        markers.append(marker)
-                    continue
-                if command_code(command) == "M110":
-                    continue  # the host owns line numbering
-                job.pending = (self._escaped(command), job.read, tuple(markers))
-                return
+            job.prepare(self._escaped)
         except OSError as exc:
             self.cancel(f"cannot read the job at line {job.read + 1}: {exc.strerror or exc}")
-            return
-        job.exhausted = True
 
     def _escaped(self, command: str) -> str:
         return escape_for_um2(command) if self.firmware == "um2" else command
@@ -496,7 +387,7 @@ class MarlinProtocol:
         self._last_progress = now
         # After so long every old copy has arrived: what comes now is no echo, and no copy
         # of a dropped line can still sit in the receive buffer.
-        self._echo_budget = 0
+        self.resends.forget_echoes()
         self.window.ghost_bytes = 0
         if self.state == "connecting":
             self.connect(now)  # the board may have been booting: say hello again
@@ -560,13 +451,7 @@ class MarlinProtocol:
         self._next_number = 0
         self._cursor = 0
         self._confirmed = -1
-        self._rewind_target: int | None = None
-        self._echo_budget = 0
-        self._resend_oks = 0
-        self._error_counted = False
-        self._stale_number: int | None = None
-        self._stale_repeats = 0
-        self._requested: deque[int] = deque(maxlen=64)  # numbers resent on request lately
+        self.resends.reset()
         self._probes_unanswered = 0
         self._last_progress = 0.0
         self._built: SentLine | None = None

@@ -1,0 +1,60 @@
+"""What the Marlin protocol tells its owner (drivers.marlin.MarlinProtocol.events())."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from drivers.flow import SentLine
+
+
+@dataclass(frozen=True)
+class Ready:
+    """The handshake is done: the firmware answered M110 and M115."""
+
+    firmware_name: str
+    capabilities: dict[str, bool]
+    info: dict[str, str]
+
+
+@dataclass(frozen=True)
+class Confirmed:
+    """The firmware acknowledged a line (its `ok` arrived, or a later M105's did)."""
+
+    line: SentLine
+
+
+@dataclass(frozen=True)
+class Temperatures:
+    readings: dict[str, tuple[float, float | None]]
+    time: float
+
+
+@dataclass(frozen=True)
+class Message:
+    """Something for the log: firmware echo, a non-fatal error, what the protocol did."""
+
+    text: str
+    level: str = "info"  # "info" or "warning"
+
+
+@dataclass(frozen=True)
+class JobEnded:
+    state: str  # "done", "cancelled", "printer_error", "connection_lost", "reset"
+    reason: str
+    last_confirmed_line: int  # 1-based line of the job; 0 when none was confirmed
+    resends: int
+
+
+Event = Ready | Confirmed | Temperatures | Message | JobEnded
+
+
+@dataclass
+class Stats:
+    lines_sent: int = 0
+    bytes_sent: int = 0
+    resend_requests: int = 0
+    resends_honoured: int = 0
+    echoes_ignored: int = 0
+    stale_ignored: int = 0
+    probes: int = 0
+    oks: int = 0
+    extra: dict = field(default_factory=dict)
