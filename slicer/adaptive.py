@@ -113,83 +113,88 @@ def _blocks(p: Portion, odd_at: int | None = None) -> list[tuple[float, float, i
 def paper_layers(portions: list[Portion], probes: Probes) -> list[Layer]:
     """The paper's schedule over the given portions.
 
-    Where a portion's leftover layer ends up failing (it cannot be halved), the portion is
-    tiled again with the leftover moved next to blocks that passed at Th_max, and the better
-    tiling kept (fewer failing layers, then fewer layers).
+    Halving runs level by level, all layers of a level in one evaluation. Where a portion's
+    leftover block fails at its initial thickness, variants of the portion with the leftover
+    moved beside blocks that passed (or to the bottom) join the next levels, and at the end the
+    better tiling of each portion is kept (fewer failing layers thicker than Th_min, then fewer
+    layers).
     """
-    result = _refine(portions, probes, {})
-    retry: dict[int, list[int]] = {}
-    for i in result.odd_failing:
-        passed = [k for k, ok in enumerate(result.coarse[i]) if ok]
-        retry[i] = list(dict.fromkeys([0] + passed[:1] + passed[-1:]))
-    for attempt in range(max((len(v) for v in retry.values()), default=0)):
-        odd_at = {i: spots[attempt] for i, spots in retry.items() if attempt < len(spots)}
-        other = _refine(portions, probes, odd_at, only=set(odd_at))
-        for i in odd_at:
-            if _score(other.layers[i], other.failing[i]) < _score(result.layers[i],
-                                                                  result.failing[i]):
-                result.layers[i], result.failing[i] = other.layers[i], other.failing[i]
-    return [layer for i in range(len(portions)) for layer in result.layers[i]]
-
-
-def _score(layers: list[Layer], failing: int) -> tuple[int, int]:
-    return failing, len(layers)
+    work = list(portions)  # the real portions, then the variants
+    variant_of: dict[int, int] = {}
+    layers: dict[int, list[Layer]] = {i: [] for i in range(len(portions))}
+    failing = dict.fromkeys(range(len(portions)), 0)
+    c = _Candidates.of([(*block, i) for i, p in enumerate(portions) for block in _blocks(p)])
+    initial = np.ones(len(c.bottom), dtype=bool)
+    while len(c.bottom):
+        cause = failure_cause(work, probes, c.bottom, c.top, c.owner)
+        fails = cause != ""
+        rows = []
+        for i in np.unique(c.owner[initial & c.odd & fails]):
+            mine = initial & (c.owner == i)
+            n_full = int(np.sum(c.reason[mine] != "feature"))
+            passed = np.flatnonzero(~fails[mine])
+            for spot in dict.fromkeys([0, *passed[:1], *passed[-1:]]):
+                if spot < n_full:
+                    v = len(work)
+                    work.append(portions[i])
+                    variant_of[v], layers[v], failing[v] = int(i), [], 0
+                    rows += [(*block, v) for block in _blocks(portions[i], int(spot))]
+        split = fails & (c.units >= 2) & ~c.fixed
+        for k in np.flatnonzero(~split):
+            i = int(c.owner[k])
+            b, t, r = float(c.bottom[k]), float(c.top[k]), c.reason[k]
+            layers[i].append(Layer(b, t, "min" if fails[k] and r != "first" else r))
+            if fails[k] and not c.fixed[k] and t - b > work[i].limits.th_min + SLACK:
+                failing[i] += 1
+        c = c.halved(split, cause, work)
+        initial = np.zeros(len(c.bottom), dtype=bool)
+        if rows:
+            c = c.joined(_Candidates.of(rows))
+            initial = np.r_[initial, np.zeros(len(rows), dtype=bool)]
+    for v, i in variant_of.items():
+        if (failing[v], len(layers[v])) < (failing[i], len(layers[i])):
+            layers[i], failing[i] = layers[v], failing[v]
+    return sorted((layer for i in range(len(portions)) for layer in layers[i]),
+                  key=lambda layer: layer.bottom)
 
 
 @dataclass
-class _Refined:
-    layers: dict[int, list[Layer]]  # per portion, bottom to top
-    failing: dict[int, int]  # per portion: failing layers thicker than th_min
-    odd_failing: set[int]  # portions whose leftover layer fails
-    coarse: dict[int, list[bool]]  # per portion: which initial blocks passed
+class _Candidates:
+    """The layers of one halving level, as parallel arrays."""
 
+    bottom: np.ndarray
+    top: np.ndarray
+    units: np.ndarray  # whole Th_min units in the layer (the leftover not counted)
+    reason: np.ndarray
+    odd: np.ndarray  # holds its portion's leftover
+    owner: np.ndarray  # index of its portion
+    fixed: np.ndarray  # never split (the first layer)
 
-def _refine(portions: list[Portion], probes: Probes, odd_at: dict[int, int],
-            only: set[int] | None = None) -> _Refined:
-    """Halve failing layers level by level, every portion's layers of a level at once."""
-    rows = [(*block, i) for i, p in enumerate(portions) if only is None or i in only
-            for block in _blocks(p, odd_at.get(i))]
-    bottom = np.array([r[0] for r in rows])
-    top = np.array([r[1] for r in rows])
-    units = np.array([r[2] for r in rows], dtype=int)
-    reason = np.array([r[3] for r in rows], dtype=object)
-    odd = np.array([r[4] for r in rows], dtype=bool)
-    owner = np.array([r[5] for r in rows], dtype=int)
-    fixed = np.array([portions[i].fixed is not None for i in owner], dtype=bool)
-    out = _Refined({i: [] for i in set(owner.tolist())}, {i: 0 for i in set(owner.tolist())},
-                   set(), {})
-    level = 0
-    while len(bottom):
-        cause = failure_cause(portions, probes, bottom, top, owner)
-        failing = cause != ""
-        if level == 0:
-            for i in out.layers:
-                out.coarse[i] = (~failing[owner == i]).tolist()
-        split = failing & (units >= 2) & ~fixed
-        for k in np.flatnonzero(~split):
-            i = int(owner[k])
-            b, t, r = float(bottom[k]), float(top[k]), reason[k]
-            out.layers[i].append(Layer(b, t, "min" if failing[k] and r != "first" else r))
-            if failing[k] and not fixed[k] and t - b > portions[i].limits.th_min + SLACK:
-                out.failing[i] += 1
-                if odd[k]:
-                    out.odd_failing.add(i)
-        if not split.any():
-            break
-        b, t, m, o = bottom[split], top[split], units[split], owner[split]
-        unit = np.array([portions[i].limits.th_min for i in o])
+    @classmethod
+    def of(cls, rows) -> "_Candidates":
+        fixed = np.array([r[3] == "first" for r in rows], dtype=bool)
+        return cls(np.array([r[0] for r in rows], dtype=float),
+                   np.array([r[1] for r in rows], dtype=float),
+                   np.array([r[2] for r in rows], dtype=int),
+                   np.array([r[3] for r in rows], dtype=object),
+                   np.array([r[4] for r in rows], dtype=bool),
+                   np.array([r[5] for r in rows], dtype=int), fixed)
+
+    def halved(self, split: np.ndarray, cause: np.ndarray, work: list[Portion]) -> "_Candidates":
+        """Both halves of every split layer; each half's reason is why its parent split."""
+        b, t, m, o = self.bottom[split], self.top[split], self.units[split], self.owner[split]
+        unit = np.array([work[i].limits.th_min for i in o], dtype=float)
         mid = b + (m // 2) * unit
-        bottom = np.concatenate([b, mid])
-        top = np.concatenate([mid, t])
-        units = np.concatenate([m // 2, m - m // 2])
-        reason = np.concatenate([cause[split], cause[split]])
-        odd = np.concatenate([np.zeros(len(b), dtype=bool), odd[split]])  # the top half keeps it
-        owner = np.concatenate([o, o])
-        fixed = np.zeros(len(bottom), dtype=bool)
-        level += 1
-    for layers in out.layers.values():
-        layers.sort(key=lambda layer: layer.bottom)
-    return out
+        why = cause[split]
+        return _Candidates(np.r_[b, mid], np.r_[mid, t], np.r_[m // 2, m - m // 2],
+                           np.r_[why, why].astype(object),
+                           np.r_[np.zeros(len(b), dtype=bool), self.odd[split]],  # top half
+                           np.r_[o, o], np.zeros(2 * len(b), dtype=bool))
+
+    def joined(self, other: "_Candidates") -> "_Candidates":
+        return _Candidates(*(np.concatenate([getattr(self, f), getattr(other, f)])
+                             for f in ("bottom", "top", "units", "reason", "odd", "owner",
+                                       "fixed")))
 
 
 def failure_cause(portions: list[Portion], probes: Probes, bottom: np.ndarray, top: np.ndarray,

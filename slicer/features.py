@@ -38,27 +38,24 @@ class Merge:
     why: str
 
 
-def flat_face_mask(triangles: np.ndarray) -> np.ndarray:
-    """Faces lying in a horizontal plane (and not degenerate)."""
-    z = triangles[:, :, 2]
-    flat = (z.max(axis=1) - z.min(axis=1)) <= FLAT_TOL
-    e1 = triangles[:, 1, :2] - triangles[:, 0, :2]
-    e2 = triangles[:, 2, :2] - triangles[:, 0, :2]
-    area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
-    return flat & (area > 0)
+def facet_z_range(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each facet's lowest and highest z (column-wise: several times faster than .min(axis=1))."""
+    a, b, c = triangles[:, 0, 2], triangles[:, 1, 2], triangles[:, 2, 2]
+    return np.minimum(np.minimum(a, b), c), np.maximum(np.maximum(a, b), c)
 
 
-def feature_heights(mesh) -> list[Feature]:
+def feature_heights(mesh, z_range: tuple[np.ndarray, np.ndarray] | None = None) -> list[Feature]:
     """Heights of the part's horizontal faces, lowest first, each with its total face area."""
     tri = np.asarray(mesh.triangles, dtype=float)
-    mask = flat_face_mask(tri)
-    if not mask.any():
-        return []
-    flat = tri[mask]
+    zmin, zmax = z_range if z_range is not None else facet_z_range(tri)
+    flat = tri[(zmax - zmin) <= FLAT_TOL]
     z = flat[:, :, 2].mean(axis=1)
     e1 = flat[:, 1, :2] - flat[:, 0, :2]
     e2 = flat[:, 2, :2] - flat[:, 0, :2]
     area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    z, area = z[area > 0], area[area > 0]  # degenerate facets are no faces
+    if not len(z):
+        return []
     order = np.argsort(z)
     z, area = z[order], area[order]
     starts = np.flatnonzero(np.r_[True, np.diff(z) > SAME_HEIGHT])

@@ -23,7 +23,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from slicer.features import FLAT_TOL
+from slicer.features import FLAT_TOL, facet_z_range
 
 Box = tuple[float, float, float, float]
 AreaFn = Callable[[object, np.ndarray], np.ndarray]
@@ -33,10 +33,11 @@ class SlopeProfile:
     """max |n_z| of the non-flat facets crossing (lo, hi), optionally only those meeting a box."""
 
     def __init__(self, triangles: np.ndarray, normals: np.ndarray,
-                 xy_box: tuple[float, float, float, float] | None = None):
+                 xy_box: tuple[float, float, float, float] | None = None,
+                 z_range: tuple[np.ndarray, np.ndarray] | None = None):
         tri = np.asarray(triangles, dtype=float)
         nz = np.abs(np.asarray(normals, dtype=float)[:, 2])
-        zmin, zmax = tri[:, :, 2].min(axis=1), tri[:, :, 2].max(axis=1)
+        zmin, zmax = z_range if z_range is not None else facet_z_range(tri)
         keep = (zmax - zmin) > FLAT_TOL
         if xy_box is not None:
             x0, y0, x1, y1 = xy_box
@@ -44,16 +45,16 @@ class SlopeProfile:
             keep &= ((xy_lo[:, 0] <= x1) & (xy_hi[:, 0] >= x0)
                      & (xy_lo[:, 1] <= y1) & (xy_hi[:, 1] >= y0))
         zmin, zmax, nz = zmin[keep], zmax[keep], nz[keep]
-        self.edges = np.unique(np.concatenate([zmin, zmax]))
+        self.edges, where = np.unique(np.concatenate([zmin, zmax]), return_inverse=True)
         n = max(len(self.edges) - 1, 0)
-        self._table: list[np.ndarray] = [self._paint(zmin, zmax, nz, n)]
+        # facet f spans elementary intervals i0[f] .. i1[f] - 1 (it ends at edges[i1])
+        i0, i1 = where[: len(zmin)], where[len(zmin):]
+        self._table: list[np.ndarray] = [self._paint(i0, i1, nz, n)]
 
-    def _paint(self, zmin, zmax, w, n) -> np.ndarray:
+    def _paint(self, i0, i1, w, n) -> np.ndarray:
         """Per elementary interval, the largest weight of the facets spanning it."""
         if n == 0:
             return np.zeros(0)
-        i0 = np.searchsorted(self.edges, zmin)
-        i1 = np.searchsorted(self.edges, zmax)  # exclusive: the facet ends at edges[i1]
         span = i1 - i0
         k = np.floor(np.log2(span)).astype(int)
         levels = [np.zeros(n) for _ in range(int(k.max()) + 1)]
@@ -134,11 +135,12 @@ def _geometry(section):
 class Probe:
     """Section areas and steepest facets of the part, whole or inside an XY box."""
 
-    def __init__(self, mesh, box: Box | None = None, section_areas: AreaFn | None = None):
+    def __init__(self, mesh, box: Box | None = None, section_areas: AreaFn | None = None,
+                 z_range: tuple[np.ndarray, np.ndarray] | None = None):
         self.mesh = mesh
         self.box = box
         self._section_areas = section_areas
-        self.slopes = SlopeProfile(mesh.triangles, mesh.normals, box)
+        self.slopes = SlopeProfile(mesh.triangles, mesh.normals, box, z_range)
 
     def areas(self, zs) -> np.ndarray:
         zs = np.asarray(zs, dtype=float)
@@ -160,8 +162,16 @@ class Probes:
         self.mesh = mesh
         self._section_areas = section_areas
         self._by_box: dict[Box | None, Probe] = {}
+        self._z_range = None
+
+    @property
+    def z_range(self) -> tuple[np.ndarray, np.ndarray]:
+        """Each facet's lowest and highest z, computed once for every user."""
+        if self._z_range is None:
+            self._z_range = facet_z_range(np.asarray(self.mesh.triangles, dtype=float))
+        return self._z_range
 
     def __getitem__(self, box: Box | None) -> Probe:
         if box not in self._by_box:
-            self._by_box[box] = Probe(self.mesh, box, self._section_areas)
+            self._by_box[box] = Probe(self.mesh, box, self._section_areas, self.z_range)
         return self._by_box[box]

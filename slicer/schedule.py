@@ -117,13 +117,13 @@ def plan_schedule(mesh, settings: SliceSettings, section_areas=None) -> Schedule
         bottom_limits = limits_for(settings, z0, z0 + settings.first_layer_height)
         first_top = z0 + float(np.clip(settings.first_layer_height, bottom_limits.th_min,
                                        bottom_limits.th_max))
+    probes = Probes(mesh, section_areas)
     boundaries, merges = portion_boundaries(
         z0, z1, strictest_th_min(settings), first_top=first_top,
-        features=feature_heights(mesh), soft=region_heights(settings))
+        features=feature_heights(mesh, probes.z_range), soft=region_heights(settings))
     portions = [Portion(float(lo), float(hi), limits_for(settings, float(lo), float(hi)),
                         "first" if first_top is not None and lo == z0 and hi == first_top else None)
                 for lo, hi in zip(boundaries[:-1], boundaries[1:])]
-    probes = Probes(mesh, section_areas)
     if settings.strategy == "paper":
         layers = paper_layers(portions, probes)
     elif settings.strategy == "cusp":
