@@ -219,7 +219,12 @@ def failure_cause(portions: list[Portion], probes: Probes, bottom: np.ndarray, t
         b, t = bottom[sel], top[sel]
         areas = probe.areas(np.concatenate([b + AREA_EPS, t - AREA_EPS]))
         dev = area_deviation(areas[: len(sel)], areas[len(sel):])
-        cusp = layer_cusp(probe, b, t)
+        # cusp <= thickness, so a C_max at or above every thickness cannot fail a layer (the
+        # paper's default range): then the facet slopes are not even looked at
+        if any(c.cusp_max < float((t - b).max()) for c in by_criteria):
+            cusp = layer_cusp(probe, b, t)
+        else:
+            cusp = np.zeros(len(sel))
         for c, ids in by_criteria.items():
             mine = np.isin(owner[sel], ids)
             bad_a = mine & (dev > c.delta * (1 + TOL))

@@ -140,16 +140,32 @@ class Probe:
         self.mesh = mesh
         self.box = box
         self._section_areas = section_areas
-        self.slopes = SlopeProfile(mesh.triangles, mesh.normals, box, z_range)
+        self._z_range = z_range
+        self._slopes: SlopeProfile | None = None
+        self._known: dict[float, float] = {}
+
+    @property
+    def slopes(self) -> SlopeProfile:
+        """Built on first use: the paper's default cusp range never asks for it."""
+        if self._slopes is None:
+            self._slopes = SlopeProfile(self.mesh.triangles, self.mesh.normals, self.box,
+                                        self._z_range)
+        return self._slopes
 
     def areas(self, zs) -> np.ndarray:
+        """Section areas at `zs`; heights asked before are not cut again (a halved layer's
+        outer sections are its parent's, bit for bit)."""
         zs = np.asarray(zs, dtype=float)
-        if zs.size == 0:
-            return np.zeros(0)
-        if self.box is not None:
-            return _box_areas(self.mesh, zs, self.box)
-        fn = self._section_areas or _default_section_areas()
-        return np.asarray(fn(self.mesh, zs), dtype=float)
+        known = self._known
+        new = np.unique([z for z in zs.tolist() if z not in known])
+        if len(new):
+            if self.box is not None:
+                values = _box_areas(self.mesh, new, self.box)
+            else:
+                fn = self._section_areas or _default_section_areas()
+                values = np.asarray(fn(self.mesh, new), dtype=float)
+            known.update(zip(new.tolist(), values.tolist()))
+        return np.array([known[z] for z in zs.tolist()], dtype=float)
 
     def max_slope(self, lo, hi) -> np.ndarray:
         return self.slopes.max_slope(lo, hi)
