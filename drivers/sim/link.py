@@ -45,7 +45,7 @@ class InboundLink:
         while self.segments:
             seg = self.segments[0]
             arrived = min(len(seg.data), int(math.floor((now - seg.start) / self.byte_time
-                                                        + 1e-9)))
+                                                        + 1e-6)))
             if arrived > seg.pos:
                 chunk = seg.data[seg.pos:arrived]
                 room = self.capacity - len(self.ring)
