@@ -1,0 +1,214 @@
+"""`adahost print part.stl|part.gcode --port PORT` and `adahost ports`.
+
+An STL is sliced first with the same options as `slice`; then the G-code file is streamed to
+the printer with a live display (progress, layer n/N, elapsed and remaining time, hotend and
+bed). Ctrl-C cancels safely: no more job lines, heaters and motors off, and it says where it
+stopped; a second Ctrl-C sends M112. The exit code says how the job ended (host/exitcodes).
+"""
+from __future__ import annotations
+
+import sys
+import threading
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from host.slice_options import (DEFAULT_PRESET, DEFAULT_PROFILE, AdaptiveOpt, AxisOpt,
+                                LayerHeightOpt, PresetOpt, ProfileOpt, RegionOpt, RotateOpt,
+                                SetOpt, StrategyOpt)
+
+_REFRESH_S = 0.25
+
+
+def register(app: typer.Typer) -> None:
+    app.command("print", help="Slice (if STL) and print a part on a printer or sim:// URL.")(
+        print_command)
+    app.command("ports", help="List serial ports with their stable /dev/serial/by-id names.")(
+        ports_command)
+
+
+def print_command(
+    part: Annotated[Path, typer.Argument(help="An STL to slice and print, or a G-code file.",
+                                         show_default=False)],
+    port: Annotated[str, typer.Option("--port", help="Serial device (/dev/ttyUSB0, "
+                                      "/dev/serial/by-id/...) or sim://PRINTER[?options].",
+                                      show_default=False)],
+    profile: ProfileOpt = DEFAULT_PROFILE,
+    preset: PresetOpt = DEFAULT_PRESET,
+    layer_height: LayerHeightOpt = None,
+    axis: AxisOpt = None,
+    rotate: RotateOpt = None,
+    adaptive: AdaptiveOpt = None,
+    strategy: StrategyOpt = None,
+    region: RegionOpt = None,
+    set_: SetOpt = None,
+    gcode_out: Annotated[Optional[Path], typer.Option(
+        "--gcode-out", "-o", help="Keep the sliced G-code here (default: a temporary file).",
+        show_default=False)] = None,
+    baud: Annotated[Optional[int], typer.Option(help="Override the profile's baud rate.",
+                                                show_default=False)] = None,
+    one_line: Annotated[bool, typer.Option(
+        "--one-line", help="Send one line at a time (for firmware that cannot take more).")
+    ] = False,
+    connect_timeout: Annotated[float, typer.Option(
+        "--connect-timeout", metavar="S", help="Seconds to wait for the firmware to answer.")
+    ] = 15.0,
+    timeout: Annotated[float, typer.Option(
+        "--timeout", metavar="S", help="Seconds without an answer before probing the printer.")
+    ] = 5.0,
+) -> None:
+    from drivers.printer import PrinterSession
+    from host.cli import fail
+    from host.job import (EXIT_CODES, GcodeFile, count_lines, is_gcode, outcome_message,
+                          sliced_gcode)
+    from host.slice_options import resolve_settings
+
+    printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
+                                         strategy, region, set_)
+    if not part.is_file():
+        raise fail(f"{part}: no such file")
+    if is_gcode(part):
+        gcode = GcodeFile(part, count_lines(part), temporary=False)
+    elif part.suffix.lower() == ".stl":
+        gcode = sliced_gcode(part, settings, printer.machine, keep=gcode_out)
+    else:
+        raise fail(f"{part}: expected an .stl or a .gcode file")
+    try:
+        serial = printer.serial
+        session = PrinterSession(port, baud=baud or serial.baud,
+                                 command_buffer=1 if one_line else serial.command_buffer,
+                                 rx_buffer=serial.rx_buffer, firmware=serial.firmware,
+                                 timeout=timeout, learn_buffer=not one_line)
+        info = session.connect(timeout=connect_timeout)
+        print(f"connected to {info.name or 'the printer'} on {port}", file=sys.stderr)
+        try:
+            display = _Display(gcode, printer.name)
+            outcome = _run(session, gcode, display)
+        finally:
+            session.close()
+    finally:
+        gcode.remove_if_temporary()
+    progress = display.progress
+    layer = progress.layer if progress else None
+    count = progress.layer_count if progress else None
+    message = outcome_message(outcome, layer, count)
+    print(f"adahost: {message}", file=sys.stderr if outcome.state != "done" else sys.stdout)
+    code = EXIT_CODES[outcome.state]
+    if code:
+        raise typer.Exit(code)
+
+
+def _run(session, gcode, display):
+    """run_job on a thread of its own; this one draws and catches Ctrl-C."""
+    from host.job import file_lines
+
+    box = {}
+    lines = file_lines(gcode.path)
+
+    def job() -> None:
+        try:
+            box["outcome"] = session.run_job(lines, total_lines=gcode.lines,
+                                             on_event=display.on_event)
+        finally:
+            lines.close()
+
+    worker = threading.Thread(target=job, name="adahost-print", daemon=True)
+    worker.start()
+    interrupts = 0
+    with display:
+        while worker.is_alive():
+            try:
+                worker.join(_REFRESH_S)
+                display.refresh(session)
+            except KeyboardInterrupt:
+                interrupts += 1
+                if interrupts == 1:
+                    display.note("cancelling: no more lines; heaters and motors off "
+                                 "(Ctrl-C again for an emergency stop)")
+                    session.cancel()
+                else:
+                    display.note("emergency stop (M112)")
+                    session.emergency_stop()
+    return box["outcome"]
+
+
+class _Display:
+    """The live view on stderr; silent when stderr is not a terminal."""
+
+    def __init__(self, gcode, printer_name: str) -> None:
+        self.gcode = gcode
+        self.printer_name = printer_name
+        self.progress = None
+        self.enabled = sys.stderr.isatty()
+        self._live = None
+        self._note = ""
+
+    def on_event(self, event) -> None:  # the session's thread: only keep the latest
+        if type(event).__name__ == "Progress":
+            self.progress = event
+
+    def note(self, text: str) -> None:
+        self._note = text
+        if not self.enabled:
+            print(f"adahost: {text}", file=sys.stderr)
+
+    def __enter__(self) -> "_Display":
+        if self.enabled:
+            from rich.console import Console
+            from rich.live import Live
+
+            self._live = Live(console=Console(stderr=True), auto_refresh=False, transient=False)
+            self._live.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._live is not None:
+            self._live.stop()
+
+    def refresh(self, session) -> None:
+        if self._live is not None:
+            self._live.update(self._render(session), refresh=True)
+
+    def _render(self, session):
+        from rich.progress_bar import ProgressBar
+        from rich.table import Table
+
+        from host.job import hms
+
+        p = self.progress
+        done = p.lines_confirmed if p else 0
+        total = self.gcode.lines or 1
+        table = Table.grid(padding=(0, 2))
+        table.add_column(style="bold")
+        table.add_column()
+        table.add_row(self.printer_name, ProgressBar(total=total, completed=done, width=40))
+        table.add_row("progress", f"{100 * done / total:5.1f} %  ({done:,} / {total:,} lines)")
+        if p and p.layer is not None:
+            table.add_row("layer", f"{p.layer}" + (f" / {p.layer_count}" if p.layer_count else ""))
+        table.add_row("time", f"{hms(p.elapsed_s if p else 0)} elapsed, "
+                      f"{hms(p.remaining_s if p else None)} left")
+        t = session.temperatures
+        if t is not None:
+            bed = "" if t.bed is None else f"   bed {t.bed:.1f} / {t.bed_target or 0:.0f} °C"
+            table.add_row("temps", f"hotend {t.hotend:.1f} / {t.hotend_target:.0f} °C{bed}")
+        if self._note:
+            table.add_row("", self._note)
+        return table
+
+
+def ports_command() -> None:
+    from drivers.serial_link import list_ports
+
+    ports = list_ports()
+    if not ports:
+        print("no serial ports found (a simulated printer is always there: --port "
+              "sim://generic_marlin)")
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table("device", "by-id (stable name)", "description")
+    for info in ports:
+        table.add_row(info.device, info.by_id or "-", info.description or info.hwid)
+    Console().print(table)

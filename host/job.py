@@ -1,0 +1,107 @@
+"""A print job from the command line: G-code from a part (sliced first when it is an STL),
+streamed from its file, and how the outcome reads to the user.
+
+The G-code is always a file streamed line by line; a 100 MB job is never held in memory.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+from host import exitcodes
+
+GCODE_SUFFIXES = (".gcode", ".gco", ".g", ".nc")
+_CHUNK = 1 << 20
+
+EXIT_CODES = {"done": exitcodes.OK, "cancelled": exitcodes.CANCELLED,
+              "printer_error": exitcodes.PRINTER_ERROR, "reset": exitcodes.PRINTER_ERROR,
+              "connection_lost": exitcodes.CONNECTION_LOST}
+
+
+@dataclass
+class GcodeFile:
+    path: Path
+    lines: int
+    temporary: bool  # sliced for this print only; removed afterwards
+
+    def remove_if_temporary(self) -> None:
+        if self.temporary:
+            try:
+                self.path.unlink()
+            except FileNotFoundError:
+                pass
+
+
+def is_gcode(path: Path) -> bool:
+    return path.suffix.lower() in GCODE_SUFFIXES
+
+
+def count_lines(path: Path) -> int:
+    """Lines in a text file, counted in 1 MB chunks (the last line may lack its newline)."""
+    count, last = 0, b"\n"
+    with path.open("rb") as fh:
+        while chunk := fh.read(_CHUNK):
+            count += chunk.count(b"\n")
+            last = chunk[-1:]
+    return count + (last != b"\n")
+
+
+def file_lines(path: Path) -> Iterator[str]:
+    """The file's lines, read as they are needed."""
+    with path.open("r", encoding="ascii", errors="replace", newline=None) as fh:
+        yield from fh
+
+
+def sliced_gcode(stl: Path, settings, machine, keep: Path | None = None) -> GcodeFile:
+    """Slice `stl` into `keep` (or a temporary file next to the system's temp files)."""
+    from slicer.pipeline import slice_file, write_gcode
+
+    result = slice_file(stl, settings, machine)
+    if keep is not None:
+        out, temporary = keep, False
+    else:
+        fd, name = tempfile.mkstemp(prefix=f"{stl.stem}-", suffix=".gcode")
+        os.close(fd)
+        out, temporary = Path(name), True
+    try:
+        lines = write_gcode(result, out)
+    except BaseException:
+        if temporary:
+            out.unlink(missing_ok=True)
+        raise
+    return GcodeFile(out, lines, temporary)
+
+
+def where(outcome, layer: int | None, layer_count: int | None) -> str:
+    """`line 1234 (layer 12 of 80)`: where a job stopped."""
+    text = f"line {outcome.last_confirmed_line:,}"
+    if layer is not None:
+        text += f" (layer {layer}" + (f" of {layer_count}" if layer_count else "") + ")"
+    return text
+
+
+def outcome_message(outcome, layer: int | None, layer_count: int | None) -> str:
+    """One line for the user saying how the job ended."""
+    spot = where(outcome, layer, layer_count)
+    if outcome.state == "done":
+        return f"done: {outcome.last_confirmed_line:,} lines in {hms(outcome.elapsed_s)}" + (
+            f", {outcome.resends} resent on request" if outcome.resends else "")
+    if outcome.state == "cancelled":
+        return (f"cancelled at {spot}: {outcome.reason}; the lines in the printer's buffer "
+                "finished, then heaters and motors were turned off")
+    if outcome.state == "reset":
+        return f"stopped at {spot}: {outcome.reason}"
+    if outcome.state == "printer_error":
+        return f"stopped at {spot}: {outcome.reason}"
+    return f"connection lost at {spot}: {outcome.reason}"
+
+
+def hms(seconds: float | None) -> str:
+    if seconds is None:
+        return "--"
+    m, s = divmod(int(round(seconds)), 60)
+    h, m = divmod(m, 60)
+    return f"{h}h {m:02d}m {s:02d}s" if h else f"{m}m {s:02d}s"
