@@ -42,8 +42,7 @@ class FaultConfig:
             if name not in known:
                 raise FaultConfigError(f"unknown fault '{name}' (known: {', '.join(known)})")
             try:
-                values[name] = int(text) if name.endswith("_line") or name == "seed" \
-                    else float(text)
+                values[name] = int(text) if name in _INT_FIELDS else float(text)
             except ValueError:
                 raise FaultConfigError(f"fault '{name}': '{text}' is not a number") from None
         return cls(**values)
@@ -51,6 +50,9 @@ class FaultConfig:
     @staticmethod
     def names() -> list[str]:
         return [f.name for f in fields(FaultConfig)]
+
+
+_INT_FIELDS = {"reset_line", "runaway_line", "unplug_line", "silent_line", "seed"}
 
 
 class Faults:
