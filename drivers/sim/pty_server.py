@@ -42,6 +42,7 @@ class PtyServer:
         self._thread: threading.Thread | None = None
         self._master = -1
         self._pending = bytearray()
+        self._hangups = 0
 
     # -- life cycle ------------------------------------------------------------------------------
     def start(self) -> str:
@@ -99,6 +100,11 @@ class PtyServer:
                     self._close_master()
                     return
                 if hung_up:
+                    # a client gone for good keeps the master hung up; a blip does not count
+                    self._hangups += 1
+                    if self.connected and self._hangups < 3:
+                        self._stop.wait(_IDLE_POLL / 4)
+                        continue
                     self.connected = False
                     self._pending.clear()
                     sim.run_until(now)
@@ -106,6 +112,7 @@ class PtyServer:
                     timeout = _IDLE_POLL
                     self._stop.wait(_IDLE_POLL)
                     continue
+                self._hangups = 0
                 if not self.connected:
                     self.connected = True
                     sim.host_read(now)  # what the board said before anyone listened is gone
