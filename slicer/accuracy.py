@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slicer.features import feature_heights, flat_face_mask
+from slicer.features import FLAT_TOL, feature_heights
 from slicer.layers import Layer
 
 _VERTICAL = 1e-9  # |n_z| below this: a vertical facet, no staircase
@@ -107,7 +107,10 @@ def predict_accuracy(mesh, layers: Sequence[Layer], label: str = "",
     cross = np.cross(edge1, edge2)
     area = 0.5 * np.linalg.norm(cross, axis=1)
     nz = np.abs(np.divide(cross[:, 2], 2 * area, out=np.zeros(len(area)), where=area > 0))
-    sloped = ~flat_face_mask(tri) & (area > 0) & (nz > _VERTICAL)
+    z = tri[:, :, 2]
+    flat = (np.maximum(np.maximum(z[:, 0], z[:, 1]), z[:, 2])
+            - np.minimum(np.minimum(z[:, 0], z[:, 1]), z[:, 2])) <= FLAT_TOL  # features' rule
+    sloped = ~flat & (area > 0) & (nz > _VERTICAL)
 
     volume = np.zeros(n)
     cusp = np.zeros(n)
