@@ -3,7 +3,8 @@
 
 Per model and strategy (uniform, paper, cusp, combined): the layer count, the time to compute
 the schedule (best of 3), that time as a share of slicing the part with uniform layers through
-the whole pipeline (the paper's Table 3 compares full slicing times: +2 %), the estimated print
+the whole pipeline, the whole pipeline's time with that schedule (the paper's Table 3 compares
+these: +2 %; more layers cost more walls and infill, not only the schedule), the estimated print
 time of the sliced job, and the staircase error (slicer.staircase, exact method: volume between
 the part and its layer prisms, total and per mm of height) with its ratio to uniform.
 Usage: .venv/bin/python bench/bench_schedule.py [--no-slice] [--method exact|area] [STL ...]
@@ -67,21 +68,22 @@ def bench(path: Path, machine, do_slice: bool, method: str) -> None:
         print(f"  uniform slicing (whole pipeline): {base_slice:.2f} s, "
               f"estimated print {hms(base_print)}")
     print(f"  {'strategy':<9} {'layers':>6} {'schedule s':>10} {'% of slice':>10} "
-          f"{'print':>7} {'stair mm3':>9} {'mm3/mm':>7} {'vs unif':>7}")
+          f"{'slice s':>7} {'print':>7} {'stair mm3':>9} {'mm3/mm':>7} {'vs unif':>7}")
     for strategy in STRATEGIES:
         settings = settings_for(strategy)
         seconds, layers = best_of(lambda: build_schedule(mesh, settings))
         share = f"{100 * seconds / base_slice:9.2f}%" if base_slice else f"{'-':>10}"
-        printed = "-"
+        printed, sliced = "-", "-"
         if do_slice and strategy != "uniform":
-            printed = hms(slice_seconds(raw, settings, machine)[1])
+            whole, printing = slice_seconds(raw, settings, machine)
+            printed, sliced = hms(printing), f"{whole:.2f}"
         elif do_slice:
-            printed = hms(base_print)
+            printed, sliced = hms(base_print), f"{base_slice:.2f}"
         report = staircase_error(mesh, layers, method=method)
         if strategy == "uniform":
             base_error = report.total
         ratio = report.total / base_error if base_error else float("nan")
-        print(f"  {strategy:<9} {len(layers):>6} {seconds:>10.3f} {share} {printed:>7} "
+        print(f"  {strategy:<9} {len(layers):>6} {seconds:>10.3f} {share} {sliced:>7} {printed:>7} "
               f"{report.total:>9.2f} {report.per_mm:>7.3f} {ratio:>7.2f}")
 
 
