@@ -283,3 +283,17 @@ def test_region_box_restricts_the_cusp_check_to_facets_in_the_box():
     thin = build_schedule(mesh, settings.model_copy(update={"regions": (over_cone,)}))
     assert len(thin) > 1.5 * len(plain)
     assert "region" in {layer.reason for layer in thin}
+
+
+@pytest.mark.parametrize("shape", ["stepped", "sphere"])
+def test_paper_halves_on_a_th_min_grid_with_one_leftover_layer_per_portion(shape):
+    mesh = stepped() if shape == "stepped" else placed(
+        trimesh.creation.icosphere(subdivisions=4, radius=10.013))
+    plan = plan_schedule(mesh, SliceSettings(strategy="paper"))
+    t = thick(plan.layers)
+    units = t / 0.05
+    off_grid = np.abs(units - np.round(units)) > 1e-6
+    portions = len(plan.boundaries) - 1
+    assert 1 <= off_grid.sum() <= portions  # each portion's length is off the grid here
+    assert {layer.reason for layer, off in zip(plan.layers, off_grid) if off} <= {"feature", "min"}
+    assert set(np.round(t[~off_grid], 9)) <= {0.05, 0.1, 0.15, 0.2}
