@@ -15,16 +15,19 @@ Within each portion between feature heights, layers start as thick as Th_max all
   Th_max) and the area deviation drives the schedule; set cusp_max lower to make it bind.
 
 A failing layer is halved (Eq. 3: Th = (Z_k+1 - Z_k) / 2^n) and both halves are evaluated again,
-all layers of one halving level in a single vectorised section_areas call. A layer that fails
-and cannot be halved without going under Th_min stays, with reason "min".
+all layers of one halving level in a single vectorised section_areas call (a half's outer
+section is its parent's and is not cut again). A layer that fails and cannot be halved without
+going under Th_min stays, with reason "min". A cusp check that cannot bind (C_max at or above
+the thickest layer) does not look at the facets at all.
 
 Halving lands exactly on Th_min only when thicknesses are whole multiples of it, so each portion
 is tiled on a grid of Th_min units: blocks of M = floor(Th_max / Th_min) units, halved as
 floor(m/2) + ceil(m/2) units (exact halves for the paper's 0.2 -> 0.1 -> 0.05). A portion's
 length is rarely a whole number of units; the leftover (< Th_min) joins one block of the
 portion, the one layer per portion whose thickness is set by the feature spacing (reason
-"feature"). It goes on top; if it then fails where it cannot be halved, the portion is tiled
-again with the leftover beside blocks that passed at Th_max, and the better tiling is kept.
+"feature"). It goes on top; where that block fails at its first evaluation, variants of the
+portion with the leftover at the bottom or beside blocks that passed are refined in the same
+passes, and the tiling with fewer failing layers (then fewer layers) is kept.
 Every layer stays within [Th_min, Th_max], to 1 µm (SLACK: STL coordinates are float32, so a
 length that should be a whole number of units may miss it by a fraction of a µm).
 """

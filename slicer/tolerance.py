@@ -12,6 +12,9 @@ heights, hold this tighter delta / cusp / thickness range". The rules:
   section intersected with the box, and on the facets whose XY extent meets the box. Its
   thickness limits still apply to the whole layer (a layer is one plane across the bed).
 - A layer's reason is "region" where a region's criteria or limits changed the outcome.
+- Regions shape the adaptive strategies only; a uniform schedule ignores them. Feature heights
+  are merged using the largest th_min in force anywhere, so no portion is too short for the
+  thickest minimum that may apply to it.
 """
 from __future__ import annotations
 
