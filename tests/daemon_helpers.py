@@ -167,8 +167,9 @@ class RunningDaemon:
         self.server.stop()
 
 
-def gcode_file(path: Path, moves: int = 40) -> Path:
-    lines = ["; a hand-written job", "G28", "M190 S60", "M109 S200", "G92 E0"]
+def gcode_file(path: Path, moves: int = 40, heat: bool = True) -> Path:
+    lines = ["; a hand-written job", "G28", *(["M190 S60", "M109 S200"] if heat else []),
+             "G92 E0"]
     lines += [f"G1 X{10 + i} Y{20 + (i % 5)} E{i * 0.05:.2f} F1800" for i in range(moves)]
     lines += ["M104 S0", "M140 S0", "M84"]
     path.write_text("\n".join(lines) + "\n")

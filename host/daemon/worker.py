@@ -70,7 +70,7 @@ def open_printer_session(printer: PrinterSettings, profile: PrinterProfile) -> S
 
     return PrinterSession(port=printer.port, baud=profile.serial.baud,
                           command_buffer=profile.serial.command_buffer,
-                          rx_buffer=profile.serial.rx_buffer)
+                          rx_buffer=profile.serial.rx_buffer, firmware=profile.serial.firmware)
 
 
 _CURA_TIME = re.compile(rb"^;TIME:(\d+)")
@@ -266,10 +266,13 @@ class PrinterWorker:
             self.hub.publish("printer", printer=self.name, state=link, error=error)
 
     def _check_link(self) -> None:
-        """Notice an unplugged printer while idle (a by-id path vanishes with its device)."""
+        """Notice an unplugged or silent printer while idle (a by-id path vanishes with its
+        device; the session notices a port that errors or a firmware that stops answering)."""
         port = self.settings.port
         if "://" not in port and not os.path.exists(port):
             self._disconnect("offline", f"{port} disappeared; waiting for it to come back")
+        elif self.session is not None and not getattr(self.session, "connected", True):
+            self._disconnect("offline", f"{port} stopped answering; reconnecting")
 
     def _take_next(self) -> Job | None:
         job = self.store.next_queued(self.name)
