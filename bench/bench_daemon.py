@@ -62,6 +62,7 @@ def bench_print(gcode: Path, port: str) -> tuple[float, float]:
 
 class Daemon:
     def __init__(self, state: Path, port: str):
+        state.mkdir(parents=True, exist_ok=True)
         config = state / "adahost.toml"
         config.write_text(f'[[printers]]\nname = "sim"\nport = "{port}"\n'
                           'profile = "generic_marlin"\n')
@@ -154,9 +155,17 @@ def main() -> None:
         lines = make_gcode(gcode, args.lines)
         print(f"job: {lines} lines of short G1 segments, printer {port}")
 
+        # the fixed cost of a process start (imports, connect) comes out as the difference
+        # between a tiny job and the real one
+        tiny = tmp / "tiny.gcode"
+        tiny_lines = make_gcode(tiny, 200)
+        wall_0, cpu_0 = bench_print(tiny, port)
         wall_p, cpu_p = bench_print(gcode, port)
-        print(f"adahost print : {lines / wall_p:8.0f} lines/s  {1e6 * cpu_p / lines:7.1f} us CPU"
-              " per line")
+        wall_p, cpu_p = wall_p - wall_0, cpu_p - cpu_0
+        per_line = lines - tiny_lines
+        print(f"adahost print : {per_line / wall_p:8.0f} lines/s  {1e6 * cpu_p / per_line:7.1f} us"
+              f" CPU per line (start-up {cpu_0:.2f} s CPU subtracted)")
+        cpu_p, wall_p = cpu_p * lines / per_line, wall_p * lines / per_line
         daemon = Daemon(tmp / "state", port)
         try:
             wall_d, cpu_d, _ = stream_once(daemon, gcode)
@@ -168,6 +177,9 @@ def main() -> None:
                   f"({wall_d / wall_l:.2f} of the unloaded rate), {len(lat)} requests, "
                   f"{len(lat) / wall_l:.0f} req/s")
             if lat:
+                extra = cpu_l - cpu_d * wall_l / wall_d  # beyond streaming for as long
+                print(f"  daemon CPU per status request: {1e3 * extra / len(lat):.2f} ms "
+                      f"(the 50 clients run in this benchmark's process, on the same cores)")
                 ms = sorted(1000 * x for x in lat)
                 p = lambda q: ms[min(len(ms) - 1, int(q * len(ms)))]  # noqa: E731
                 print(f"  latency ms: p50 {statistics.median(ms):.1f}  p95 {p(0.95):.1f}  "
