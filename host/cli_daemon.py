@@ -184,7 +184,10 @@ def cancel(job_id: int = typer.Argument(..., help="The job's number (see `adahos
            url: str = Url, api_key: str = ApiKey, state_dir: Path = StateDir) -> None:
     """Cancel a queued or running job on a running daemon."""
     job = _Client(url, api_key, state_dir).call("POST", f"/api/v1/jobs/{job_id}/cancel")
-    print(f"job {job['id']}: {job['state']}")
+    if job["state"] == "cancelled":
+        print(f"job {job['id']}: cancelled")
+    else:  # the printer is being stopped safely; the job turns cancelled when it has
+        print(f"job {job['id']}: cancelling (was {job['state']})")
 
 
 def register(app: typer.Typer) -> None:
