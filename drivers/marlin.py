@@ -42,6 +42,8 @@ LONG_COMMANDS = frozenset({"G28", "G29", "G33", "G34", "G35", "G4", "G76", "M109
 USER_WAIT_COMMANDS = frozenset({"M0", "M1", "M600", "M25", "M125"})
 SAFE_STOP_COMMANDS = ("M104 S0", "M140 S0", "M84")  # heaters off, motors off
 QUERIES = ("poll", "probe", "fence")  # origins of the host's own M105 lines
+EARLY_PROBE_FACTOR = 10.0  # an ok this many mean gaps overdue is probed for
+EARLY_PROBE_MIN_S = 0.05
 
 State = str  # "new", "connecting", "idle", "printing", "halted", "disconnected"
 
@@ -175,6 +177,9 @@ class MarlinProtocol:
 
     def _on_ok(self, ok, now: float) -> None:
         self.stats.oks += 1
+        if len(self.window) and not self.window.waits():
+            gap = min(now - self._last_progress, self.timeout)
+            self._ok_gap = gap if self._ok_gap is None else 0.9 * self._ok_gap + 0.1 * gap
         self._last_progress = now
         if ok.temperatures:
             self._last_temp = now
@@ -381,9 +386,23 @@ class MarlinProtocol:
             return None
         if self.state == "connecting":
             return self._last_progress + min(self.timeout, 2.0)
-        return self._last_progress + (self.long_timeout if "long" in waits else self.timeout)
+        if waits:
+            return self._last_progress + self.long_timeout
+        if self._ok_gap is not None and not self._probe_outstanding():
+            return self._last_progress + min(self.timeout, self._early_probe_after())
+        return self._last_progress + self.timeout
+
+    def _early_probe_after(self) -> float:
+        """Oks come at a steady pace; one far overdue is probably lost. Asking costs a
+        short M105, while waiting the full timeout leaves a blob on the part."""
+        return max(EARLY_PROBE_MIN_S, EARLY_PROBE_FACTOR * self._ok_gap)
 
     def _on_stall(self, now: float) -> None:
+        if (self.state != "connecting" and not self.window.waits()
+                and now - self._last_progress < self.timeout):
+            self.stats.early_probes += 1
+            self._probe()  # overdue, not yet timed out: ask, and keep the clock running
+            return
         self._last_progress = now
         # After so long every old copy has arrived: what comes now is no echo, and no copy
         # of a dropped line can still sit in the receive buffer.
@@ -453,6 +472,7 @@ class MarlinProtocol:
         self._confirmed = -1
         self.resends.reset()
         self._probes_unanswered = 0
+        self._ok_gap: float | None = None  # a running mean of the time between oks
         self._last_progress = 0.0
         self._built: SentLine | None = None
         self.window.clear()

@@ -56,5 +56,6 @@ class Stats:
     echoes_ignored: int = 0
     stale_ignored: int = 0
     probes: int = 0
+    early_probes: int = 0
     oks: int = 0
     extra: dict = field(default_factory=dict)

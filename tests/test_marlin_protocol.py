@@ -233,17 +233,33 @@ def test_a_lost_ok_is_recovered_by_a_numbered_probe_without_sending_any_line_twi
     sent = numbered(proto.bytes_to_send(1.0))  # 2..5
     for _ in range(3):
         proto.receive_line("ok", 1.1)  # the fourth ok is lost
-    assert proto.bytes_to_send(1.2) is None
-    assert proto.next_deadline() == pytest.approx(6.1)
-    proto.poll(6.1)
-    probe = numbered(proto.bytes_to_send(6.1))
+    assert proto.bytes_to_send(1.11) is None
+    # oks came at once, so one long overdue is asked for well before the 5 s timeout
+    deadline = proto.next_deadline()
+    assert 1.1 < deadline < 2.0
+    proto.poll(deadline)
+    probe = numbered(proto.bytes_to_send(deadline))
     assert probe == [(6, "M105")]
-    proto.receive_line(TEMPERATURE_OK, 6.2)
-    fence = numbered(proto.bytes_to_send(6.2))  # the job closes with an M105 of its own
+    proto.receive_line(TEMPERATURE_OK, 2.2)
+    fence = numbered(proto.bytes_to_send(2.2))  # the job closes with an M105 of its own
     assert fence == [(7, "M105")] and proto.job_active
-    proto.receive_line(TEMPERATURE_OK, 6.3)
+    proto.receive_line(TEMPERATURE_OK, 2.3)
     assert ended(proto) == JobEnded("done", "", 4, 0)
     assert sorted(n for n, _ in sent + probe + fence) == [2, 3, 4, 5, 6, 7]
+
+
+def test_an_early_probe_is_not_a_timeout():
+    proto = connected(timeout=5.0, max_probes=1)
+    proto.start_job(f"G1 X{i}" for i in range(8))
+    proto.bytes_to_send(1.0)
+    proto.receive_line("ok", 1.01)
+    proto.bytes_to_send(1.01)
+    early = proto.next_deadline()
+    proto.poll(early)
+    assert numbered(proto.bytes_to_send(early))[-1][1] == "M105"
+    assert proto.state == "printing" and proto.next_deadline() == pytest.approx(6.01)
+    proto.poll(6.01)  # only the real timeout counts against the printer
+    assert proto.state == "disconnected"
 
 
 def test_a_lost_line_is_found_by_the_probe():
