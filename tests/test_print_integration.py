@@ -20,7 +20,7 @@ from drivers.marlin_parse import clean_command, command_code
 from drivers.printer import JobOutcome, PrinterSession
 from host.job import count_lines, file_lines
 
-HOUSEKEEPING = ("M105", "M110", "M115", "M155")
+HOUSEKEEPING = ("M105", "M108", "M110", "M115", "M155")  # the host's own commands
 FAST = 20000  # sim seconds per real second for fault-free prints
 FAULTY = 2000  # slower, so a lost ok costs little sim time
 
@@ -145,7 +145,7 @@ def test_faults_over_the_pseudo_terminal(sliced):
     from drivers.sim.options import SimOptions
     from drivers.sim.pty_server import PtyServer
 
-    gcode = sliced(EXAMPLE_STL)
+    gcode = sliced(small_part())
     options = SimOptions.parse("generic_marlin", {"speedup": str(FAULTY), "seed": "3",
                                                   "corrupt": "0.01", "drop_ok": "0.005"})
     with PtyServer(options) as server:
@@ -237,4 +237,6 @@ def test_cancel_mid_print_turns_heaters_and_motors_off(sliced):
     commands = [c for c in sim.record.commands() if not c.startswith(HOUSEKEEPING)]
     assert commands[-3:] == ["M104 S0", "M140 S0", "M84"]
     job = commands[:-3]
-    assert job == expected_commands(gcode)[:len(job)] and 1000 < len(job) < 2000
+    assert job == expected_commands(gcode)[:len(job)]
+    assert 1000 < len(job) < len(expected_commands(gcode)) - 1000  # stopped, not finished
+    assert outcome.last_confirmed_line > 1000
