@@ -1,0 +1,92 @@
+"""Streaming throughput: lines/s and host CPU per line against the simulator over a pty.
+
+The simulated printer runs in a child process on a pseudo-terminal at speed-up 1 (so sim time
+is real time and the host's CPU is measured alone, in this process); the job is moves that
+take no time to execute, so the link and the host are what limit the rate. For each USB
+latency it prints the streaming host beside one-line-at-a-time sending, the link's own limit
+(bytes/s over mean bytes per line) and the window limit any host that never overruns the
+receive buffer must obey (window bytes over the round trip).
+
+    .venv/bin/python bench/bench_stream.py [--lines 2000] [--baud 250000]
+"""
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from drivers.flow import PROBE_RESERVE  # noqa: E402
+from drivers.marlin_parse import format_line  # noqa: E402
+from drivers.printer import PrinterSession  # noqa: E402
+
+SERVER = """
+import sys
+from drivers.sim.options import SimOptions
+from drivers.sim.pty_server import PtyServer
+opts = SimOptions.parse("generic_marlin", dict(a.split("=") for a in sys.argv[1:]))
+with PtyServer(opts) as server:
+    print(server.path, flush=True)
+    sys.stdin.read()
+"""
+
+
+def job(count: int) -> list[str]:
+    # zero-length moves at realistic line lengths: executed at once, so the link limits
+    return [f"G1 X{100 + (i % 7) * 0.0:.3f} Y{100.0:.3f} F6000" for i in range(count)]
+
+
+def run(latency_ms: float, baud: int, lines: list[str], one_line: bool) -> dict:
+    server = subprocess.Popen([sys.executable, "-c", SERVER, f"latency_ms={latency_ms}",
+                               f"baud={baud}", "speedup=1", "boot_ms=200"],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        path = server.stdout.readline().strip()
+        session = PrinterSession(path, baud=baud, command_buffer=1 if one_line else 4,
+                                 rx_buffer=128, learn_buffer=not one_line, poll_interval=60)
+        session.connect(timeout=20)
+        cpu0, t0 = time.process_time(), time.perf_counter()
+        outcome = session.run_job(lines, total_lines=len(lines))
+        wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
+        stats = session.protocol.stats
+        session.close()
+    finally:
+        server.stdin.close()
+        server.wait(timeout=10)
+    assert outcome.state == "done", outcome
+    return {"lines_s": len(lines) / wall, "cpu_us": 1e6 * cpu / len(lines),
+            "resends": stats.resend_requests}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--lines", type=int, default=2000)
+    parser.add_argument("--pingpong-lines", type=int, default=300)
+    parser.add_argument("--baud", type=int, default=250000)
+    args = parser.parse_args()
+    lines = job(args.lines)
+    mean_bytes = sum(len(format_line(1000 + i, c)) for i, c in enumerate(lines)) / len(lines)
+    bytes_s = args.baud / 10
+    link_limit = bytes_s / mean_bytes
+    window = 128 - 1 - PROBE_RESERVE
+    print(f"# {args.baud} baud = {bytes_s:.0f} B/s, {mean_bytes:.1f} B/line: link limit "
+          f"{link_limit:.0f} lines/s; window {window} B of a 128 B receive buffer, BUFSIZE 4")
+    print(f"{'latency':>8} {'stream l/s':>11} {'of link':>8} {'window lim':>11} {'of window':>10}"
+          f" {'cpu us/l':>9} {'resends':>8} {'1-line l/s':>11} {'speed-up':>9}")
+    for latency in (0, 2, 8, 16):
+        stream = run(latency, args.baud, lines, one_line=False)
+        single = run(latency, args.baud, lines[:args.pingpong_lines], one_line=True)
+        rtt = 2 * latency / 1000
+        window_limit = min(link_limit, window / (window / bytes_s + rtt) / mean_bytes)
+        print(f"{latency:>6} ms {stream['lines_s']:>11.0f} {stream['lines_s'] / link_limit:>8.0%}"
+              f" {window_limit:>11.0f} {stream['lines_s'] / window_limit:>10.0%}"
+              f" {stream['cpu_us']:>9.0f} {stream['resends']:>8} {single['lines_s']:>11.0f}"
+              f" {stream['lines_s'] / single['lines_s']:>8.1f}x")
+
+
+if __name__ == "__main__":
+    main()
