@@ -1,21 +1,28 @@
 """The daemon's own overhead: CPU per streamed line beside `adahost print`, and API latency
 under 50 concurrent status requests while a job streams (and whether the stream slows).
 
-    .venv/bin/python bench/bench_daemon.py [--lines 20000] [--speedup 1000] [--clients 50]
+    .venv/bin/python bench/bench_daemon.py [--lines 60000] [--speedup 1000] [--clients 50]
+        [--window 4] [--load auto|wrk|python] [--profile daemon.html]
 
 Each run streams the same synthetic G-code (short segments, the hard case for a host) to a
-simulated printer (`sim://generic_marlin`, in the streaming process itself). CPU is the
-streaming process's user+system time from /proc (Linux), so it includes the simulator's
-share equally on both sides; the difference is what the daemon adds.
+simulated printer (`sim://generic_marlin`, inside the daemon's process, so it competes with
+the API for the same interpreter: harder than a real printer on USB). CPU is the streaming
+process's user+system time from /proc (Linux).
+
+The load runs in its own process - `wrk` when it is on PATH (apt-get install wrk), else a
+small asyncio + httpx client in a child interpreter - so its CPU is not charged to the
+daemon and its latencies are the daemon's, not the load generator's. The stream's rate is
+taken from the job's own confirmed-line count over a window of `--window` seconds without
+load, then over an equal window under load, both in the middle of one job. `--profile`
+runs the daemon under pyinstrument (its event-loop thread) and writes the report there.
 Figures are printed, never asserted.
 """
 from __future__ import annotations
 
 import argparse
-import asyncio
 import json
 import os
-import statistics
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -27,6 +34,47 @@ import httpx
 ROOT = Path(__file__).resolve().parent.parent
 ADAHOST = [sys.executable, "-m", "host.cli"]
 TICKS = os.sysconf("SC_CLK_TCK")
+STATUS_PATHS = ("/api/v1/printers", "/api/printer", "/api/job")  # what dashboards poll
+FINISHED = ("done", "failed", "cancelled", "interrupted")
+
+WRK_SCRIPT = """
+local paths = {%s}
+local i = 0
+request = function()
+  i = i + 1
+  return wrk.format("GET", paths[(i %% #paths) + 1])
+end
+done = function(summary, latency, requests)
+  local e = summary.errors
+  io.write(string.format("RESULT %%d %%d %%d %%d %%d %%d\\n", summary.requests,
+    latency:percentile(50), latency:percentile(95), latency:percentile(99), latency.max,
+    e.connect + e.read + e.write + e.timeout + e.status))
+end
+"""
+
+PYTHON_LOAD = """
+import asyncio, json, sys, time
+import httpx
+url, key, clients, seconds = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4])
+paths = sys.argv[5].split(",")
+async def main():
+    lat, errors = [], 0
+    limits = httpx.Limits(max_connections=clients)
+    async with httpx.AsyncClient(base_url=url, headers={"X-Api-Key": key}, limits=limits,
+                                 timeout=60) as client:
+        end = time.perf_counter() + seconds
+        async def one(i):
+            nonlocal errors
+            path = paths[i % len(paths)]
+            while time.perf_counter() < end:
+                t = time.perf_counter()
+                r = await client.get(path)
+                lat.append(time.perf_counter() - t)
+                errors += r.status_code != 200
+        await asyncio.gather(*(one(i) for i in range(clients)))
+    print(json.dumps({"latencies": lat, "errors": errors}))
+asyncio.run(main())
+"""
 
 
 def cpu_seconds(pid: int) -> float:
@@ -61,12 +109,16 @@ def bench_print(gcode: Path, port: str) -> tuple[float, float]:
 
 
 class Daemon:
-    def __init__(self, state: Path, port: str):
+    def __init__(self, state: Path, port: str, profile: Path | None = None):
         state.mkdir(parents=True, exist_ok=True)
         config = state / "adahost.toml"
         config.write_text(f'[[printers]]\nname = "sim"\nport = "{port}"\n'
                           'profile = "generic_marlin"\n')
-        self.proc = subprocess.Popen([*ADAHOST, "serve", "--config", str(config), "--state-dir",
+        prefix = ADAHOST
+        if profile is not None:
+            prefix = [sys.executable, "-m", "pyinstrument", "-o", str(profile),
+                      "-r", "html" if profile.suffix == ".html" else "text", "-m", "host.cli"]
+        self.proc = subprocess.Popen([*prefix, "serve", "--config", str(config), "--state-dir",
                                       str(state), "--http-port", "0", "--log-level", "warning"],
                                      cwd=ROOT)
         endpoint = state / "endpoint.json"
@@ -76,13 +128,18 @@ class Daemon:
                 raise SystemExit("the daemon did not start")
             time.sleep(0.05)
         self.url = json.loads(endpoint.read_text())["url"]
-        self.headers = {"X-Api-Key": (state / "api_key").read_text().strip()}
-        self.client = httpx.Client(base_url=self.url, headers=self.headers, timeout=60)
+        self.key = (state / "api_key").read_text().strip()
+        self.client = httpx.Client(base_url=self.url, headers={"X-Api-Key": self.key},
+                                   timeout=60)
         deadline = time.monotonic() + 30
         while self.client.get("/api/v1/printers/sim").json()["state"] != "idle":
             if time.monotonic() > deadline:
                 raise SystemExit("the simulated printer did not connect")
             time.sleep(0.05)
+
+    @property
+    def cpu(self) -> float:
+        return cpu_seconds(self.proc.pid)
 
     def submit(self, gcode: Path) -> int:
         r = self.client.post("/api/v1/jobs", params={"filename": gcode.name},
@@ -93,67 +150,76 @@ class Daemon:
     def job(self, job_id: int) -> dict:
         return self.client.get(f"/api/v1/jobs/{job_id}").json()
 
+    def wait_done(self, job_id: int) -> dict:
+        while (job := self.job(job_id))["state"] not in FINISHED:
+            time.sleep(0.05)
+        if job["state"] != "done":
+            raise SystemExit(f"job ended {job['state']}: {job['reason']}")
+        return job
+
     def close(self) -> None:
         self.client.close()
-        self.proc.terminate()
+        self.proc.send_signal(2)  # SIGINT: pyinstrument writes its report on the way out
         self.proc.wait(30)
 
 
-def stream_once(daemon: Daemon, gcode: Path, load=None) -> tuple[float, float, list[float]]:
-    """(wall s, daemon CPU s, request latencies) of one job, optionally under `load`."""
-    cpu0, t0 = cpu_seconds(daemon.proc.pid), time.perf_counter()
-    job_id = daemon.submit(gcode)
-    latencies: list[float] = []
-    if load is not None:
-        latencies = asyncio.run(load(daemon, job_id))
-    while (state := daemon.job(job_id)["state"]) not in ("done", "failed", "cancelled",
-                                                         "interrupted"):
-        time.sleep(0.05)
-    wall, cpu = time.perf_counter() - t0, cpu_seconds(daemon.proc.pid) - cpu0
-    if state != "done":
-        raise SystemExit(f"job ended {state}: {daemon.job(job_id)['reason']}")
-    return wall, cpu, latencies
+def run_load(daemon: Daemon, kind: str, clients: int, seconds: float, tmp: Path) -> dict:
+    """Closed-loop load from another process: requests, latency percentiles (ms), errors."""
+    if kind == "wrk":
+        script = tmp / "status.lua"
+        script.write_text(WRK_SCRIPT % ", ".join(f'"{p}"' for p in STATUS_PATHS))
+        out = subprocess.run(["wrk", "-t1", f"-c{clients}", f"-d{seconds:g}s", "--timeout", "30s",
+                              "-s", str(script), "-H", f"X-Api-Key: {daemon.key}", daemon.url],
+                             capture_output=True, text=True, check=True).stdout
+        line = next(x for x in out.splitlines() if x.startswith("RESULT"))
+        n, p50, p95, p99, worst, errors = (int(v) for v in line.split()[1:])
+        return {"requests": n, "p50": p50 / 1e3, "p95": p95 / 1e3, "p99": p99 / 1e3,
+                "max": worst / 1e3, "errors": errors}
+    out = subprocess.run([sys.executable, "-c", PYTHON_LOAD, daemon.url, daemon.key,
+                          str(clients), str(seconds), ",".join(STATUS_PATHS)],
+                         capture_output=True, text=True, check=True, cwd=ROOT).stdout
+    data = json.loads(out)
+    ms = sorted(1000 * x for x in data["latencies"])
+    pick = lambda q: ms[min(len(ms) - 1, int(q * len(ms)))]  # noqa: E731
+    return {"requests": len(ms), "p50": pick(0.5), "p95": pick(0.95), "p99": pick(0.99),
+            "max": ms[-1], "errors": data["errors"]}
 
 
-def concurrent_status(clients: int):
-    async def load(daemon: Daemon, job_id: int) -> list[float]:
-        latencies: list[float] = []
-        done = asyncio.Event()
-        limits = httpx.Limits(max_connections=clients)
-        async with httpx.AsyncClient(base_url=daemon.url, headers=daemon.headers,
-                                     limits=limits, timeout=60) as client:
-            async def one_client(i: int) -> None:
-                path = ("/api/v1/printers", "/api/printer", "/api/job")[i % 3]
-                while not done.is_set():
-                    t = time.perf_counter()
-                    r = await client.get(path)
-                    latencies.append(time.perf_counter() - t)
-                    if r.status_code != 200:
-                        raise SystemExit(f"{path}: HTTP {r.status_code}")
+def confirmed(daemon: Daemon, job_id: int) -> tuple[float, int]:
+    return time.perf_counter(), daemon.job(job_id)["lines_confirmed"]
 
-            async def watcher() -> None:
-                while (await client.get(f"/api/v1/jobs/{job_id}")).json()["state"] in (
-                        "queued", "heating", "printing"):
-                    await asyncio.sleep(0.1)
-                done.set()
 
-            await asyncio.gather(watcher(), *(one_client(i) for i in range(clients)))
-        return latencies
-    return load
+def stream_window(daemon: Daemon, job_id: int, seconds: float, load=None) -> tuple:
+    """(lines/s, daemon CPU s, load result) over one window of the running job."""
+    (t0, n0), cpu0 = confirmed(daemon, job_id), daemon.cpu
+    result = load() if load is not None else time.sleep(seconds)
+    (t1, n1), cpu1 = confirmed(daemon, job_id), daemon.cpu
+    return (n1 - n0) / (t1 - t0), cpu1 - cpu0, result
+
+
+def show_latency(label: str, r: dict, seconds: float) -> None:
+    print(f"  {label}: {r['requests'] / seconds:6.0f} req/s, latency ms p50 {r['p50']:.1f}  "
+          f"p95 {r['p95']:.1f}  p99 {r['p99']:.1f}  max {r['max']:.1f}"
+          + (f"  ({r['errors']} errors)" if r["errors"] else ""))
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--lines", type=int, default=20000)
+    ap.add_argument("--lines", type=int, default=60000)
     ap.add_argument("--speedup", type=float, default=1000.0)
     ap.add_argument("--clients", type=int, default=50)
+    ap.add_argument("--window", type=float, default=4.0, help="seconds per measured window")
+    ap.add_argument("--load", choices=("auto", "wrk", "python"), default="auto")
+    ap.add_argument("--profile", type=Path, help="run the daemon under pyinstrument")
     args = ap.parse_args()
+    load_kind = args.load if args.load != "auto" else ("wrk" if shutil.which("wrk") else "python")
     port = f"sim://generic_marlin?speedup={args.speedup:g}"
     with tempfile.TemporaryDirectory(prefix="bench_daemon_") as tmp:
         tmp = Path(tmp)
         gcode = tmp / "segments.gcode"
         lines = make_gcode(gcode, args.lines)
-        print(f"job: {lines} lines of short G1 segments, printer {port}")
+        print(f"job: {lines} lines of short G1 segments, printer {port}; load: {args.clients}"
+              f" clients from {load_kind} in its own process, {args.window:g} s windows")
 
         # the fixed cost of a process start (imports, connect) comes out as the difference
         # between a tiny job and the real one
@@ -166,26 +232,41 @@ def main() -> None:
         print(f"adahost print : {per_line / wall_p:8.0f} lines/s  {1e6 * cpu_p / per_line:7.1f} us"
               f" CPU per line (start-up {cpu_0:.2f} s CPU subtracted)")
         cpu_p, wall_p = cpu_p * lines / per_line, wall_p * lines / per_line
-        daemon = Daemon(tmp / "state", port)
+        daemon = Daemon(tmp / "state", port, args.profile)
         try:
-            wall_d, cpu_d, _ = stream_once(daemon, gcode)
+            cpu0, t0 = daemon.cpu, time.perf_counter()
+            daemon.wait_done(daemon.submit(gcode))
+            wall_d, cpu_d = time.perf_counter() - t0, daemon.cpu - cpu0
             print(f"adahost serve : {lines / wall_d:8.0f} lines/s  {1e6 * cpu_d / lines:7.1f} us"
                   f" CPU per line   (x{cpu_d / cpu_p:.2f} CPU of print, x{wall_p / wall_d:.2f}"
                   " speed)")
-            wall_l, cpu_l, lat = stream_once(daemon, gcode, concurrent_status(args.clients))
-            print(f"  + {args.clients} status clients: {lines / wall_l:8.0f} lines/s "
-                  f"({wall_d / wall_l:.2f} of the unloaded rate), {len(lat)} requests, "
-                  f"{len(lat) / wall_l:.0f} req/s")
-            if lat:
-                extra = cpu_l - cpu_d * wall_l / wall_d  # beyond streaming for as long
-                print(f"  daemon CPU per status request: {1e3 * extra / len(lat):.2f} ms "
-                      f"(the 50 clients run in this benchmark's process, on the same cores)")
-                ms = sorted(1000 * x for x in lat)
-                p = lambda q: ms[min(len(ms) - 1, int(q * len(ms)))]  # noqa: E731
-                print(f"  latency ms: p50 {statistics.median(ms):.1f}  p95 {p(0.95):.1f}  "
-                      f"p99 {p(0.99):.1f}  max {ms[-1]:.1f}")
+
+            def load() -> dict:
+                return run_load(daemon, load_kind, args.clients, args.window, tmp)
+
+            idle_cpu0 = daemon.cpu
+            idle = load()
+            idle_cpu = daemon.cpu - idle_cpu0
+            show_latency("idle printer  ", idle, args.window)
+            job_id = daemon.submit(gcode)
+            while daemon.job(job_id)["lines_confirmed"] < 100:
+                time.sleep(0.02)
+            rate_a, cpu_a, _ = stream_window(daemon, job_id, args.window)
+            rate_b, cpu_b, busy = stream_window(daemon, job_id, args.window, load)
+            left = daemon.wait_done(job_id)
+            show_latency("while printing", busy, args.window)
+            print(f"  stream: {rate_a:8.0f} lines/s without load, {rate_b:8.0f} with it "
+                  f"({rate_b / rate_a:.2f} of the unloaded rate)")
+            if busy["requests"]:
+                print(f"  daemon CPU per status request: {1e3 * idle_cpu / idle['requests']:.2f}"
+                      f" ms idle, {1e3 * (cpu_b - cpu_a) / busy['requests']:.2f} ms while "
+                      "printing (beyond streaming alone)")
+            if left["lines_confirmed"] != left["lines_total"]:
+                print(f"  !! job confirmed {left['lines_confirmed']} of {left['lines_total']}")
         finally:
             daemon.close()
+        if args.profile:
+            print(f"profile of the daemon: {args.profile}")
 
 
 if __name__ == "__main__":
