@@ -1,10 +1,11 @@
 """From a raw triangle soup to an indexed, closed, outward-wound surface — or a clear refusal.
 
-What is repaired is what cannot change the solid: exactly coincident vertices are merged,
-facets that collapse to an edge and exact duplicate facets are dropped (a facet and its reverse
+What is repaired is what cannot change the solid: facets that collapse to an edge and exact duplicate facets are dropped (a facet and its reverse
 twin cancel, like an internal double wall), inconsistent winding is made consistent, an
 inside-out surface is turned outward, and one- or two-facet holes are filled. What remains
 open, flat or without volume is refused, since it cannot be sliced into closed loops.
+Exactly coincident vertices are merged too, but that is reading, not repairing: an STL stores
+every facet's corners apart, so every file repeats its vertices and no repair is reported.
 
 A closed, consistently wound surface uses every edge as often in one direction as in the
 other (a manifold edge once each way; where two bodies touch along an edge, twice each way):
@@ -220,15 +221,12 @@ def repair(label: str, triangles: np.ndarray) -> Repaired:
     _thick_extent(label, triangles.reshape(-1, 3))
     repairs: list[str] = []
     vertices, faces = merge_vertices(triangles)
-    merged = 3 * len(triangles) - len(vertices)
-    if merged:
-        repairs.append(f"merged {merged} duplicate vertices")
     faces, collapsed = drop_collapsed(faces)
     if collapsed:
-        repairs.append(f"dropped {collapsed} degenerate facets")
+        repairs.append(f"dropped {_facets(collapsed, 'degenerate')}")
     faces, duplicates = drop_duplicates(faces)
     if duplicates:
-        repairs.append(f"dropped {duplicates} duplicate facets")
+        repairs.append(f"dropped {_facets(duplicates, 'duplicate')}")
     if len(faces) == 0:
         raise MeshError(f"{label}: no facets with area (all {len(triangles)} are degenerate "
                         "or cancel out)")
@@ -244,7 +242,7 @@ def repair(label: str, triangles: np.ndarray) -> Repaired:
             raise MeshError(f"{label}: not closed: {open_edges} open edges (holes in the "
                             "surface), so its sections are not closed loops; repair it in a "
                             "mesh tool first")
-        repairs.append(f"filled {filled} missing facets")
+        repairs.append(f"filled {_facets(filled, 'missing')}")
     if misoriented:
         faces = _wound_outward(label, vertices, faces)
         edges = edge_ids(faces, len(vertices))
@@ -260,6 +258,10 @@ def repair(label: str, triangles: np.ndarray) -> Repaired:
         faces, edges = faces[:, ::-1].copy(), edges[:, [1, 0, 2]].copy()
         repairs.append("turned inside-out facets outward")
     return Repaired(vertices, faces.astype(np.int64), edges, tuple(repairs))
+
+
+def _facets(count: int, kind: str) -> str:
+    return f"{count} {kind} facet" + ("" if count == 1 else "s")
 
 
 def _compacted(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

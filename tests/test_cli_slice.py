@@ -42,6 +42,28 @@ def test_slice_writes_the_file_and_prints_a_summary(monkeypatch, capsys, bracket
         assert word in stdout
 
 
+def test_an_ordinary_stl_reports_no_repairs(monkeypatch, capsys, bracket):
+    """Every STL repeats its vertices; merging them is reading, not a repair to report."""
+    code, stdout, _ = run(monkeypatch, capsys, "slice", bracket, "--uniform")
+    assert code == 0 and "repaired" not in stdout and "merged" not in stdout
+    _, stdout, _ = run(monkeypatch, capsys, "slice", bracket, "--uniform", "--json")
+    assert json.loads(stdout)["repairs"] == []
+
+
+def test_a_real_repair_is_reported(monkeypatch, capsys, tmp_path):
+    import trimesh
+
+    box = trimesh.creation.box((10, 10, 10))
+    faces = box.faces.copy()
+    faces[0] = faces[0][::-1]  # one facet wound the wrong way
+    path = tmp_path / "flipped.stl"
+    trimesh.Trimesh(box.vertices, faces, process=False).export(path)
+    code, stdout, _ = run(monkeypatch, capsys, "slice", path, "--uniform", "--json")
+    assert code == 0
+    repairs = json.loads(stdout)["repairs"]
+    assert len(repairs) == 1 and "winding" in repairs[0]
+
+
 def test_json_is_one_object_and_output_defaults_next_to_the_stl(monkeypatch, capsys, bracket):
     code, stdout, _ = run(monkeypatch, capsys, "slice", bracket, "--json",
                           "--set", "infill_density=0.2", "--layer-height", "0.25")

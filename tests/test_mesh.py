@@ -95,7 +95,7 @@ def test_properties_of_a_box():
     outward = mesh.triangles.mean(axis=1) - mesh.vertices.mean(axis=0)
     assert (np.einsum("ij,ij->i", mesh.normals, outward) > 0).all()
     assert mesh.to_trimesh().is_watertight
-    assert mesh.repairs == ("merged 28 duplicate vertices",)
+    assert mesh.repairs == ()  # every STL repeats its vertices: merging them is no repair
 
 
 def test_merged_vertices_are_shared_by_facets():
@@ -130,14 +130,15 @@ def test_degenerate_and_duplicate_facets_are_dropped():
     collapsed = np.array([[[0, 0, 0], [0, 0, 0], [1, 1, 1]]], float)
     mesh = mesh_from_triangles(np.concatenate([tris, tris[:3], collapsed]))
     assert mesh.facet_count == 12 and mesh.volume == pytest.approx(1.0)
-    assert "dropped 1 degenerate facets" in mesh.repairs
+    assert "dropped 1 degenerate facet" in mesh.repairs
     assert "dropped 3 duplicate facets" in mesh.repairs
+    assert len(mesh.repairs) == 2
 
 
 def test_a_missing_facet_is_filled():
     mesh = mesh_from_triangles(box_triangles()[1:])
     assert mesh.facet_count == 12 and mesh.volume == pytest.approx(1.0)
-    assert "filled 1 missing facets" in mesh.repairs
+    assert "filled 1 missing facet" in mesh.repairs
 
 
 def test_a_missing_square_of_two_facets_is_filled():

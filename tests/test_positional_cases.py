@@ -188,11 +188,11 @@ def test_case_10_facet_in_the_plane_belongs_to_the_solid_below():
 
 
 def test_case_10_step_face_in_the_plane_between_two_blocks():
-    """A wide block with a narrow one on top, glued: the shared face cancels out in repair and
-    the step's horizontal facets lie in the plane z = 4."""
+    """A wide block with a narrow one standing on it: two closed bodies that share vertices and
+    touch in the plane z = 4, where the step's horizontal facets lie."""
     tris = np.concatenate([box(0, 20, 0, 10, 0, 4), box(0, 10, 0, 10, 4, 8)])
     mesh = mesh_from_triangles(tris)
-    assert any("duplicate" in r for r in mesh.repairs)
+    assert mesh.repairs == () and len(mesh.vertices) == 14  # nothing to repair; 2 corners shared
     assert 10 in cases_at(mesh.triangles, 4.0)
     at_step, above, below = slice_sections(mesh, np.array([4.0, 4.0 + 1e-9, 4.0 - 1e-9]))
     assert at_step.area == pytest.approx(below.area) == pytest.approx(200.0)
