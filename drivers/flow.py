@@ -1,17 +1,38 @@
 """Flow control: the window of numbered lines the firmware holds and has not acknowledged yet.
 
-Marlin drops bytes beyond its receive buffer and takes at most BUFSIZE commands, so the host
-keeps the lines in flight under both limits. Each `ok` retires the oldest line in flight (the
-firmware works through its queue in order); a resend request drops the lines from the requested
-one on, since the firmware threw them away.
+Marlin drops bytes beyond its receive buffer (no flow control on USB serial), so the host keeps
+every byte that may sit in that buffer under its size. Which lines may sit there depends on how
+the firmware reads (the `rule`):
+
+- "queue" (Marlin 1.1 and 2.x): `get_serial_commands()` moves lines from the RX ring into the
+  command queue while the queue (BUFSIZE commands, the executing one included, freed after its
+  `ok`) has a slot, and it is called from `idle()` too (`manage_inactivity()`), so it keeps
+  reading while a command waits for the planner, a heater or M400. A line stays in the ring
+  only while the queue is full: the oldest BUFSIZE lines in flight are in the queue (or done),
+  and only the bytes of the lines after them must fit the ring.
+- "ring" (the UM2's Marlin 1.0): it reads only from its main loop, never while a command
+  blocks, and acknowledges moves as it queues them; any line not yet acknowledged may still
+  be in the ring, so all of them must fit it (and no command limit is needed).
+- "conservative": both limits at once, BUFSIZE lines and all their bytes in the ring; for
+  firmware whose reading we do not know.
+
+Each `ok` retires the oldest line in flight (the firmware works through its queue in order);
+a resend request drops the lines from the requested one on, since the firmware threw them away.
 """
 from __future__ import annotations
 
 from collections import deque
+from itertools import islice
 from dataclasses import dataclass
 from typing import Iterable
 
 PROBE_RESERVE = 16  # bytes of `N123456 M105*123\n`
+RULES = ("queue", "ring", "conservative")
+# The rule each firmware gets unless told otherwise; any other firmware: conservative. Marlin 2
+# stays conservative by default while drivers/sim reads serial only from its main loop (it
+# would drop bytes under "queue" when a command blocks with the queue not full); choose
+# flow="queue" for real Marlin 1.1/2.x boards.
+FIRMWARE_RULES = {"um2": "ring"}
 
 
 @dataclass(frozen=True)
@@ -30,9 +51,12 @@ class SentLine:
 class FlowWindow:
     """Lines sent and not yet acknowledged, oldest first, with their byte count."""
 
-    def __init__(self, command_buffer: int, rx_buffer: int) -> None:
+    def __init__(self, command_buffer: int, rx_buffer: int, rule: str = "conservative") -> None:
         if command_buffer < 1 or rx_buffer < 16:
             raise ValueError("command_buffer must be >= 1 and rx_buffer >= 16 bytes")
+        if rule not in RULES:
+            raise ValueError(f"flow rule must be one of {', '.join(RULES)}, not {rule!r}")
+        self.rule = rule
         self.command_buffer = command_buffer
         self.rx_buffer = rx_buffer
         self._lines: deque[SentLine] = deque()
@@ -47,6 +71,25 @@ class FlowWindow:
     def __iter__(self):
         return iter(self._lines)
 
+    def queued(self) -> int:
+        """How many of the oldest lines in flight are out of the receive buffer for sure."""
+        return self.command_buffer if self.rule == "queue" else 0
+
+    def ring_bytes(self) -> int:
+        """Bytes of the lines in flight that may still sit in the receive buffer (or be on
+        their way to it)."""
+        queued = self.queued()
+        if len(self._lines) <= queued:
+            return 0
+        if not queued:
+            return self.bytes
+        return self.bytes - sum(len(line.wire) for line in islice(self._lines, queued))
+
+    def _ring_cost(self, wire_length: int) -> int:
+        """Ring bytes with one more line of that length sent."""
+        extra = wire_length if len(self._lines) >= self.queued() else 0
+        return self.ring_bytes() + extra
+
     def fits(self, wire_length: int) -> bool:
         """Whether a line of that many bytes may go out now without overrunning a buffer.
 
@@ -57,13 +100,16 @@ class FlowWindow:
         """
         if not self._lines:
             return True
-        return (len(self._lines) < self.command_buffer and self.bytes + self.ghost_bytes
-                + wire_length + PROBE_RESERVE < self.rx_buffer)
+        if self.rule == "conservative" and len(self._lines) >= self.command_buffer:
+            return False
+        return self._ring_cost(wire_length) + self.ghost_bytes + PROBE_RESERVE < self.rx_buffer
 
-    def fits_probe(self, wire_length: int) -> bool:
+    def fits_probe(self, wire_length: int, ghosts: bool = False) -> bool:
         """A probe goes beyond the command buffer (the firmware takes lines into its receive
-        buffer while its queue is full) but never beyond the receive buffer."""
-        return self.bytes + wire_length < self.rx_buffer
+        buffer while its queue is full) but never beyond the receive buffer; the copies of
+        dropped lines count when the probe itself is served again."""
+        ghost = self.ghost_bytes if ghosts else 0
+        return self._ring_cost(wire_length) + ghost < self.rx_buffer
 
     def add(self, line: SentLine) -> None:
         self._lines.append(line)

@@ -22,7 +22,7 @@ from collections import deque
 from typing import Iterable
 
 from drivers import resend
-from drivers.flow import FlowWindow, SentLine, SentRing
+from drivers.flow import FIRMWARE_RULES, FlowWindow, SentLine, SentRing
 from drivers.job_lines import JobLines
 from drivers.marlin_events import (Confirmed, Event, JobEnded, Message, Ready, Stats,
                                    Temperatures)
@@ -52,8 +52,10 @@ class MarlinProtocol:
     def __init__(self, command_buffer: int = 4, rx_buffer: int = 128, *,
                  firmware: str = "marlin2", timeout: float = 5.0, long_timeout: float = 600.0,
                  poll_interval: float = 2.0, max_probes: int = 3, learn_buffer: bool = True,
-                 resend_sends_ok: bool = True, ring_size: int = 1024) -> None:
-        self.window = FlowWindow(command_buffer, rx_buffer)
+                 resend_sends_ok: bool = True, ring_size: int = 1024,
+                 flow: str | None = None) -> None:
+        self._flow = flow  # None: the rule of the firmware (drivers.flow.FIRMWARE_RULES)
+        self.window = FlowWindow(command_buffer, rx_buffer, self._flow_rule(firmware))
         self.firmware = firmware
         self.timeout = timeout
         self.long_timeout = long_timeout
@@ -85,6 +87,14 @@ class MarlinProtocol:
         self.state = "connecting"
         self._last_progress = now
         self._last_poll = now
+
+    def use_firmware(self, firmware: str) -> None:
+        """The firmware turned out to be another (M115 said so): its quirks and flow rule."""
+        self.firmware = firmware
+        self.window.rule = self._flow_rule(firmware)
+
+    def _flow_rule(self, firmware: str) -> str:
+        return self._flow or FIRMWARE_RULES.get(firmware, "conservative")
 
     def start_job(self, lines: Iterable[str]) -> None:
         if self.state != "idle" or self._job is not None:
@@ -290,10 +300,8 @@ class MarlinProtocol:
     def _may_send(self, sent: SentLine) -> bool:
         if sent.origin != "probe":
             return self.window.fits(len(sent.wire))
-        if self._cursor < self._next_number:  # a probe served again: mind the old copies
-            return self.window.bytes + self.window.ghost_bytes + len(sent.wire) \
-                < self.window.rx_buffer
-        return self.window.fits_probe(len(sent.wire))
+        # a probe served again: mind the old copies
+        return self.window.fits_probe(len(sent.wire), ghosts=self._cursor < self._next_number)
 
     def _next_line(self) -> SentLine | None:
         """The line that goes out next, built but not yet committed."""

@@ -95,13 +95,15 @@ class PrinterSession:
     def __init__(self, port: str, baud: int = 250000, command_buffer: int = 8,
                  rx_buffer: int = 128, *, firmware: str = "marlin2", timeout: float = 5.0,
                  long_timeout: float = 600.0, poll_interval: float = 2.0,
-                 learn_buffer: bool = True, history: int = 300, log_traffic: bool = False) -> None:
+                 learn_buffer: bool = True, history: int = 300, log_traffic: bool = False,
+                 flow: str | None = None) -> None:
         self.port = port
         self.baud = baud
         self.log_traffic = log_traffic
         self.protocol = marlin.MarlinProtocol(
             command_buffer, rx_buffer, firmware=firmware, timeout=timeout,
-            long_timeout=long_timeout, poll_interval=poll_interval, learn_buffer=learn_buffer)
+            long_timeout=long_timeout, poll_interval=poll_interval, learn_buffer=learn_buffer,
+            flow=flow)
         self.firmware: FirmwareInfo | None = None
         self.temperatures: TemperatureReading | None = None
         self._history: deque[TemperatureReading] = deque(maxlen=history)
@@ -275,7 +277,7 @@ class PrinterSession:
 
     def _on_ready(self, ready: marlin.Ready) -> None:
         if "ultimaker2" in ready.firmware_name.lower():
-            self.protocol.firmware = "um2"  # its quirks, whatever the profile said
+            self.protocol.use_firmware("um2")  # its quirks, whatever the profile said
         raw = " ".join(f"{k}:{v}" for k, v in ready.info.items())
         self.firmware = FirmwareInfo(ready.firmware_name, ready.capabilities, raw)
         self.protocol.send_command("M105")  # temperatures at once, not at the first poll

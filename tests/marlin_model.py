@@ -18,8 +18,13 @@ HOST_COMMANDS = ("M105", "M110", "M115", "M155")
 
 
 class FirmwareModel:
-    def __init__(self, bufsize: int = 4, rx_size: int = 128, *, advanced_ok: bool = False) -> None:
+    def __init__(self, bufsize: int = 4, rx_size: int = 128, *, advanced_ok: bool = False,
+                 reads_while_busy: bool = False) -> None:
         self.bufsize = bufsize
+        # Marlin 1.1/2.x read serial from idle() too (manage_inactivity), so a line never waits
+        # in the receive buffer while the queue has a free slot; without this a test decides
+        # when lines are parsed, as for firmware that reads only from its main loop.
+        self.reads_while_busy = reads_while_busy
         self.rx_size = rx_size
         self.advanced_ok = advanced_ok
         self.wire = bytearray()  # host -> firmware, not yet in the receive buffer
@@ -44,6 +49,8 @@ class FirmwareModel:
         start = self.wire.rfind(b"\n", 0, i) + 1
         end = self.wire.find(b"\n", i)
         line = self.wire[start:end if end >= 0 else len(self.wire)]
+        if start == 0:  # the line began arriving already: its head is in the receive buffer
+            line = self.rx[self.rx.rfind(b"\n") + 1:] + line
         if b"#" in line or b"%" in line:
             return False  # two changes in one line can cancel out in an XOR checksum
         self.wire[i] = ord("#") if self.wire[i] != ord("#") else ord("%")
@@ -53,11 +60,18 @@ class FirmwareModel:
     def deliver(self, count: int) -> None:
         """Move `count` bytes from the wire into the receive buffer, dropping what overflows."""
         chunk, self.wire = self.wire[:count], self.wire[count:]
-        room = self.rx_size - 1 - len(self.rx)
-        if len(chunk) > room:
-            self.rx_overflow = True
-            chunk = chunk[:max(room, 0)]
-        self.rx += chunk
+        while chunk:
+            # a firmware that reads while busy takes each line as its newline arrives
+            end = chunk.find(b"\n") + 1 if self.reads_while_busy else 0
+            piece, chunk = (chunk[:end], chunk[end:]) if end else (chunk, b"")
+            room = self.rx_size - 1 - len(self.rx)
+            if len(piece) > room:
+                self.rx_overflow = True
+                piece = piece[:max(room, 0)]
+            self.rx += piece
+            if self.reads_while_busy:
+                while self.parse():
+                    pass
 
     def parse(self) -> bool:
         """Take one line from the receive buffer into the queue (Marlin's get_serial_commands)."""
@@ -128,6 +142,9 @@ class FirmwareModel:
             self.replies.append(f"ok N{self.last_n} P15 B{max(free, 0)}")
         else:
             self.replies.append("ok")
+        if self.reads_while_busy:  # after its ok the freed slot takes the next waiting line
+            while self.parse():
+                pass
         return True
 
     def run_until_idle(self, proto, now: float, limit: int | None = None) -> float:
