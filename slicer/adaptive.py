@@ -223,8 +223,9 @@ def failure_cause(portions: list[Portion], probes: Probes, bottom: np.ndarray, t
         areas = probe.areas(np.concatenate([b + AREA_EPS, t - AREA_EPS]))
         dev = area_deviation(areas[: len(sel)], areas[len(sel):])
         # cusp <= thickness, so a C_max at or above every thickness cannot fail a layer (the
-        # paper's default range): then the facet slopes are not even looked at
-        if any(c.cusp_max < float((t - b).max()) for c in by_criteria):
+        # paper's default range): then the facet slopes are not even looked at. With the same
+        # slack as the verdict: a Th_max layer is Th_max plus float noise
+        if any(c.cusp_max * (1 + TOL) < float((t - b).max()) for c in by_criteria):
             cusp = layer_cusp(probe, b, t)
         else:
             cusp = np.zeros(len(sel))

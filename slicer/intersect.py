@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import weakref
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 
@@ -45,13 +44,13 @@ class FacetTable:
 
     A plane at z with lo < z <= hi crosses the long edge lo-hi and one short edge: lo-mid when
     mid is above (z <= z_mid, the lower half) and mid-hi when mid is below (the upper half).
-    Built once per mesh and kept while the mesh lives.
+    Built once per mesh and kept while the mesh lives; slicer.area_probe builds on it.
     """
 
     def __init__(self, mesh: Mesh):
         z = mesh.vertices[:, 2][mesh.faces]
         rank = np.argsort(z, axis=1, kind="stable")  # corner positions of lo, mid, hi
-        corners = np.take_along_axis(mesh.faces, rank, axis=1)
+        self.corners = corners = np.take_along_axis(mesh.faces, rank, axis=1)  # vertex ids
         self.z = np.take_along_axis(z, rank, axis=1)  # (F, 3) z of lo, mid, hi
         # centred: shoelace products stay small, and translation leaves closed loops' areas
         self.centre = 0.5 * (mesh.bounds[0, :2] + mesh.bounds[1, :2])
@@ -65,38 +64,6 @@ class FacetTable:
         # edge k joins corners k and k+1: the pair {a, b} is edge a if b == a+1 (mod 3), else b
         a, b = pos[..., 0], pos[..., 1]
         self.edges = edge_of[rows, np.where((a + 1) % 3 == b, a, b)]  # long, lower, upper
-        self.z_mid = np.ascontiguousarray(self.z[:, 1])
-
-    @cached_property
-    def area_columns(self) -> np.ndarray:
-        """The area terms as contiguous columns (6, 2F), row 2f + half: fast to gather."""
-        return np.ascontiguousarray(self._area_terms().reshape(-1, 6).T)
-
-    def _area_terms(self) -> np.ndarray:
-        """(F, 2, 6): per half, (z0, w_long, w_short, k_short, k_long, k_both) so that with
-        t_l = (z - z0) / w_long and t_s = (z - z0) / w_short the facet adds
-        t_s k_short + t_l k_long + t_l t_s k_both to twice the signed section area.
-
-        Both crossing points move linearly from the half's end vertex v (lo, or hi for the
-        upper half): P = v + t d, so cross(P_long, P_short) is bilinear in the fractions
-        t in [0, 1]; no slope dz/dxy appears, so thin facets cannot overflow.
-        """
-        z, xy = self.z, self.xy
-        lo, mid, hi = xy[:, 0], xy[:, 1], xy[:, 2]
-        sign = np.where(self.long_first, 1.0, -1.0)
-        terms = np.zeros((len(z), 2, 6))
-        for half, (v, w, s, z0, zw, zs) in enumerate([
-                (lo, hi, mid, z[:, 0], z[:, 2], z[:, 1]),  # lower: long lo->hi, short lo->mid
-                (hi, lo, mid, z[:, 2], z[:, 0], z[:, 1])]):  # upper: long hi->lo, short hi->mid
-            d_long, d_short = w - v, s - v
-            terms[:, half] = np.column_stack([
-                z0, zw - z0, zs - z0, sign * _cross(v, d_short), sign * _cross(d_long, v),
-                sign * _cross(d_long, d_short)])
-        return terms
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
 
 
 _TABLES: "weakref.WeakKeyDictionary[Mesh, FacetTable]" = weakref.WeakKeyDictionary()
@@ -189,27 +156,13 @@ def _crossing(below: np.ndarray, above: np.ndarray, z_below: np.ndarray, z_above
 def section_areas(mesh: Mesh, zs: np.ndarray) -> np.ndarray:
     """The paper's S_i at every height: the shoelace sum of the oriented crossing segments.
 
-    Each facet's share of the sum is a quadratic in z, tabulated once per mesh, so a height
-    costs a few multiplications per facet crossing it: no points, loops or polygons. Equals the area
+    Each facet's share of the sum is piecewise quadratic in z; slicer.area_probe tabulates the
+    sums once per mesh, so a height costs a lookup, not a pass over the facets. Equals the area
     of slice_sections' polygons for a closed mesh whose shells do not overlap each other.
     """
-    zs_sorted, order = sorted_heights(zs)
-    spans = PlaneSpans(mesh, zs_sorted)
-    table = spans.table
-    terms = table.area_columns
-    areas = np.zeros(len(zs_sorted))
-    for p0, p1 in spans.chunks():
-        facet, plane = spans.pairs(p0, p1, by_plane=False)
-        zp = zs_sorted[plane]
-        row = 2 * facet + (table.z_mid[facet] < zp)
-        z0, w_long, w_short, k_short, k_long, k_both = (column[row] for column in terms)
-        s = zp - z0
-        t_long, t_short = s / w_long, s / w_short
-        twice = t_short * k_short + t_long * (k_long + t_short * k_both)
-        areas += np.bincount(plane, weights=twice, minlength=len(zs_sorted))
-    out = np.empty_like(areas)
-    out[order] = 0.5 * areas
-    return out
+    from slicer.area_probe import area_probe  # it builds on this module's facet table
+
+    return area_probe(mesh).areas(zs)
 
 
 def horizontal_face_heights(mesh: Mesh, tol: float = 1e-6) -> np.ndarray:
