@@ -40,14 +40,16 @@ def job(count: int) -> list[str]:
     return [f"G1 X{100 + (i % 7) * 0.0:.3f} Y{100.0:.3f} F6000" for i in range(count)]
 
 
-def run(latency_ms: float, baud: int, lines: list[str], one_line: bool) -> dict:
+def run(latency_ms: float, baud: int, lines: list[str], one_line: bool,
+        flow: str = "conservative") -> dict:
     server = subprocess.Popen([sys.executable, "-c", SERVER, f"latency_ms={latency_ms}",
                                f"baud={baud}", "speedup=1", "boot_ms=200"],
                               stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT)
     try:
         path = server.stdout.readline().strip()
         session = PrinterSession(path, baud=baud, command_buffer=1 if one_line else 4,
-                                 rx_buffer=128, learn_buffer=not one_line, poll_interval=60)
+                                 rx_buffer=128, learn_buffer=not one_line, poll_interval=60,
+                                 flow="conservative" if one_line else flow)
         session.connect(timeout=20)
         cpu0, t0 = time.process_time(), time.perf_counter()
         outcome = session.run_job(lines, total_lines=len(lines))
@@ -67,18 +69,22 @@ def main() -> None:
     parser.add_argument("--lines", type=int, default=2000)
     parser.add_argument("--pingpong-lines", type=int, default=300)
     parser.add_argument("--baud", type=int, default=250000)
+    parser.add_argument("--flow", default="conservative", choices=["conservative", "queue", "ring"],
+                        help="the window rule (drivers.flow); queue: lines beyond BUFSIZE fit RX")
     args = parser.parse_args()
     lines = job(args.lines)
     mean_bytes = sum(len(format_line(1000 + i, c)) for i, c in enumerate(lines)) / len(lines)
     bytes_s = args.baud / 10
     link_limit = bytes_s / mean_bytes
     window = 128 - 1 - PROBE_RESERVE
+    if args.flow == "queue":  # BUFSIZE lines in the queue beside the ring's bytes
+        window += 4 * mean_bytes
     print(f"# {args.baud} baud = {bytes_s:.0f} B/s, {mean_bytes:.1f} B/line: link limit "
-          f"{link_limit:.0f} lines/s; window {window} B of a 128 B receive buffer, BUFSIZE 4")
+          f"{link_limit:.0f} lines/s; window {window:.0f} B ({args.flow}) of a 128 B receive buffer, BUFSIZE 4")
     print(f"{'latency':>8} {'stream l/s':>11} {'of link':>8} {'window lim':>11} {'of window':>10}"
           f" {'cpu us/l':>9} {'resends':>8} {'1-line l/s':>11} {'speed-up':>9}")
     for latency in (0, 2, 8, 16):
-        stream = run(latency, args.baud, lines, one_line=False)
+        stream = run(latency, args.baud, lines, one_line=False, flow=args.flow)
         single = run(latency, args.baud, lines[:args.pingpong_lines], one_line=True)
         rtt = 2 * latency / 1000
         window_limit = min(link_limit, window / (window / bytes_s + rtt) / mean_bytes)
