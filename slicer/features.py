@@ -44,11 +44,17 @@ def facet_z_range(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.minimum(np.minimum(a, b), c), np.maximum(np.maximum(a, b), c)
 
 
+def mesh_z_range(mesh) -> tuple[np.ndarray, np.ndarray]:
+    """facet_z_range from the vertex heights alone: no (F, 3, 3) triangle array is built."""
+    z = mesh.vertices[:, 2][mesh.faces]
+    a, b, c = z[:, 0], z[:, 1], z[:, 2]
+    return np.minimum(np.minimum(a, b), c), np.maximum(np.maximum(a, b), c)
+
+
 def feature_heights(mesh, z_range: tuple[np.ndarray, np.ndarray] | None = None) -> list[Feature]:
     """Heights of the part's horizontal faces, lowest first, each with its total face area."""
-    tri = np.asarray(mesh.triangles, dtype=float)
-    zmin, zmax = z_range if z_range is not None else facet_z_range(tri)
-    flat = tri[(zmax - zmin) <= FLAT_TOL]
+    zmin, zmax = z_range if z_range is not None else mesh_z_range(mesh)
+    flat = np.asarray(mesh.vertices, dtype=float)[mesh.faces[(zmax - zmin) <= FLAT_TOL]]
     z = flat[:, :, 2].mean(axis=1)
     e1 = flat[:, 1, :2] - flat[:, 0, :2]
     e2 = flat[:, 2, :2] - flat[:, 0, :2]

@@ -23,7 +23,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from slicer.features import FLAT_TOL, facet_z_range
+from slicer.features import FLAT_TOL, facet_z_range, mesh_z_range
 
 Box = tuple[float, float, float, float]
 AreaFn = Callable[[object, np.ndarray], np.ndarray]
@@ -184,7 +184,7 @@ class Probes:
     def z_range(self) -> tuple[np.ndarray, np.ndarray]:
         """Each facet's lowest and highest z, computed once for every user."""
         if self._z_range is None:
-            self._z_range = facet_z_range(np.asarray(self.mesh.triangles, dtype=float))
+            self._z_range = mesh_z_range(self.mesh)
         return self._z_range
 
     def __getitem__(self, box: Box | None) -> Probe:
