@@ -148,7 +148,7 @@ def test_connection_lost_raised_by_connect_is_offline_not_a_crash(tmp_path):
 
 
 def test_slicer_estimates_are_read_from_the_header(tmp_path):
-    from host.daemon.worker import estimated_seconds, scan_gcode
+    from host.daemon.recorder import estimated_seconds, scan_gcode
 
     assert estimated_seconds(b";TIME:2232\n") == 2232.0
     assert estimated_seconds(b"; estimated printing time (normal mode) = 1d 2h 3m 4s\n") == (

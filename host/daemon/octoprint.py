@@ -42,7 +42,8 @@ from host.daemon.errors import BadRequest, Conflict, NotFound
 from host.daemon.station import Station
 from host.daemon.store import Job
 from host.daemon.uploads import KINDS, kind_of, store_file, upload_path
-from host.daemon.worker import PrinterWorker, temperature_dict
+from host.daemon.recorder import temperature_dict
+from host.daemon.worker import PrinterWorker
 
 OCTOPRINT_VERSION = "1.10.0"  # the API generation whose formats these answers follow
 ADAHOST_VERSION = "0.1.0"

@@ -54,6 +54,9 @@ class DaemonServer:
             raise OSError(exc.errno, f"cannot listen on {self.host}:{self.port}: "
                                      f"{exc.strerror}") from None
         self.port = sock.getsockname()[1]  # the real one when 0 asked for any free port
+        # listening before endpoint.json names the port: a client that reads it while uvicorn
+        # is still starting waits in the backlog instead of being refused
+        sock.listen(self._config.backlog)
         return sock
 
     def _write_endpoint(self) -> None:

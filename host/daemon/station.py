@@ -2,7 +2,9 @@
 
 Both HTTP layers (api_v1, octoprint) go through it for anything that changes a job, so the
 rules (what may be cancelled or deleted, what counts as busy) live in one place; they read
-the store and the workers directly only to list and to report.
+the store and the workers directly only to list and to report. Printer status comes from the
+workers' memory (kept current by the store's change listener), never from a query, so the
+event loop can answer it directly and dashboards polling it cost the stream nothing.
 """
 from __future__ import annotations
 
@@ -15,11 +17,11 @@ from typing import Any
 from host.config import ConfigError, apply_overrides, load_preset, load_printer
 from host.daemon.errors import BadRequest, Conflict, NotFound
 from host.daemon.events import EventHub
+from host.daemon.recorder import temperature_dict
 from host.daemon.settings import DaemonSettings
 from host.daemon.store import ACTIVE, FINISHED, Job, JobStore
 from host.daemon.uploads import kind_of
-from host.daemon.worker import (PrinterWorker, SessionFactory, Slicer, open_printer_session,
-                                temperature_dict)
+from host.daemon.worker import PrinterWorker, SessionFactory, Slicer, open_printer_session
 
 
 class Station:
@@ -49,6 +51,12 @@ class Station:
             self.workers[p.name] = PrinterWorker(
                 p, profile, self.store, self.hub, self.gcode_dir,
                 session_factory or open_printer_session, slicer)
+        self.store.listeners.append(self._jobs_changed)
+
+    def _jobs_changed(self, printer: str) -> None:
+        worker = self.workers.get(printer)
+        if worker is not None:
+            worker.refresh_status()
 
     def start(self) -> None:
         for w in self.workers.values():
@@ -70,8 +78,8 @@ class Station:
                            f"{', '.join(self.workers)})") from None
 
     def active_job(self, printer: str) -> Job | None:
-        jobs = self.store.list(printer, ACTIVE, limit=1)
-        return self._live(jobs[0]) if jobs else None
+        """From memory: safe to call on the event loop."""
+        return self.worker(printer).active_job
 
     def _live(self, job: Job) -> Job:
         """The job with its running worker's latest progress, fresher than the stored row."""
@@ -83,32 +91,38 @@ class Station:
                        layer_count=live.layer_count, remaining_s=live.remaining_s)
 
     def is_busy(self, printer: str) -> bool:
-        """A job is on the printer or waiting for it."""
+        """A job is on the printer or waiting for it (from the table: decides a 409)."""
         return bool(self.store.list(printer, ACTIVE | {"queued"}, limit=1))
 
+    def looks_busy(self, printer: str) -> bool:
+        """is_busy from memory, for an early answer on the event loop."""
+        w = self.worker(printer)
+        return w.status[0] is not None or w.queued > 0
+
     def printer_status(self, name: str, history: int = 60) -> dict[str, Any]:
+        """From memory: safe to call on the event loop."""
         w = self.worker(name)
         session = w.session
         latest = getattr(session, "temperatures", None) if session else None
         readings = list(getattr(session, "temperature_history", None) or ()) if session else []
-        job = self.active_job(w.name)
+        job = w.active_job
         return {
             "name": w.name, "port": w.settings.port, "profile": w.profile.id,
             "profile_name": w.profile.name, "preset": w.settings.preset,
             "state": self.printer_state(w.name), "link": w.link, "error": w.error,
             "firmware": getattr(w.firmware, "name", None),
             "job": job.as_dict() if job else None,
-            "queued": len(self.store.list(w.name, {"queued"}, limit=1000)),
+            "queued": w.queued,
             "temperature": temperature_dict(latest) if latest else None,
             "history": [temperature_dict(r) for r in readings[-history:]] if history else [],
         }
 
     def printer_state(self, name: str) -> str:
-        """offline, connecting, error, idle, or the active job's state."""
+        """offline, connecting, error, closed, idle, or the active job's state."""
         w = self.worker(name)
-        if w.link in ("offline", "connecting", "error"):
+        if w.link in ("offline", "connecting", "error", "closed"):
             return w.link
-        job = self.active_job(name)
+        job = w.active_job
         return job.state if job else "idle"
 
     # ---- jobs -----------------------------------------------------------------------------

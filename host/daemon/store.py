@@ -12,6 +12,7 @@ import json
 import sqlite3
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -86,11 +87,17 @@ class Job:
 
 
 class JobStore:
-    """Thread-safe access to the jobs table (one connection, one lock; writes are tiny)."""
+    """Thread-safe access to the jobs table (one connection, one lock; writes are tiny).
+
+    `listeners` are called with a printer's name after any change to one of its jobs (from
+    the changing thread, outside the lock): the station keeps its in-memory status from them,
+    so status requests never query the table.
+    """
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.listeners: list[Callable[[str], None]] = []
         self._lock = threading.Lock()
         self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
         self._db.row_factory = sqlite3.Row
@@ -101,6 +108,10 @@ class JobStore:
     def close(self) -> None:
         with self._lock:
             self._db.close()
+
+    def _changed(self, printer: str) -> None:
+        for listener in self.listeners:
+            listener(printer)
 
     def _row(self, row: sqlite3.Row | None) -> Job | None:
         if row is None:
@@ -118,6 +129,7 @@ class JobStore:
                 (printer, name, str(source_path), kind, size, json.dumps(options or {}),
                  time.time()))
             job_id = cur.lastrowid
+        self._changed(printer)
         return self.get(job_id)  # type: ignore[return-value]
 
     def get(self, job_id: int) -> Job | None:
@@ -140,6 +152,12 @@ class JobStore:
         with self._lock:
             return [self._row(r) for r in self._db.execute(sql, args).fetchall()]
 
+    def count(self, printer: str, states: set[str] | frozenset[str]) -> int:
+        with self._lock:
+            return self._db.execute(
+                f"SELECT COUNT(*) FROM jobs WHERE printer = ? AND state IN "
+                f"({','.join('?' * len(states))})", (printer, *sorted(states))).fetchone()[0]
+
     def next_queued(self, printer: str) -> Job | None:
         with self._lock:
             return self._row(self._db.execute(
@@ -160,6 +178,7 @@ class JobStore:
         job = self.get(job_id)
         if job is None:
             raise KeyError(job_id)
+        self._changed(job.printer)
         return job
 
     def claim(self, job_id: int, from_state: str, to_state: str, **fields: Any) -> Job | None:
@@ -174,11 +193,20 @@ class JobStore:
             cur = self._db.execute(f"UPDATE jobs SET {cols} WHERE id = ? AND state = ?",
                                    (*fields.values(), job_id, from_state))
             changed = cur.rowcount == 1
-        return self.get(job_id) if changed else None
+        if not changed:
+            return None
+        job = self.get(job_id)
+        if job is not None:
+            self._changed(job.printer)
+        return job
 
     def delete(self, job_id: int) -> bool:
+        job = self.get(job_id)
         with self._lock:
-            return self._db.execute("DELETE FROM jobs WHERE id = ?", (job_id,)).rowcount == 1
+            deleted = self._db.execute("DELETE FROM jobs WHERE id = ?", (job_id,)).rowcount == 1
+        if deleted and job is not None:
+            self._changed(job.printer)
+        return deleted
 
     def uses_source(self, source_path: str | Path) -> bool:
         """True when an unfinished job will still read this uploaded file."""

@@ -6,28 +6,33 @@ stream it through the PrinterSession, and record how it ended. A lost port ends 
 interrupted with the last confirmed line and sends the worker back to reconnecting; a
 firmware fault (thermal runaway, kill()) leaves the printer in `error` until someone asks for
 a reconnect, because resetting a halted board on our own could hide a real hazard.
+
+The session calls `on_event` on its protocol thread, the one that feeds the printer, so the
+callback only queues the event: the worker thread records it (SQLite, the event hub) while
+the protocol thread goes back to streaming, however busy the store is with API requests.
+What status requests read (`status`, `live`, `link`) is kept in memory by the worker, so
+answering them touches neither SQLite nor a lock the streaming threads take.
 """
 from __future__ import annotations
 
 import os
-import re
+import queue
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal, Protocol
 
 from host.config import PrinterProfile
 from host.daemon.events import EventHub
+from host.daemon.recorder import ProgressRecorder, gcode_lines, scan_gcode
 from host.daemon.settings import PrinterSettings
-from host.daemon.store import Job, JobStore
+from host.daemon.store import ACTIVE, Job, JobStore
 
-LinkState = Literal["offline", "connecting", "idle", "busy", "error"]
+LinkState = Literal["offline", "connecting", "idle", "busy", "error", "closed"]
 HEAT_COMMANDS = ("M109", "M190")  # lines that block while heating: the job is "heating" until
-DB_WRITE_INTERVAL_S = 1.0  # progress rows are rewritten at most this often (SD cards wear)
-EVENT_INTERVAL_S = 0.25  # progress events at most this often per printer
 IDLE_CHECK_S = 1.0
 
 
@@ -73,40 +78,6 @@ def open_printer_session(printer: PrinterSettings, profile: PrinterProfile) -> S
                           rx_buffer=profile.serial.rx_buffer, firmware=profile.serial.firmware)
 
 
-_CURA_TIME = re.compile(rb"^;TIME:(\d+)")
-_PRUSA_TIME = re.compile(rb"^; estimated printing time[^=]*= *(?:(\d+)d )?(?:(\d+)h )?"
-                         rb"(?:(\d+)m )?(\d+)s")
-
-
-def estimated_seconds(raw: bytes) -> float | None:
-    """The slicer's own estimate from a header comment (Cura/adahost `;TIME:`, PrusaSlicer)."""
-    if m := _CURA_TIME.match(raw):
-        return float(m.group(1))
-    if m := _PRUSA_TIME.match(raw):
-        d, h, mins, secs = (int(g or 0) for g in m.groups())
-        return float(((d * 24 + h) * 60 + mins) * 60 + secs)
-    return None
-
-
-def scan_gcode(path: Path) -> tuple[int, int, float | None]:
-    """(number of lines, 1-based index of the last heat-and-wait line or 0, estimate in s)."""
-    count = heat_line = 0
-    estimate = None
-    with path.open("rb") as fh:
-        for count, raw in enumerate(fh, 1):
-            if raw[:4] in (b"M109", b"M190"):
-                heat_line = count
-            elif raw[:1] == b";" and estimate is None:
-                estimate = estimated_seconds(raw)
-    return count, heat_line, estimate
-
-
-def gcode_lines(path: Path) -> Iterator[str]:
-    with path.open("r", encoding="utf-8", errors="replace") as fh:
-        for line in fh:
-            yield line.rstrip("\r\n")
-
-
 class PrinterWorker:
     def __init__(self, settings: PrinterSettings, profile: PrinterProfile, store: JobStore,
                  hub: EventHub, gcode_dir: Path, session_factory: SessionFactory,
@@ -125,17 +96,43 @@ class PrinterWorker:
         self.job_id: int | None = None
         self.live: Any = None  # the running job's latest Progress (the row lags by a second)
         self.log: deque[str] = deque(maxlen=200)
+        self.status: tuple[Job | None, int] = (None, 0)  # (active job row, jobs queued)
+        self._status_lock = threading.Lock()  # orders refreshes: the last query is the last set
         self._lock = threading.Lock()  # guards session / job_id against the API threads
         self._wake = threading.Event()
         self._stopping = threading.Event()
         self._cancel_slicing = threading.Event()
         self._reconnect_requested = threading.Event()
+        self._disconnect_requested = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"printer-{settings.name}",
                                         daemon=True)
+        self.refresh_status()
 
     @property
     def name(self) -> str:
         return self.settings.name
+
+    # ---- what status requests read (memory only) -----------------------------------------
+
+    def refresh_status(self) -> None:
+        """Re-read this printer's active job and queue length; the store calls it on change."""
+        with self._status_lock:
+            active = self.store.list(self.name, ACTIVE, limit=1)
+            self.status = (active[0] if active else None, self.store.count(self.name, {"queued"}))
+
+    @property
+    def active_job(self) -> Job | None:
+        """The job on this printer, with the streaming's latest progress (the row lags)."""
+        job = self.status[0]
+        live = self.live
+        if job is None or live is None or self.job_id != job.id:
+            return job
+        return replace(job, lines_confirmed=live.lines_confirmed, layer=live.layer,
+                       layer_count=live.layer_count, remaining_s=live.remaining_s)
+
+    @property
+    def queued(self) -> int:
+        return self.status[1]
 
     # ---- control from other threads -------------------------------------------------------
 
@@ -159,8 +156,19 @@ class PrinterWorker:
         self._wake.set()
 
     def request_reconnect(self) -> None:
+        self._disconnect_requested.clear()
         self._reconnect_requested.set()
         self._wake.set()
+
+    def request_disconnect(self) -> bool:
+        """Close the port and stay closed until a reconnect; refused while a job runs."""
+        with self._lock:
+            if self.job_id is not None:
+                return False
+            self._disconnect_requested.set()
+        self._reconnect_requested.clear()
+        self._wake.set()
+        return True
 
     def cancel(self, job_id: int) -> bool:
         with self._lock:
@@ -208,6 +216,11 @@ class PrinterWorker:
 
     def _run(self) -> None:
         while not self._stopping.is_set():
+            if self._disconnect_requested.is_set():
+                if self.session is not None or self.link != "closed":
+                    self._disconnect("closed", "")
+                self._wait(IDLE_CHECK_S)
+                continue
             if self.session is None:
                 if self.link == "error" and not self._reconnect_requested.is_set():
                     self._wait(IDLE_CHECK_S)
@@ -279,10 +292,12 @@ class PrinterWorker:
         if job is None:
             return None
         first = "slicing" if job.kind == "stl" else "heating"
-        claimed = self.store.claim(job.id, "queued", first, started=time.time())
-        if claimed is None:
-            return None  # cancelled or deleted between the two statements
-        with self._lock:
+        with self._lock:  # a disconnect request is either before this job or refused
+            if self._disconnect_requested.is_set():
+                return None
+            claimed = self.store.claim(job.id, "queued", first, started=time.time())
+            if claimed is None:
+                return None  # cancelled or deleted between the two statements
             self.job_id = claimed.id
         self.link = "busy"
         self.hub.publish("job", printer=self.name, job=claimed.id, state=first)
@@ -299,12 +314,34 @@ class PrinterWorker:
             self.hub.publish("job", printer=self.name, job=job.id, state="heating")
         total, heat_line, estimate = scan_gcode(gcode)
         self.store.update(job.id, lines_total=total, estimated_s=estimate)
-        tracker = _ProgressTracker(self, job.id, total, heat_line)
+        tracker = ProgressRecorder(self, job.id, total, heat_line)
         session = self.session
         assert session is not None
-        outcome = session.run_job(gcode_lines(gcode), total_lines=total, on_event=tracker)
+        outcome = self._stream(session, gcode, total, tracker)
         tracker.flush(outcome.last_confirmed_line)
         self._record_outcome(job.id, outcome)
+
+    def _stream(self, session: SessionLike, gcode: Path, total: int,
+                tracker: ProgressRecorder) -> Any:
+        """run_job on a thread of its own; its events are recorded here, on the worker's."""
+        events: queue.SimpleQueue = queue.SimpleQueue()
+        ended = object()
+        result: list[Any] = []
+
+        def run() -> None:
+            try:
+                result.append(session.run_job(gcode_lines(gcode), total_lines=total,
+                                              on_event=events.put))
+            except BaseException as exc:  # handed to the worker thread to raise there
+                result.append(exc)
+            events.put(ended)
+
+        threading.Thread(target=run, name=f"stream-{self.name}", daemon=True).start()
+        while (event := events.get()) is not ended:
+            tracker(event)
+        if isinstance(result[0], BaseException):
+            raise result[0]
+        return result[0]
 
     def _slice(self, job: Job) -> Path | None:
         self._cancel_slicing.clear()
@@ -345,62 +382,6 @@ class PrinterWorker:
     def _finish(self, job_id: int, state: str, reason: str) -> None:
         self.store.update(job_id, state=state, reason=reason, finished=time.time())
         self.hub.publish("job", printer=self.name, job=job_id, state=state, reason=reason)
-
-
-class _ProgressTracker:
-    """The session's on_event callback: keeps the job row and the event stream current."""
-
-    def __init__(self, worker: PrinterWorker, job_id: int, total: int, heat_line: int):
-        self.worker, self.job_id, self.total, self.heat_line = worker, job_id, total, heat_line
-        self.latest: Any = None
-        self._db_at = self._event_at = 0.0
-        self._heating = True
-
-    def __call__(self, event: Any) -> None:
-        kind = type(event).__name__
-        if kind == "Progress":
-            self._progress(event)
-        elif kind == "TemperatureReading":
-            self.worker.hub.publish("temperature", printer=self.worker.name,
-                                    **temperature_dict(event))
-        elif kind == "LogLine":
-            self.worker.log.append(f"{event.direction}: {event.text}")
-
-    def _progress(self, progress: Any) -> None:
-        self.latest = self.worker.live = progress
-        now = time.monotonic()
-        if self._heating and progress.lines_confirmed >= self.heat_line:
-            self._heating = False
-            if self.worker.store.claim(self.job_id, "heating", "printing") is not None:
-                self.worker.hub.publish("job", printer=self.worker.name, job=self.job_id,
-                                        state="printing")
-        if now - self._db_at >= DB_WRITE_INTERVAL_S:
-            self._db_at = now
-            self._write(progress.lines_confirmed)
-        if now - self._event_at >= EVENT_INTERVAL_S:
-            self._event_at = now
-            self.worker.hub.publish(
-                "progress", printer=self.worker.name, job=self.job_id,
-                lines_confirmed=progress.lines_confirmed, lines_total=self.total,
-                layer=progress.layer, layer_count=progress.layer_count,
-                remaining_s=progress.remaining_s)
-
-    def _write(self, lines_confirmed: int) -> None:
-        p = self.latest
-        self.worker.store.update(
-            self.job_id, lines_confirmed=lines_confirmed,
-            layer=getattr(p, "layer", None), layer_count=getattr(p, "layer_count", None),
-            remaining_s=getattr(p, "remaining_s", None))
-
-    def flush(self, last_confirmed_line: int) -> None:
-        self._write(last_confirmed_line)
-
-
-def temperature_dict(reading: Any) -> dict[str, Any]:
-    """A TemperatureReading for JSON, its monotonic time turned into wall-clock seconds."""
-    return {"time": time.time() - (time.monotonic() - reading.time),
-            "hotend": reading.hotend, "hotend_target": reading.hotend_target,
-            "bed": reading.bed, "bed_target": reading.bed_target}
 
 
 def _close_quietly(session: SessionLike) -> None:

@@ -1,0 +1,110 @@
+"""A running job's G-code file and progress: what the worker reads before streaming (line
+count, the heat-and-wait line, the slicer's estimate) and how progress is recorded.
+
+Progress reaches the job row at most once a second and at each new layer (SD cards wear),
+always as a count the printer had already acknowledged (Progress.lines_confirmed is the last
+line answered with `ok`); after a hard crash the recovered "last confirmed line" can lag the
+truth by up to a second or a layer but never runs ahead of it. Lagging is the safe side: a
+restart planned from it repeats a few moves rather than skipping any.
+"""
+from __future__ import annotations
+
+import re
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+DB_WRITE_INTERVAL_S = 1.0  # progress rows are rewritten at most this often, between layers
+EVENT_INTERVAL_S = 0.25  # progress events at most this often per printer
+
+
+_CURA_TIME = re.compile(rb"^;TIME:(\d+)")
+_PRUSA_TIME = re.compile(rb"^; estimated printing time[^=]*= *(?:(\d+)d )?(?:(\d+)h )?"
+                         rb"(?:(\d+)m )?(\d+)s")
+
+
+def estimated_seconds(raw: bytes) -> float | None:
+    """The slicer's own estimate from a header comment (Cura/adahost `;TIME:`, PrusaSlicer)."""
+    if m := _CURA_TIME.match(raw):
+        return float(m.group(1))
+    if m := _PRUSA_TIME.match(raw):
+        d, h, mins, secs = (int(g or 0) for g in m.groups())
+        return float(((d * 24 + h) * 60 + mins) * 60 + secs)
+    return None
+
+
+def scan_gcode(path: Path) -> tuple[int, int, float | None]:
+    """(number of lines, 1-based index of the last heat-and-wait line or 0, estimate in s)."""
+    count = heat_line = 0
+    estimate = None
+    with path.open("rb") as fh:
+        for count, raw in enumerate(fh, 1):
+            if raw[:4] in (b"M109", b"M190"):
+                heat_line = count
+            elif raw[:1] == b";" and estimate is None:
+                estimate = estimated_seconds(raw)
+    return count, heat_line, estimate
+
+
+def gcode_lines(path: Path) -> Iterator[str]:
+    with path.open("r", encoding="utf-8", errors="replace") as fh:
+        for line in fh:
+            yield line.rstrip("\r\n")
+
+
+class ProgressRecorder:
+    """The session's on_event callback: keeps the job row and the event stream current."""
+
+    def __init__(self, worker: Any, job_id: int, total: int, heat_line: int):
+        self.worker, self.job_id, self.total, self.heat_line = worker, job_id, total, heat_line
+        self.latest: Any = None
+        self._db_at = self._event_at = 0.0
+        self._db_layer: int | None = None
+        self._heating = True
+
+    def __call__(self, event: Any) -> None:
+        kind = type(event).__name__
+        if kind == "Progress":
+            self._progress(event)
+        elif kind == "TemperatureReading":
+            self.worker.hub.publish("temperature", printer=self.worker.name,
+                                    **temperature_dict(event))
+        elif kind == "LogLine":
+            self.worker.log.append(f"{event.direction}: {event.text}")
+
+    def _progress(self, progress: Any) -> None:
+        self.latest = self.worker.live = progress
+        now = time.monotonic()
+        if self._heating and progress.lines_confirmed >= self.heat_line:
+            self._heating = False
+            if self.worker.store.claim(self.job_id, "heating", "printing") is not None:
+                self.worker.hub.publish("job", printer=self.worker.name, job=self.job_id,
+                                        state="printing")
+        if now - self._db_at >= DB_WRITE_INTERVAL_S or progress.layer != self._db_layer:
+            self._db_at, self._db_layer = now, progress.layer
+            self._write(progress.lines_confirmed)
+        if now - self._event_at >= EVENT_INTERVAL_S:
+            self._event_at = now
+            self.worker.hub.publish(
+                "progress", printer=self.worker.name, job=self.job_id,
+                lines_confirmed=progress.lines_confirmed, lines_total=self.total,
+                layer=progress.layer, layer_count=progress.layer_count,
+                remaining_s=progress.remaining_s)
+
+    def _write(self, lines_confirmed: int) -> None:
+        p = self.latest
+        self.worker.store.update(
+            self.job_id, lines_confirmed=lines_confirmed,
+            layer=getattr(p, "layer", None), layer_count=getattr(p, "layer_count", None),
+            remaining_s=getattr(p, "remaining_s", None))
+
+    def flush(self, last_confirmed_line: int) -> None:
+        self._write(last_confirmed_line)
+
+
+def temperature_dict(reading: Any) -> dict[str, Any]:
+    """A TemperatureReading for JSON, its monotonic time turned into wall-clock seconds."""
+    return {"time": time.time() - (time.monotonic() - reading.time),
+            "hotend": reading.hotend, "hotend_target": reading.hotend_target,
+            "bed": reading.bed, "bed_target": reading.bed_target}
