@@ -219,13 +219,15 @@ def test_unknown_command():
 
 
 def test_rx_overflow_loses_bytes_and_the_firmware_reports_the_broken_line():
+    """While the G4 dwells, idle() moves lines into the queue's BUFSIZE-1 free slots; once the
+    queue is full the RX ring keeps rx-1 bytes and loses the rest."""
     rx = 128
     with pty_printer("marlin2", rx_buffer=rx) as (server, port):
         lines = [numbered(1, "G4 S1")] + [numbered(n, f"M117 line {n:03d}") for n in range(2, 20)]
         port.write("".join(f"{line}\n" for line in lines).encode())
-        # after the G4 line the ring keeps rx-1 bytes; every line wholly inside them is taken
+        queued = MARLIN2.bufsize  # the G4 and the lines after it up to a full queue
         kept, first_lost = 0, None
-        for n, line in enumerate(lines[1:], start=2):
+        for n, line in enumerate(lines[queued:], start=queued + 1):
             kept += len(line) + 1
             if kept > rx - 1:
                 first_lost = n

@@ -1,9 +1,15 @@
 """The firmware's main loop, sans-I/O: read lines into the command queue, run them, say ok.
 
-The loop is a generator that yields the sim time it wants to resume at (math.inf: when input
-arrives); handlers block the same way (`yield from`), exactly where Marlin blocks in idle().
-While a handler blocks, nothing is read from the RX ring — as in Marlin, where
-get_available_commands() runs only from the main loop — so the ring fills and then drops bytes.
+The loop is a generator that yields the sim time it wants to resume at (math.inf: only when
+input arrives); handlers block the same way (`yield from`), exactly where Marlin blocks in
+idle(). `listening` says whether the firmware also wakes when a line's end arrives.
+
+Where a handler blocks, Marlin 1.1/2.x call idle() -> manage_inactivity() ->
+get_available_commands(), which moves complete lines from the RX ring into free command-queue
+slots (a slot is freed only after its command ran), so `read_while_busy` profiles read there
+too, through the same line checks (errors and resends alike) and with the ok still sent after
+each command. The UM2's Marlin 1.0 reads only from its main loop: while it blocks the ring
+fills and then drops bytes.
 """
 from __future__ import annotations
 
@@ -49,6 +55,8 @@ class Firmware:
         self.now = 0.0
         self.on_accept: Callable[[int], None] | None = None  # line-number fault triggers
         self.spurious_resend: Callable[[], bool] = lambda: False
+        self.halt_requested = False  # kill(): the simulator halts the board after this step
+        self.listening = False  # the next yield also ends when a complete line arrives
         self.reset_state()
 
     # -- state --------------------------------------------------------------------------------
@@ -108,6 +116,11 @@ class Firmware:
                 return
             if result.line_number is not None:
                 self.last_n = result.line_number
+            if self.fw.kill_on_read and line.lstrip(" ") == "M112":
+                # get_serial_commands(): strcmp(command, "M112") == 0 -> kill(), before queueing
+                self.emit("Error:Printer halted. kill() called!")
+                self.halt_requested = True
+                return
             is_move = self._is_move(result.command)
             if self.stopped and is_move:
                 self.emit(("Error:" if self.fw.ok_moves_on_receive else "") + STR_ERR_STOPPED)
@@ -124,7 +137,12 @@ class Firmware:
     def main_loop(self) -> Iterator[float]:
         while True:
             self.read_serial()
+            if self.halt_requested:
+                self.listening = False
+                yield WAIT_INPUT
+                continue
             if not self.queue:
+                self.listening = True
                 yield WAIT_INPUT
                 continue
             acc = self.queue[0]
@@ -138,13 +156,40 @@ class Firmware:
         code, params = commands.parse(acc.command)
         self.busy_next = self.now + self.keepalive_interval if (
             self.fw.keepalive and self.keepalive_interval > 0) else math.inf
-        say_ok = yield from commands.run(self, code, params, acc, entry)
+        say_ok = yield from self._idle_reads(commands.run(self, code, params, acc, entry))
         self.busy_next = math.inf
         if code not in commands.MOVES or math.isnan(entry.end):
             if code not in commands.MOVES:
                 entry.end = self.now
         if say_ok:
             self.ok(acc)
+
+    def _idle_reads(self, handler: Iterator[float]) -> Iterator[float]:
+        """Run a handler; each time it blocks, idle() reads serial into free queue slots
+        (read_while_busy) until the handler's own wake-up time. The handler resumes only at
+        that time, so its timing is the same whether lines arrive meanwhile or not."""
+        while True:
+            self.listening = False
+            try:
+                wake = next(handler)
+            except StopIteration as stop:
+                return stop.value
+            if not self.fw.read_while_busy:
+                yield wake
+                continue
+            self.read_serial()
+            while not self.halt_requested:
+                self.listening = self._has_room()
+                yield wake
+                if self.now >= wake:
+                    break
+                self.read_serial()  # woken by a line's end arriving
+            if self.halt_requested:
+                self.listening = False
+                yield WAIT_INPUT  # the simulator drops this generator
+
+    def _has_room(self) -> bool:
+        return len(self.queue) < min(self.fw.read_below, self.fw.bufsize)
 
     # -- blocking helpers used by handlers ----------------------------------------------------------
     def sleep_until(self, t: float) -> Iterator[float]:

@@ -7,9 +7,24 @@ Each protocol fact below comes from the firmware source:
   TEMP_RESIDENCY_TIME 10 / TEMP_WINDOW 1 / TEMP_HYSTERESIS 3, BUSY_WHILE_HEATING), `M115.cpp`
   (Cap: lines), Configuration_adv.h (BUFSIZE 4, BLOCK_BUFFER_SIZE 16, MAX_CMD_SIZE 96,
   EMERGENCY_PARSER, MINIMUM_PLANNER_SPEED 0.05).
+- reading while a command blocks (read_while_busy): Marlin 2.1 `src/MarlinCore.cpp` idle() calls
+  manage_inactivity(), whose first statement is `queue.get_available_commands()`;
+  `src/gcode/queue.cpp` get_available_commands() returns only when `ring_buffer.full()`, and
+  get_serial_commands() reads characters while the ring (BUFSIZE commands) is not full;
+  GCodeQueue::advance() frees the slot (`ring_buffer.advance_r()`) only after
+  process_next_command() has run the command and sent its ok. Every wait (planner.synchronize(),
+  a full planner in buffer_line(), wait_for_hotend/bed, G4's dwell) loops on idle(), so lines
+  keep moving from the RX ring into the queue while a command waits. Marlin 1.1.x
+  `Marlin_main.cpp` does the same: manage_inactivity() starts with
+  `if (commands_in_queue < BUFSIZE) get_available_commands();` and loop() decrements
+  commands_in_queue after process_next_command(). Both kill() on an unnumbered `M112` line as
+  get_serial_commands() reads it, before queueing it (kill_on_read; 1.1.x and 2.0.x without
+  EMERGENCY_PARSER, 2.1 always).
 - um2: Ultimaker2Marlin `Marlin_main.cpp` get_command(): `N` found anywhere (strchr), `:` ends a
   line, `Error:No Line Number with checksum, Last Line: N` with neither resend nor ok, G0-G3
-  acknowledged when queued, reading only while buflen < BUFSIZE-1; FlushSerialRequestResend()
+  acknowledged when queued, reading only while buflen < BUFSIZE-1 and only from loop() (its
+  manage_inactivity() and the G4/M109/M190 wait loops never call get_command(), so the RX ring
+  fills while a command blocks, and `M112` waits its turn in the queue); FlushSerialRequestResend()
   (RX flush, `Resend: N`, ok); M105 `ok T:%.1f /%.1f B:%.1f /%.1f @:%d B@:%d`; M109 prints
   `T:%.1f E:0 W:?` each second; unknown G/M numbers are silently acknowledged; classic jerk planner.
 - raise3d: the N-series motion board runs a Marlin 1.1-derived firmware (FIRMWARE_NAME:Marlin,
@@ -38,6 +53,8 @@ class FirmwareProfile:
     capabilities: tuple[tuple[str, int], ...] = ()
     bufsize: int = 4  # BUFSIZE: commands the queue holds (the executing one included)
     read_below: int = 4  # the main loop reads serial only while the queue holds fewer than this
+    read_while_busy: bool = True  # idle() reads serial into free queue slots while a command waits
+    kill_on_read: bool = True  # an unnumbered `M112` line kills as it is read, before queueing
     max_cmd_size: int = 96
     block_buffer_size: int = 16
     resend_ok: bool = True  # `ok` after `Resend: N`
@@ -100,7 +117,7 @@ UM2 = FirmwareProfile(
     banner=("start", "echo: External Reset", "echo:Marlin 1.0.0",
             "echo: Last Updated: Jan  1 2017 12:00:00 | Author: Version DEV",
             "Compiled: Jan  1 2017", "echo: Free Memory: 1547  PlannerBufferBytes: 1232"),
-    bufsize=8, read_below=7, max_cmd_size=96,
+    bufsize=8, read_below=7, read_while_busy=False, kill_on_read=False, max_cmd_size=96,
     n_anywhere=True, colon_ends_line=True, ok_moves_on_receive=True,
     no_line_number_with_checksum=True, unknown_gm_silent=True,
     keepalive=False, autoreport=False, emergency_parser=False,

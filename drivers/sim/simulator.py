@@ -147,9 +147,15 @@ class Simulator:
             return min(self._boot_done, t_fault)
         if self.state != "running":
             return t_fault if self.state != "unplugged" else math.inf
-        wake = self.inbound.next_eol_arrival() if self._wake == WAIT_INPUT else self._wake
         kill = self._kill_times[0] if self._kill_times else math.inf
-        return min(wake, self.firmware.next_periodic(), kill, t_fault)
+        return min(self._firmware_wake(), self.firmware.next_periodic(), kill, t_fault)
+
+    def _firmware_wake(self) -> float:
+        """When the firmware's generator resumes: its own time, or a line's end arriving
+        sooner if it is reading (its main loop waiting for input, or idle() in a handler)."""
+        if self.firmware.listening:
+            return min(self._wake, self.inbound.next_eol_arrival())
+        return self._wake
 
     def _dispatch(self) -> None:
         now = self.now
@@ -171,8 +177,7 @@ class Simulator:
         if self.firmware.next_periodic() <= now:
             self.firmware.run_periodic()
             return
-        wake = self.inbound.next_eol_arrival() if self._wake == WAIT_INPUT else self._wake
-        if wake <= now:
+        if self._firmware_wake() <= now:
             self._step_firmware()
 
     def _step_firmware(self) -> None:
