@@ -1,9 +1,13 @@
 """`adahost print part.stl|part.gcode --port PORT` and `adahost ports`.
 
-An STL is sliced first with the same options as `slice`; then the G-code file is streamed to
-the printer with a live display (progress, layer n/N, elapsed and remaining time, hotend and
-bed). Ctrl-C cancels safely: no more job lines, heaters and motors off, and it says where it
-stopped; a second Ctrl-C sends M112. The exit code says how the job ended (host/exitcodes).
+The part and the port are checked before anything slow (host/ports.py); without --profile the
+printer profile is the one a `sim://PRINTER` port simulates (else generic_marlin), and the
+first line says which was used. An STL is sliced with the same options as `slice`; then the
+G-code file is streamed to the printer with a live display (progress, layer n/N, elapsed and
+remaining time, hotend and bed). Ctrl-C while slicing or connecting stops before anything is
+sent; Ctrl-C while printing cancels safely: no more job lines, heaters and motors off, and it
+says where it stopped; a second Ctrl-C sends M112. The exit code says how the job ended
+(host/exitcodes).
 """
 from __future__ import annotations
 
@@ -14,9 +18,9 @@ from typing import Annotated, Optional
 
 import typer
 
-from host.slice_options import (DEFAULT_PRESET, DEFAULT_PROFILE, AdaptiveOpt, AxisOpt,
-                                LayerHeightOpt, PresetOpt, ProfileOpt, RegionOpt, RotateOpt,
-                                SetOpt, StrategyOpt)
+from host.slice_options import (DEFAULT_PRESET, AdaptiveOpt, AxisOpt, LayerHeightOpt,
+                                PresetOpt, PrintProfileOpt, RegionOpt, RotateOpt, SetOpt,
+                                StrategyOpt)
 
 _REFRESH_S = 0.25
 
@@ -34,7 +38,7 @@ def print_command(
     port: Annotated[str, typer.Option("--port", help="Serial device (/dev/ttyUSB0, "
                                       "/dev/serial/by-id/...) or sim://PRINTER[?options].",
                                       show_default=False)],
-    profile: ProfileOpt = DEFAULT_PROFILE,
+    profile: PrintProfileOpt = None,
     preset: PresetOpt = DEFAULT_PRESET,
     layer_height: LayerHeightOpt = None,
     axis: AxisOpt = None,
@@ -58,38 +62,81 @@ def print_command(
         "--timeout", metavar="S", help="Seconds without an answer before probing the printer.")
     ] = 5.0,
 ) -> None:
-    from drivers.printer import PrinterSession
     from host.cli import fail
-    from host.job import (EXIT_CODES, GcodeFile, count_lines, is_gcode, outcome_message,
-                          sliced_gcode)
+    from host.job import (GcodeFile, SliceStage, check_output, check_part, count_lines,
+                          interrupted_while_slicing, is_gcode, sliced_gcode)
+    from host.ports import PortError, check_port, profile_for_port
     from host.slice_options import resolve_settings
 
+    check_part(part)
+    for name, value in (("--baud", baud), ("--connect-timeout", connect_timeout),
+                        ("--timeout", timeout)):
+        if value is not None and value <= 0:
+            raise fail(f"{name} {value:g}: must be more than 0")
+    profile, why = profile_for_port(port, profile)
     printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
                                          strategy, region, set_)
-    if not part.is_file():
-        raise fail(f"{part}: no such file")
+    try:
+        check_port(port)
+    except PortError as exc:
+        raise fail(str(exc), exc.code) from None
+    if gcode_out is not None:
+        check_output(gcode_out, "--gcode-out")
+    print(f"adahost: printer profile {printer.id} ({why})", file=sys.stderr)
     if is_gcode(part):
         gcode = GcodeFile(part, count_lines(part), temporary=False)
-    elif part.suffix.lower() == ".stl":
-        gcode = sliced_gcode(part, settings, printer.machine, keep=gcode_out)
     else:
-        raise fail(f"{part}: expected an .stl or a .gcode file")
-    try:
-        serial = printer.serial
-        session = PrinterSession(port, baud=baud or serial.baud,
-                                 command_buffer=1 if one_line else serial.command_buffer,
-                                 rx_buffer=serial.rx_buffer, firmware=serial.firmware,
-                                 timeout=timeout, learn_buffer=not one_line)
-        info = session.connect(timeout=connect_timeout)
-        print(f"connected to {info.name or 'the printer'} on {port}", file=sys.stderr)
+        stage = SliceStage()
         try:
-            display = _Display(gcode, printer.name)
-            outcome = _run(session, gcode, display)
-        finally:
-            session.close()
+            gcode = sliced_gcode(part, settings, printer.machine, keep=gcode_out,
+                                 progress=stage)
+        except KeyboardInterrupt:
+            raise interrupted_while_slicing(part, stage.name, "nothing was sent to the "
+                                            "printer") from None
+    try:
+        outcome, progress = _connect_and_print(port, baud, one_line, connect_timeout, timeout,
+                                               printer, gcode)
     finally:
         gcode.remove_if_temporary()
-    progress = display.progress
+    _report(outcome, progress)
+
+
+def _connect_and_print(port, baud, one_line, connect_timeout, timeout, printer, gcode):
+    """(outcome, last progress event) of the job; one line and an exit for a port that never
+    became a printer."""
+    from drivers.errors import ConnectionLost
+    from drivers.printer import PrinterSession
+    from host import exitcodes
+    from host.cli import fail
+    from host.ports import explain_open_failure
+
+    serial = printer.serial
+    session = PrinterSession(port, baud=baud or serial.baud,
+                             command_buffer=1 if one_line else serial.command_buffer,
+                             rx_buffer=serial.rx_buffer, firmware=serial.firmware,
+                             timeout=timeout, learn_buffer=not one_line)
+    try:
+        try:
+            info = session.connect(timeout=connect_timeout)
+        except ConnectionLost as exc:
+            better = explain_open_failure(port, str(exc))
+            if better:
+                raise fail(better) from None
+            raise
+        except KeyboardInterrupt:
+            raise fail(f"interrupted while connecting to {port}; nothing was sent to the "
+                       "printer", exitcodes.CANCELLED) from None
+        display = _Display(gcode, printer.name)
+        outcome = _run(session, gcode, display, f"connected to {info.name or 'the printer'} "
+                       f"on {port}; printing {gcode.lines:,} lines")
+    finally:
+        session.close()
+    return outcome, display.progress
+
+
+def _report(outcome, progress) -> None:
+    from host.job import EXIT_CODES, outcome_message
+
     layer = progress.layer if progress else None
     count = progress.layer_count if progress else None
     message = outcome_message(outcome, layer, count)
@@ -99,27 +146,40 @@ def print_command(
         raise typer.Exit(code)
 
 
-def _run(session, gcode, display):
-    """run_job on a thread of its own; this one draws and catches Ctrl-C."""
+def _run(session, gcode, display, announce: str):
+    """run_job on a thread of its own; this one draws and catches Ctrl-C.
+
+    `announce` goes out once the Ctrl-C handling is in place, so whoever reads it may cancel.
+
+    It waits on an Event, not on Thread.join: a join that Ctrl-C interrupts can leave the
+    job's thread marked as finished while it still runs (CPython 3.11's _wait_for_tstate_lock).
+    """
     from host.job import file_lines
 
     box = {}
+    finished = threading.Event()
     lines = file_lines(gcode.path)
 
     def job() -> None:
         try:
             box["outcome"] = session.run_job(lines, total_lines=gcode.lines,
                                              on_event=display.on_event)
+        except BaseException as exc:  # handed to the main thread, which reports it
+            box["error"] = exc
         finally:
             lines.close()
+            finished.set()
 
     worker = threading.Thread(target=job, name="adahost-print", daemon=True)
     worker.start()
     interrupts = 0
     with display:
-        while worker.is_alive():
+        while not finished.is_set():
             try:
-                worker.join(_REFRESH_S)
+                if announce:
+                    print(announce, file=sys.stderr, flush=True)
+                    announce = ""
+                finished.wait(_REFRESH_S)
                 display.refresh(session)
             except KeyboardInterrupt:
                 interrupts += 1
@@ -130,6 +190,8 @@ def _run(session, gcode, display):
                 else:
                     display.note("emergency stop (M112)")
                     session.emergency_stop()
+    if "error" in box:
+        raise box["error"]
     return box["outcome"]
 
 
@@ -174,7 +236,7 @@ class _Display:
         from rich.progress_bar import ProgressBar
         from rich.table import Table
 
-        from host.job import hms
+        from host.job import hms, layer_text
 
         p = self.progress
         done = p.lines_confirmed if p else 0
@@ -185,7 +247,7 @@ class _Display:
         table.add_row(self.printer_name, ProgressBar(total=total, completed=done, width=40))
         table.add_row("progress", f"{100 * done / total:5.1f} %  ({done:,} / {total:,} lines)")
         if p and p.layer is not None:
-            table.add_row("layer", f"{p.layer}" + (f" / {p.layer_count}" if p.layer_count else ""))
+            table.add_row("layer", layer_text(p.layer, p.layer_count).removeprefix("layer "))
         table.add_row("time", f"{hms(p.elapsed_s if p else 0)} elapsed, "
                       f"{hms(p.remaining_s if p else None)} left")
         t = session.temperatures

@@ -44,14 +44,22 @@ def slice_command(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object for scripts "
                                           "instead of the table.")] = False,
 ) -> None:
-    from slicer.pipeline import slice_file, write_gcode
+    from host.job import check_output, check_part, interrupted_while_slicing, write_gcode_file
+    from slicer.pipeline import slice_file
 
+    check_part(stl, gcode_ok=False, any_suffix=True)
     printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
                                          strategy, region, set_)
     out = output if output is not None else stl.with_suffix(".gcode")
-    with _StageBar(enabled=not as_json and sys.stderr.isatty()) as bar:
-        result = slice_file(stl, settings, printer.machine, progress=bar.stage)
-        lines = write_gcode(result, out, progress=bar.writing)
+    check_output(out, "--output")
+    bar = _StageBar(enabled=not as_json and sys.stderr.isatty())
+    try:
+        with bar:
+            result = slice_file(stl, settings, printer.machine, progress=bar.stage)
+            lines = write_gcode_file(result, out, progress=bar.writing)
+    except KeyboardInterrupt:
+        raise interrupted_while_slicing(stl, bar.stage_name, "no G-code was written"
+                                        ) from None
     summary = _summary(result, printer, out, lines)
     if as_json:
         print(json.dumps(summary))
@@ -66,6 +74,7 @@ class _StageBar:
         self.enabled = enabled
         self.progress = None
         self.task = None
+        self.stage_name = "load"
 
     def __enter__(self) -> "_StageBar":
         if self.enabled:
@@ -84,11 +93,13 @@ class _StageBar:
             self.progress.stop()
 
     def stage(self, name: str, fraction: float) -> None:
+        self.stage_name = name
         if self.progress is not None:
             self.progress.update(self.task, description=name,
                                  completed=fraction * (1 - _GCODE_SHARE))
 
     def writing(self, fraction: float) -> None:
+        self.stage_name = "gcode"
         if self.progress is not None:
             self.progress.update(self.task, description="gcode",
                                  completed=1 - _GCODE_SHARE + fraction * _GCODE_SHARE)

@@ -55,11 +55,84 @@ def file_lines(path: Path) -> Iterator[str]:
         yield from fh
 
 
-def sliced_gcode(stl: Path, settings, machine, keep: Path | None = None) -> GcodeFile:
-    """Slice `stl` into `keep` (or a temporary file next to the system's temp files)."""
-    from slicer.pipeline import slice_file, write_gcode
+def check_part(part: Path, gcode_ok: bool = True, any_suffix: bool = False) -> None:
+    """Exit 1 with one line unless `part` is a file we can take (before any slow work)."""
+    from host.cli import fail
 
-    result = slice_file(stl, settings, machine)
+    kinds = "an STL or a G-code file" if gcode_ok else "an STL file"
+    if part.is_dir():
+        raise fail(f"{part}: is a directory, not {kinds}")
+    if not part.exists():
+        raise fail(f"{part}: no such file")
+    if not (any_suffix or part.suffix.lower() == ".stl" or (gcode_ok and is_gcode(part))):
+        raise fail(f"{part}: expected {kinds} (.stl" + (", .gcode" if gcode_ok else "") + ")")
+
+
+def check_output(out: Path, option: str) -> None:
+    """Refuse an output path that cannot take a file, before slicing rather than after."""
+    from host.cli import fail
+
+    if out.is_dir():
+        raise fail(f"{option} {out}: is a directory; give a file name")
+    if not out.parent.is_dir():
+        raise fail(f"{option} {out}: the folder {out.parent} does not exist", exitcodes.IO_ERROR)
+
+
+class SliceStage:
+    """The stage slicing is in (slice_file's progress callback), to say where an interrupt hit."""
+
+    def __init__(self, then=None) -> None:
+        self.name = "load"
+        self._then = then
+
+    def __call__(self, name: str, fraction: float) -> None:
+        self.name = name
+        if self._then is not None:
+            self._then(name, fraction)
+
+
+def interrupted_while_slicing(stl: Path, stage: str, after: str) -> "BaseException":
+    from host.cli import fail
+
+    return fail(f"interrupted while slicing {stl.name} (at the {stage} stage); {after}",
+                exitcodes.CANCELLED)
+
+
+def write_gcode_file(result, out: Path, progress=None) -> int:
+    """The sliced G-code into `out`; its line count. OSError names `out` and says what is left.
+
+    A regular file is written whole or not at all (slicer.pipeline.write_gcode's temporary
+    file, renamed when complete). A device or pipe (`-o /dev/full`, a fifo) is written
+    straight: renaming a file over it would replace the device node itself.
+    """
+    from slicer.pipeline import write_gcode
+
+    special = out.exists() and not out.is_file()
+    try:
+        if special:
+            return _write_straight(result, out)
+        return write_gcode(result, out, progress=progress)
+    except OSError as exc:
+        left = "" if special else "; no G-code file was left"
+        raise OSError(exc.errno, f"cannot write the G-code: {exc.strerror}{left}",
+                      str(out)) from None
+
+
+def _write_straight(result, out: Path) -> int:
+    lines = 0
+    with open(out, "w", encoding="ascii", newline="\n") as fh:
+        for block in result.gcode_blocks():
+            fh.write(block)
+            lines += block.count("\n")
+    return lines
+
+
+def sliced_gcode(stl: Path, settings, machine, keep: Path | None = None,
+                 progress=None) -> GcodeFile:
+    """Slice `stl` into `keep` (or a temporary file next to the system's temp files)."""
+    from slicer.pipeline import slice_file
+
+    result = slice_file(stl, settings, machine, progress=progress)
     if keep is not None:
         out, temporary = keep, False
     else:
@@ -67,19 +140,30 @@ def sliced_gcode(stl: Path, settings, machine, keep: Path | None = None) -> Gcod
         os.close(fd)
         out, temporary = Path(name), True
     try:
-        lines = write_gcode(result, out)
-    except BaseException:
-        if temporary:
-            out.unlink(missing_ok=True)
+        lines = write_gcode_file(result, out)
+    except BaseException as exc:
+        if not temporary:
+            raise
+        out.unlink(missing_ok=True)
+        if isinstance(exc, OSError):
+            raise OSError(exc.errno, f"{exc.strerror} (a temporary file; --gcode-out PATH "
+                          "puts the G-code elsewhere)", exc.filename) from None
         raise
     return GcodeFile(out, lines, temporary)
+
+
+def layer_text(layer: int | None, layer_count: int | None) -> str:
+    """`layer 12 of 80`, counted from 1 (the G-code's `;LAYER:` comments count from 0)."""
+    if layer is None:
+        return ""
+    return f"layer {layer + 1}" + (f" of {layer_count}" if layer_count else "")
 
 
 def where(outcome, layer: int | None, layer_count: int | None) -> str:
     """`line 1234 (layer 12 of 80)`: where a job stopped."""
     text = f"line {outcome.last_confirmed_line:,}"
     if layer is not None:
-        text += f" (layer {layer}" + (f" of {layer_count}" if layer_count else "") + ")"
+        text += f" ({layer_text(layer, layer_count)})"
     return text
 
 

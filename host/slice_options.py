@@ -17,6 +17,9 @@ if TYPE_CHECKING:
 
 ProfileOpt = Annotated[str, typer.Option(
     "--profile", "-p", metavar="NAME|PATH", help="Printer profile: a name in config/printers or a .toml path.")]
+PrintProfileOpt = Annotated[Optional[str], typer.Option(
+    "--profile", "-p", metavar="NAME|PATH", help="Printer profile: a name in config/printers or a .toml path "
+    "(default: the printer a sim://PRINTER port simulates, else generic_marlin).", show_default=False)]
 PresetOpt = Annotated[str, typer.Option(
     "--preset", metavar="NAME|PATH", help="Slicing preset: a name in config/presets (paper, uniform) or a .toml path.")]
 LayerHeightOpt = Annotated[Optional[float], typer.Option(
