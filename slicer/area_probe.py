@@ -44,7 +44,7 @@ class AreaProbe:
 
     def __init__(self, mesh: Mesh):
         table = facet_table(mesh)
-        self.heights, rank = _distinct(mesh.vertices[:, 2])
+        self.heights, rank = distinct(mesh.vertices[:, 2])
         n = len(table.z)
         ranks = rank[table.corners].T.copy()  # (3, F) height ranks of lo, mid, hi
         x0, x1, x2 = (table.xy[:, i, 0] for i in range(3))
@@ -191,7 +191,7 @@ class _Narrow(_Halves):
         return self._sum(zs, query[keep], half[keep])
 
 
-def _distinct(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def distinct(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """np.unique(values, return_inverse=True) by an unstable sort (its stable one is ~5x
     slower on 100k floats, and ties need no order)."""
     order = np.argsort(values)

@@ -23,6 +23,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from slicer.area_probe import distinct
 from slicer.features import FLAT_TOL, facet_z_range, mesh_z_range
 
 Box = tuple[float, float, float, float]
@@ -45,7 +46,7 @@ class SlopeProfile:
             keep &= ((xy_lo[:, 0] <= x1) & (xy_hi[:, 0] >= x0)
                      & (xy_lo[:, 1] <= y1) & (xy_hi[:, 1] >= y0))
         zmin, zmax, nz = zmin[keep], zmax[keep], nz[keep]
-        self.edges, where = np.unique(np.concatenate([zmin, zmax]), return_inverse=True)
+        self.edges, where = distinct(np.concatenate([zmin, zmax]))
         n = max(len(self.edges) - 1, 0)
         # facet f spans elementary intervals i0[f] .. i1[f] - 1 (it ends at edges[i1])
         i0, i1 = where[: len(zmin)], where[len(zmin):]
