@@ -68,6 +68,16 @@ def check_part(part: Path, gcode_ok: bool = True, any_suffix: bool = False) -> N
         raise fail(f"{part}: expected {kinds} (.stl" + (", .gcode" if gcode_ok else "") + ")")
 
 
+def check_submittable(part: Path) -> None:
+    """What `submit` checks before uploading: a part file, and for an STL one that loads, so a
+    broken mesh is one line and exit 1 here, not a job that fails later on the daemon."""
+    check_part(part)
+    if part.suffix.lower() == ".stl":
+        from slicer.mesh import load_stl
+
+        load_stl(part)
+
+
 def check_output(out: Path, option: str) -> None:
     """Refuse an output path that cannot take a file, before slicing rather than after."""
     from host.cli import fail
