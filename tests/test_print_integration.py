@@ -7,18 +7,21 @@ The fault matrix (the stopping faults are in test_print_stopping_faults.py):
   fires about a dozen times (the FaultWatch proves each did);
 - each recoverable fault on its own, at stress rates, on the smallest model on the generic
   Marlin and the Ultimaker 2+ firmware (whose replies and line reading differ most);
-- the shipped bracket fault-free on each printer profile (the part that needs no ../shared).
+- a small part built here fault-free on each printer profile, and a cancelled print of the
+  shipped bracket (the two that need no ../shared).
 
 The simulator's record is the judge: every job line executed exactly once and in order.
-Budget: the big models cost one pty print each, ~3,000 lines per second here.
+Budget: the shared models are 560,000 job lines; the pty prints run two at a time (each waits
+on the link about half the time), which is most of this file's time.
 """
 from __future__ import annotations
 
 import threading
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
-from conftest import EXAMPLE_STL, shared_model, shared_model_params
+from conftest import EXAMPLE_STL, SHARED_STLS, shared_model, shared_model_params
 from drivers.printer import PrinterSession
 from host.job import count_lines, file_lines
 from print_helpers import (HOUSEKEEPING, RANDOM_FAULTS, assert_exactly_once_in_order,
@@ -26,12 +29,13 @@ from print_helpers import (HOUSEKEEPING, RANDOM_FAULTS, assert_exactly_once_in_o
 
 __all__ = ["sliced"]  # the session fixture, imported to be found
 
-# Sim seconds per real second over the pty. The prints are CPU-bound, so a higher speed-up only
-# makes sim time run ahead while the printer idles; it stays below 2**20 s this way, where the
-# simulated link loses a byte to float rounding (see test_a_long_run_keeps_every_byte below).
-PTY_SPEEDUP = 3000
-FAULTY = 2000  # sim://; a lost ok then costs little sim time
+# Sim seconds per real second. The prints are CPU-bound, so a higher speed-up only makes sim
+# time run ahead while the printer idles (and floods the host with 1 auto-report per 2 sim s);
+# this keeps a whole print below 2**20 sim s, where the simulated link loses a byte to float
+# rounding (see test_a_long_run_keeps_every_byte_past_two_to_the_twenty_sim_seconds).
+SPEEDUP = 2000
 EVENTS_PER_FAULT = 12  # expected firings of each fault per job (P(none) = e**-12 each)
+PTY_WORKERS = 2  # prints at once: each waits on the link about half the time
 
 
 def mixed_fault_rates(gcode) -> dict[str, float]:
@@ -43,11 +47,30 @@ def mixed_fault_rates(gcode) -> dict[str, float]:
     return rates
 
 
+def print_with_mixed_faults(gcode):
+    return print_over_pty(gcode, timeout=0.5, speedup=SPEEDUP, seed=5,
+                          **mixed_fault_rates(gcode))
+
+
+@pytest.fixture(scope="module")
+def mixed_fault_prints(sliced):
+    """{stl: Future of its PrintRun}: every shared model over the pty with all recoverable
+    faults, PTY_WORKERS at a time, the longest jobs first; slicing overlaps the printing."""
+    pool = ThreadPoolExecutor(PTY_WORKERS, thread_name_prefix="pty-print")
+    futures = {}
+    try:
+        for stl in sorted(SHARED_STLS, key=lambda p: p.stat().st_size, reverse=True):
+            futures[stl] = pool.submit(print_with_mixed_faults, sliced(stl))
+        yield futures
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
 @pytest.mark.parametrize("stl", shared_model_params())
-def test_every_shared_model_prints_exactly_once_through_all_recoverable_faults(stl, sliced):
+def test_every_shared_model_prints_exactly_once_through_all_recoverable_faults(
+        stl, sliced, mixed_fault_prints):
     gcode = sliced(stl)
-    rates = mixed_fault_rates(gcode)
-    run = print_over_pty(gcode, timeout=0.5, speedup=PTY_SPEEDUP, seed=5, **rates)
+    run = mixed_fault_prints[stl].result()
     assert run.outcome.state == "done", run.outcome
     assert run.outcome.last_confirmed_line == count_lines(gcode)
     assert_exactly_once_in_order(run.sim, gcode)
@@ -63,8 +86,8 @@ SINGLE = {
     "corrupt": 0.02,
     "noise": 0.0005,
     "drop_line": 0.01,
-    "drop_ok": 0.01,
-    "garble": 0.01,
+    "drop_ok": 0.004,  # each lost ok costs a probe's wait
+    "garble": 0.004,
     "spurious_resend": 0.02,
 }
 CAUSES_RESENDS = ("corrupt", "noise", "drop_line", "spurious_resend")
@@ -75,7 +98,7 @@ CAUSES_RESENDS = ("corrupt", "noise", "drop_line", "spurious_resend")
 def test_each_recoverable_fault_alone_still_prints_exactly_once_in_order(fault, printer,
                                                                         sliced):
     gcode = sliced(shared_model("xyz_calibration_cube_20mm.stl"), printer)
-    url = sim_url(printer, speedup=FAULTY, seed=7, **{fault: SINGLE[fault]})
+    url = sim_url(printer, speedup=SPEEDUP, seed=7, **{fault: SINGLE[fault]})
     run = print_file(url, gcode, printer, timeout=0.3)
     assert run.outcome.state == "done", run.outcome
     assert_exactly_once_in_order(run.sim, gcode)
@@ -87,10 +110,22 @@ def test_each_recoverable_fault_alone_still_prints_exactly_once_in_order(fault, 
         assert run.outcome.resends > 0, "a line the firmware refused must be sent again"
 
 
+@pytest.fixture(scope="module")
+def puck_stl(tmp_path_factory):
+    """A 16 mm disc 5 mm tall: a whole job (~4,800 lines) that needs no ../shared."""
+    import trimesh
+
+    mesh = trimesh.creation.cylinder(radius=8.0, height=5.0, sections=48)
+    mesh.apply_translation([0.0, 0.0, 2.5])
+    path = tmp_path_factory.mktemp("parts") / "puck.stl"
+    mesh.export(path)
+    return path
+
+
 @pytest.mark.parametrize("printer", ["ultimaker2plus", "raise3d_n2", "generic_marlin"])
-def test_the_bracket_prints_on_each_printer_via_sim_url(printer, sliced):
-    gcode = sliced(EXAMPLE_STL, printer)
-    run = print_file(sim_url(printer, speedup=PTY_SPEEDUP), gcode, printer)
+def test_a_part_prints_on_each_printer_profile(printer, puck_stl, sliced):
+    gcode = sliced(puck_stl, printer)
+    run = print_file(sim_url(printer, speedup=SPEEDUP), gcode, printer)
     assert run.outcome.state == "done", run.outcome
     assert_exactly_once_in_order(run.sim, gcode)
     history = run.session.temperature_history
@@ -119,8 +154,8 @@ def test_a_long_run_keeps_every_byte_past_two_to_the_twenty_sim_seconds():
 
 
 def test_cancel_mid_print_turns_heaters_and_motors_off(sliced):
-    gcode = sliced(shared_model("xyz_calibration_cube_20mm.stl"))
-    session = PrinterSession(sim_url("generic_marlin", speedup=FAULTY), baud=115200,
+    gcode = sliced(EXAMPLE_STL)
+    session = PrinterSession(sim_url("generic_marlin", speedup=SPEEDUP), baud=115200,
                              command_buffer=4, rx_buffer=128)
     session.connect(timeout=20.0)
     cancelled = threading.Event()
