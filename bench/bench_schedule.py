@@ -1,13 +1,16 @@
 #!/usr/bin/env python3
 """The layer schedule on every shared model: layer counts, cost, staircase error.
 
-Per model and strategy (uniform, paper, cusp, combined): the layer count, the time to compute
-the schedule (best of 3), that time as a share of slicing the part with uniform layers through
-the whole pipeline, the whole pipeline's time with that schedule (the paper's Table 3 compares
-these: +2 %; more layers cost more walls and infill, not only the schedule), the estimated print
-time of the sliced job, and the staircase error (slicer.staircase, exact method: volume between
-the part and its layer prisms, total and per mm of height) with its ratio to uniform.
-Usage: .venv/bin/python bench/bench_schedule.py [--no-slice] [--method exact|area] [STL ...]
+Per model and strategy (uniform, paper, cusp, combined): the layer count; the schedule's cost
+on a freshly placed mesh whose facet table is built (slice_sections builds and shares it, so
+this is what the schedule adds to a slicing), best of 3, and again on the same mesh (every
+per-mesh table cached); that cost as a share of slicing the part with uniform layers through
+the whole pipeline (the paper's Table 3: +2 %); the whole pipeline's time with that schedule
+(more layers cost more walls and infill, not only the schedule) and the estimated print time;
+the staircase error (slicer.staircase: volume between the part and its layer prisms) by the
+"facets" method and the "exact" reference, their ratio, and each against uniform.
+Times are CPU seconds of this process (the machine is shared; wall time would count others).
+Usage: .venv/bin/python bench/bench_schedule.py [--no-slice] [--no-exact] [--samples N] [STL ...]
 """
 from __future__ import annotations
 
@@ -20,6 +23,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from host.config import load_printer  # noqa: E402
+from slicer.intersect import facet_table  # noqa: E402
 from slicer.mesh import load_stl, orient, place_on_bed  # noqa: E402
 from slicer.schedule import build_schedule  # noqa: E402
 from slicer.settings import SliceSettings  # noqa: E402
@@ -35,22 +39,31 @@ def settings_for(strategy: str) -> SliceSettings:
                          strategy=strategy if strategy != "uniform" else "paper")
 
 
-def best_of(fn, repeats=REPEATS):
-    best, value = float("inf"), None
-    for _ in range(repeats):
-        start = time.perf_counter()
-        value = fn()
-        best = min(best, time.perf_counter() - start)
-    return best, value
+def cpu(fn):
+    start = time.process_time()
+    value = fn()
+    return time.process_time() - start, value
+
+
+def schedule_cost(raw, machine, settings):
+    """(best cost on a fresh mesh with its facet table built, best cost again, the layers)."""
+    fresh = again = float("inf")
+    layers = None
+    for _ in range(REPEATS):
+        mesh = place_on_bed(orient(raw), machine)
+        facet_table(mesh)
+        seconds, layers = cpu(lambda: build_schedule(mesh, settings))
+        fresh = min(fresh, seconds)
+        again = min(again, cpu(lambda: build_schedule(mesh, settings))[0])
+    return fresh, again, layers
 
 
 def slice_seconds(mesh, settings, machine):
-    """Full pipeline time and estimated print time for the part sliced with `settings`."""
+    """Full pipeline CPU time and estimated print time for the part sliced with `settings`."""
     from slicer.pipeline import slice_mesh
 
-    start = time.perf_counter()
-    result = slice_mesh(mesh, settings, machine)
-    return time.perf_counter() - start, result.stats.time_s
+    seconds, result = cpu(lambda: slice_mesh(mesh, settings, machine))
+    return seconds, result.stats.time_s
 
 
 def hms(seconds: float) -> str:
@@ -58,33 +71,43 @@ def hms(seconds: float) -> str:
     return f"{h}h{rest // 60:02d}m"
 
 
-def bench(path: Path, machine, do_slice: bool, method: str) -> None:
+def bench(path: Path, machine, do_slice: bool, do_exact: bool, samples: int) -> None:
     raw = load_stl(path)
     mesh = place_on_bed(orient(raw), machine)
     print(f"\n{path.stem}: {mesh.facet_count} facets, {mesh.extents[2]:.2f} mm tall")
-    base_slice = base_error = None
+    base_slice = None
     if do_slice:
-        base_slice, base_print = slice_seconds(raw, settings_for("uniform"), machine)
-        print(f"  uniform slicing (whole pipeline): {base_slice:.2f} s, "
+        base_slice, base_print = min(slice_seconds(raw, settings_for("uniform"), machine)
+                                     for _ in range(2))
+        print(f"  uniform slicing (whole pipeline): {base_slice:.2f} s CPU, "
               f"estimated print {hms(base_print)}")
-    print(f"  {'strategy':<9} {'layers':>6} {'schedule s':>10} {'% of slice':>10} "
-          f"{'slice s':>7} {'print':>7} {'stair mm3':>9} {'mm3/mm':>7} {'vs unif':>7}")
+    print(f"  {'strategy':<9} {'layers':>6} {'sched ms':>8} {'% slice':>7} {'again ms':>8} "
+          f"{'slice s':>7} {'print':>6} {'facets':>8} {'exact':>8} {'f/e':>5} "
+          f"{'f/unif':>6} {'e/unif':>6}")
+    base = {}
+    timing = {}
     for strategy in STRATEGIES:
         settings = settings_for(strategy)
-        seconds, layers = best_of(lambda: build_schedule(mesh, settings))
-        share = f"{100 * seconds / base_slice:9.2f}%" if base_slice else f"{'-':>10}"
+        fresh, again, layers = schedule_cost(raw, machine, settings)
+        share = f"{100 * fresh / base_slice:6.2f}%" if base_slice else f"{'-':>7}"
         printed, sliced = "-", "-"
         if do_slice and strategy != "uniform":
             whole, printing = slice_seconds(raw, settings, machine)
             printed, sliced = hms(printing), f"{whole:.2f}"
         elif do_slice:
             printed, sliced = hms(base_print), f"{base_slice:.2f}"
-        report = staircase_error(mesh, layers, method=method)
+        t_facets, facets = cpu(lambda: staircase_error(mesh, layers, "facets").total)
+        t_exact, exact = cpu(lambda: staircase_error(mesh, layers, "exact", samples).total) \
+            if do_exact else (float("nan"), float("nan"))
+        timing[strategy] = (t_facets, t_exact)
         if strategy == "uniform":
-            base_error = report.total
-        ratio = report.total / base_error if base_error else float("nan")
-        print(f"  {strategy:<9} {len(layers):>6} {seconds:>10.3f} {share} {sliced:>7} {printed:>7} "
-              f"{report.total:>9.2f} {report.per_mm:>7.3f} {ratio:>7.2f}")
+            base = {"facets": facets, "exact": exact}
+        print(f"  {strategy:<9} {len(layers):>6} {1e3 * fresh:>8.1f} {share} {1e3 * again:>8.1f} "
+              f"{sliced:>7} {printed:>6} {facets:>8.2f} {exact:>8.2f} {facets / exact:>5.3f} "
+              f"{facets / base['facets']:>6.2f} {exact / base['exact']:>6.2f}")
+    t_f, t_e = timing["uniform"]
+    print(f"  staircase mm³; on the uniform layers 'facets' took {t_f:.2f} s, "
+          f"'exact' ({samples} samples a layer) {t_e:.2f} s CPU")
 
 
 def main() -> None:
@@ -92,7 +115,10 @@ def main() -> None:
     parser.add_argument("stls", nargs="*", type=Path)
     parser.add_argument("--no-slice", action="store_true",
                         help="skip the full-pipeline slicing (no % of slice, no print time)")
-    parser.add_argument("--method", choices=("exact", "area"), default="exact")
+    parser.add_argument("--no-exact", action="store_true",
+                        help="skip the exact staircase (symmetric differences, the slow one)")
+    parser.add_argument("--samples", type=int, default=4,
+                        help="section heights per layer for the exact staircase (default 4)")
     args = parser.parse_args()
     paths = args.stls or sorted(MODELS.glob("*.stl"))
     if not paths:
@@ -100,7 +126,7 @@ def main() -> None:
         return
     machine = load_printer("generic_marlin").machine
     for path in paths:
-        bench(path, machine, not args.no_slice, args.method)
+        bench(path, machine, not args.no_slice, not args.no_exact, args.samples)
 
 
 if __name__ == "__main__":

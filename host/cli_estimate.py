@@ -151,8 +151,8 @@ def inspect(part: Annotated[Path, typer.Argument(help="The STL to judge.")],
             plot: Annotated[Optional[Path], typer.Option(
                 "--plot", help="Write the accuracy plot to this PNG.")] = None,
             exact: Annotated[bool, typer.Option(
-                "--exact", help="Also measure the staircase volume from the sections "
-                "(slicer.staircase: symmetric differences, slower) as a check.")] = False,
+                "--exact", help="Also measure the staircase volume by slicer.staircase's exact "
+                "method (symmetric differences of the sections, ~20x slower) as a check.")] = False,
             as_json: JsonOpt = False) -> None:
     """Predicted dimensional accuracy of the uniform and adaptive schedules, before printing."""
     from slicer.accuracy import compare

@@ -15,11 +15,15 @@ material added where the part is not plus material missing where it is. Two meth
   exactly (a triangle's area below z is piecewise quadratic in z). A horizontal face (a
   feature, slicer.features) comes out at the layer boundary nearest to it and adds its area
   times that height error. First order in t (it takes the surface as plane over a layer):
-  within ~2 % of "exact" on 3DBenchy, ~20x cheaper; the one `adahost inspect` uses.
+  within 2 % of "exact" on 3DBenchy and a sphere, 1-6 % on the other shared models, and
+  ~20x cheaper (0.14 s against 2.6 s on 3DBenchy); the one `adahost inspect` uses.
 - "exact": the reference. The symmetric difference of the shapely sections, at `samples`
   heights per layer (midpoints of equal sub-intervals, so a layer is never sampled on its own
   cut), times the layer's thickness / samples: one vectorised slice_sections call and one
-  vectorised shapely call for all layers.
+  vectorised shapely call for all layers. A face inside a layer is a step in the integrand,
+  which the midpoint samples place only to t / (2 samples): raise `samples` where faces fall
+  between boundaries (cura_testModel at 0.2 mm: 43.6 mm³ with 4 samples, 48.6 with 64, the
+  facets 49.6).
 
 The report gives the per-layer volumes, the total, the total per mm of height and relative to
 the part's volume, the worst Z bands (1 mm by default), and with "facets" the cusp heights and
