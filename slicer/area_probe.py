@@ -46,7 +46,7 @@ class AreaProbe:
         table = facet_table(mesh)
         self.heights, rank = distinct(mesh.vertices[:, 2])
         n = len(table.z)
-        ranks = rank[table.corners].T.copy()  # (3, F) height ranks of lo, mid, hi
+        ranks = rank[table.corners.T]  # (3, F) height ranks of lo, mid, hi
         x0, x1, x2 = (table.xy[:, i, 0] for i in range(3))
         y0, y1, y2 = (table.xy[:, i, 1] for i in range(3))
         z0, z1, z2 = (table.z[:, i] for i in range(3))
@@ -65,8 +65,9 @@ class AreaProbe:
             beta = ((x2 - x0) * (y1 - y0) - (y2 - y0) * (x1 - x0)) / span / w
         width = np.abs(w).ravel()
         start_z, alpha, beta = start_z.ravel(), alpha.ravel(), beta.ravel()
-        thin = np.flatnonzero((width > 0) & (width < NARROW))
-        wide = np.flatnonzero(width >= NARROW)
+        is_wide = width >= NARROW
+        wide = np.flatnonzero(is_wide)
+        thin = np.flatnonzero(~is_wide & (width > 0))
         self._narrow = _Narrow(start_z[thin], z1[thin % n], alpha[thin], beta[thin])
         # half i of row h runs from rank ranks[h, f] to ranks[h + 1, f]
         self._broad_halves = (ranks[:2].ravel()[wide], ranks[1:].ravel()[wide], start_z[wide],
@@ -93,6 +94,7 @@ class AreaProbe:
         self.origin = heights[0] + BAND * np.arange(n_bands)
         enter, leave = rank_lo + 1, rank_hi + 1
         band = band_of_gap[enter]
+        parts = [(enter, leave, band, z0, alpha, beta)]
         # a half spanning several bands is entered again at each later band's first gap, so
         # each band's sums hold only terms in its own frame
         crossing = np.flatnonzero(band_of_gap[rank_hi] > band)
@@ -106,18 +108,17 @@ class AreaProbe:
             piece = crossing[which]
             # each part ends where the next band starts, the last where the half ends
             later_leave = np.where(later == last[which], leave[piece], band_start[later + 1])
-            leave = leave.copy()
             leave[crossing] = band_start[first + 1]
-            enter = np.concatenate([enter, band_start[later]])
-            leave = np.concatenate([leave, later_leave])
-            band = np.concatenate([band, later])
-            z0, alpha, beta = (np.concatenate([c, c[piece]]) for c in (z0, alpha, beta))
-        d = self.origin[band] - z0
-        beta_d = beta * d
-        self.sums = np.stack([
-            np.cumsum(np.bincount(enter, weights=c, minlength=n_gaps)
-                      - np.bincount(leave, weights=c, minlength=n_gaps))
-            for c in (d * (alpha + beta_d), alpha + 2 * beta_d, beta)])
+            parts.append((band_start[later], later_leave, later, z0[piece], alpha[piece],
+                          beta[piece]))
+        steps = np.zeros((3, n_gaps))
+        for enter, leave, band, z0, alpha, beta in parts:
+            d = self.origin[band] - z0
+            beta_d = beta * d
+            for row, c in enumerate((d * (alpha + beta_d), alpha + 2 * beta_d, beta)):
+                steps[row] += (np.bincount(enter, weights=c, minlength=n_gaps)
+                               - np.bincount(leave, weights=c, minlength=n_gaps))
+        self.sums = np.cumsum(steps, axis=1)
 
     def areas(self, zs) -> np.ndarray:
         """S(z) at every height of `zs` (any order), as slice_sections' polygons measure it."""
