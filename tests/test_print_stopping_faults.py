@@ -7,8 +7,8 @@ run is short. The simulator is the judge:
 - the outcome names the fault (thermal runaway, reset, unplugged port, a printer gone silent);
 - what the printer executed is the job's first k lines, each once, in order, and the last of
   them started within one simulated second of the fault;
-- the host sent at most the lines already allowed in flight after the fault, and no job line
-  at all once it had reported the outcome;
+- after the fault the host sent at most the lines the flow window allowed, no heater on, and
+  no job line at all once it had reported the outcome;
 - the printer is left with its heaters off where it can still be reached (runaway, reset);
 - `last_confirmed_line` never claims a line the printer did not execute.
 """
@@ -17,6 +17,7 @@ from __future__ import annotations
 import pytest
 
 from conftest import shared_model_params
+from drivers.marlin_parse import command_code
 from print_helpers import (assert_prefix_once_in_order, expected_commands,
                            host_writes_after, is_job_command, job_record, print_file, sim_url,
                            sliced)
@@ -25,6 +26,7 @@ __all__ = ["sliced"]  # the session fixture, imported to be found
 
 FAULT_LINE = 400  # a line number past the heat-up (the first ten commands), among the moves
 SPEEDUP = 2000
+HEATERS = ("M104", "M109", "M140", "M190")
 TIMEOUT = 0.2  # real s; a silent printer is given up after (1 + max_probes) of these
 
 # fault -> (outcome state, words the reason must contain)
@@ -57,17 +59,24 @@ def test_a_stopping_fault_ends_every_model_safely(stl, fault, sliced):
     assert last_start <= t_fault + 1.0, \
         f"a job line ran {last_start - t_fault:.2f} sim s after the {fault}"
 
+    # The host cannot know before the printer says so (or falls silent): the oks already on
+    # the wire may each free a slot, so one window's worth of new lines on top of the window
+    # in flight is allowed; a host that kept streaming would send thousands.
     after_fault = [(at, n, c) for at, n, c in host_writes_after(sim, t_fault)
                    if is_job_command(c)]
     new_numbers = {n for _, n, _ in after_fault if n is not None and n > last_number}
-    assert len(new_numbers) <= run.command_buffer, \
+    assert len(new_numbers) <= 2 * run.command_buffer, \
         f"the host kept streaming after the {fault}: {len(new_numbers)} new job lines"
     assert not [c for at, _, c in after_fault if at > run.ended_at], \
-        "job lines were sent after the host reported the outcome"
-    if fault in ("runaway", "reset"):
+        "job lines (moves among them) were sent after the host reported the outcome"
+    heating = [c for _, _, c in after_fault if command_code(c) in HEATERS
+               and not c.split()[1:2] == ["S0"]]
+    assert not heating, f"heaters switched on after the {fault}: {heating}"
+    if fault in ("runaway", "reset"):  # the printer is still there: it must be left cold
         assert sim.firmware.hotend.target == 0 and sim.firmware.bed.target == 0
 
     confirmed = sum(1 for index, _ in expected_commands(gcode)
                     if index <= outcome.last_confirmed_line)
     assert 0 < confirmed <= executed, "the outcome claims a line the printer did not run"
-    assert executed - confirmed <= run.command_buffer + 1
+    # lines run whose ok never came: the queue's and the oks lost on the wire (unplug)
+    assert executed - confirmed <= 2 * run.command_buffer
