@@ -160,7 +160,7 @@ def submit(part: Path = typer.Argument(..., help="An STL (sliced by the daemon) 
            url: str = Url, api_key: str = ApiKey, state_dir: Path = StateDir,
            as_json: bool = AsJson) -> None:
     """Queue a part on a running daemon."""
-    from host.job import check_submittable
+    from host.files import check_submittable
 
     check_submittable(part)
     try:

@@ -47,6 +47,10 @@ def layers_command(
 
     printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
                                          strategy, region, set_)
+    if plot is not None:
+        from host.files import check_plot_path
+
+        plot = check_plot_path(plot, "--plot")
     mesh = place_on_bed(orient(load_stl(stl), settings.axis, settings.rotate_deg),
                         printer.machine)
     plan = plan_schedule(mesh, settings)

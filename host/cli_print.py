@@ -63,8 +63,9 @@ def print_command(
     ] = 5.0,
 ) -> None:
     from host.cli import fail
-    from host.job import (GcodeFile, SliceStage, check_output, check_part, count_lines,
-                          interrupted_while_slicing, is_gcode, sliced_gcode)
+    from host.files import check_output, check_part, is_gcode
+    from host.job import (GcodeFile, SliceStage, count_lines, interrupted_while_slicing,
+                          sliced_gcode)
     from host.ports import PortError, check_port, profile_for_port
     from host.slice_options import resolve_settings
 

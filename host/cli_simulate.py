@@ -31,6 +31,16 @@ def _pairs(items: list[str] | None, what: str) -> dict[str, str]:
     return pairs
 
 
+def _check_link(link: Path) -> None:
+    """The symlink may replace an old symlink, never a file or folder someone keeps there."""
+    from host.cli import fail
+
+    if link.exists() and not link.is_symlink():
+        raise fail(f"--link {link}: exists and is not a symlink; choose another path")
+    if not link.parent.is_dir():
+        raise fail(f"--link {link}: the folder {link.parent} does not exist")
+
+
 def simulate_command(
     profile: Annotated[str, typer.Option(
         "--profile", "-p", help="Printer profile (ultimaker2plus, raise3d_n2, generic_marlin) "
@@ -65,6 +75,8 @@ def simulate_command(
         raise fail(str(exc)) from None
     if speedup <= 0:
         raise fail(f"--speedup must be > 0, not {speedup}")
+    if link is not None:
+        _check_link(link)
     server = PtyServer(options, link=link)
     try:
         path = server.start()

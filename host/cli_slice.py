@@ -44,7 +44,8 @@ def slice_command(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object for scripts "
                                           "instead of the table.")] = False,
 ) -> None:
-    from host.job import check_output, check_part, interrupted_while_slicing, write_gcode_file
+    from host.files import check_output, check_part, write_gcode_file
+    from host.job import interrupted_while_slicing
     from slicer.pipeline import slice_file
 
     check_part(stl, gcode_ok=False, any_suffix=True)

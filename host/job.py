@@ -13,7 +13,6 @@ from typing import Iterator
 
 from host import exitcodes
 
-GCODE_SUFFIXES = (".gcode", ".gco", ".g", ".nc")
 _CHUNK = 1 << 20
 
 EXIT_CODES = {"done": exitcodes.OK, "cancelled": exitcodes.CANCELLED,
@@ -35,10 +34,6 @@ class GcodeFile:
                 pass
 
 
-def is_gcode(path: Path) -> bool:
-    return path.suffix.lower() in GCODE_SUFFIXES
-
-
 def count_lines(path: Path) -> int:
     """Lines in a text file, counted in 1 MB chunks (the last line may lack its newline)."""
     count, last = 0, b"\n"
@@ -53,39 +48,6 @@ def file_lines(path: Path) -> Iterator[str]:
     """The file's lines, read as they are needed."""
     with path.open("r", encoding="ascii", errors="replace", newline=None) as fh:
         yield from fh
-
-
-def check_part(part: Path, gcode_ok: bool = True, any_suffix: bool = False) -> None:
-    """Exit 1 with one line unless `part` is a file we can take (before any slow work)."""
-    from host.cli import fail
-
-    kinds = "an STL or a G-code file" if gcode_ok else "an STL file"
-    if part.is_dir():
-        raise fail(f"{part}: is a directory, not {kinds}")
-    if not part.exists():
-        raise fail(f"{part}: no such file")
-    if not (any_suffix or part.suffix.lower() == ".stl" or (gcode_ok and is_gcode(part))):
-        raise fail(f"{part}: expected {kinds} (.stl" + (", .gcode" if gcode_ok else "") + ")")
-
-
-def check_submittable(part: Path) -> None:
-    """What `submit` checks before uploading: a part file, and for an STL one that loads, so a
-    broken mesh is one line and exit 1 here, not a job that fails later on the daemon."""
-    check_part(part)
-    if part.suffix.lower() == ".stl":
-        from slicer.mesh import load_stl
-
-        load_stl(part)
-
-
-def check_output(out: Path, option: str) -> None:
-    """Refuse an output path that cannot take a file, before slicing rather than after."""
-    from host.cli import fail
-
-    if out.is_dir():
-        raise fail(f"{option} {out}: is a directory; give a file name")
-    if not out.parent.is_dir():
-        raise fail(f"{option} {out}: the folder {out.parent} does not exist", exitcodes.IO_ERROR)
 
 
 class SliceStage:
@@ -108,38 +70,10 @@ def interrupted_while_slicing(stl: Path, stage: str, after: str) -> "BaseExcepti
                 exitcodes.CANCELLED)
 
 
-def write_gcode_file(result, out: Path, progress=None) -> int:
-    """The sliced G-code into `out`; its line count. OSError names `out` and says what is left.
-
-    A regular file is written whole or not at all (slicer.pipeline.write_gcode's temporary
-    file, renamed when complete). A device or pipe (`-o /dev/full`, a fifo) is written
-    straight: renaming a file over it would replace the device node itself.
-    """
-    from slicer.pipeline import write_gcode
-
-    special = out.exists() and not out.is_file()
-    try:
-        if special:
-            return _write_straight(result, out)
-        return write_gcode(result, out, progress=progress)
-    except OSError as exc:
-        left = "" if special else "; no G-code file was left"
-        raise OSError(exc.errno, f"cannot write the G-code: {exc.strerror}{left}",
-                      str(out)) from None
-
-
-def _write_straight(result, out: Path) -> int:
-    lines = 0
-    with open(out, "w", encoding="ascii", newline="\n") as fh:
-        for block in result.gcode_blocks():
-            fh.write(block)
-            lines += block.count("\n")
-    return lines
-
-
 def sliced_gcode(stl: Path, settings, machine, keep: Path | None = None,
                  progress=None) -> GcodeFile:
     """Slice `stl` into `keep` (or a temporary file next to the system's temp files)."""
+    from host.files import write_gcode_file
     from slicer.pipeline import slice_file
 
     result = slice_file(stl, settings, machine, progress=progress)

@@ -127,3 +127,52 @@ def test_print_with_a_full_temp_dir_leaves_nothing_and_says_how_to_avoid_it(
                           "--port", "sim://generic_marlin")
     assert "--gcode-out PATH puts the G-code elsewhere" in stderr
     _assert_nothing_half_written(tiny_tmpfs, stderr, code)
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--rotate", "nan"], "--rotate nan: expected an angle in degrees"),
+    (["--set", "rotate_deg=inf"], "--rotate inf: expected an angle in degrees"),
+    (["--layer-height", "0.001"], "layer_height 0.001 mm: below 0.01 mm"),
+    (["--set", "th_min=0.001"], "th_min 0.001 mm: below 0.01 mm"),
+    (["--region", "z=1:2,th_min=0.005"], "region z=1:2 th_min 0.005 mm: below 0.01 mm"),
+])
+def test_option_values_that_cannot_mean_a_print(monkeypatch, capsys, tmp_path, args, says):
+    """Refused at once: nan turned every section empty, 0.001 mm sliced for an hour."""
+    monkeypatch.setattr("slicer.pipeline.slice_file", lambda *a, **k: pytest.fail("sliced"))
+    for command in ("slice", "layers"):
+        code, stdout, stderr = run(monkeypatch, capsys, command, EXAMPLE_STL, *args)
+        assert assert_one_error_line(code, stdout, stderr).startswith(f"adahost: error: {says}")
+
+
+@pytest.mark.parametrize("plot, code, says", [
+    ("{tmp}", exitcodes.BAD_INPUT, "is a directory; give a file name"),
+    ("{tmp}/no/such/x.png", exitcodes.IO_ERROR, "the folder {tmp}/no/such does not exist"),
+    ("{tmp}/x.txt", exitcodes.BAD_INPUT, "cannot draw a '.txt' file"),
+    ("/dev/null", exitcodes.BAD_INPUT, "--plot /dev/null: not a regular file"),
+])
+def test_layers_plot_path_refused_before_any_work(monkeypatch, capsys, tmp_path, plot, code,
+                                                  says):
+    plot, says = (s.replace("{tmp}", str(tmp_path)) for s in (plot, says))
+    monkeypatch.setattr("slicer.schedule.plan_schedule", lambda *a, **k: pytest.fail("planned"))
+    got, stdout, stderr = run(monkeypatch, capsys, "layers", EXAMPLE_STL, "--plot", plot)
+    assert says in assert_one_error_line(got, stdout, stderr, code)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_layers_plot_without_a_suffix_is_a_png_and_says_so(monkeypatch, capsys, tmp_path):
+    code, stdout, _ = run(monkeypatch, capsys, "layers", EXAMPLE_STL, "--plot", tmp_path / "fig")
+    assert code == 0 and f"plot: {tmp_path / 'fig.png'}" in stdout
+    assert (tmp_path / "fig.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("make, says", [
+    (lambda d: (d / "notes.txt").write_text("keep"), "exists and is not a symlink"),
+    (lambda d: None, "does not exist"),
+])
+def test_simulate_link_never_replaces_a_file(monkeypatch, capsys, tmp_path, make, says):
+    make(tmp_path)
+    link = tmp_path / "notes.txt" if "symlink" in says else tmp_path / "gone" / "link"
+    code, stdout, stderr = run(monkeypatch, capsys, "simulate", "--link", link)
+    assert says in assert_one_error_line(code, stdout, stderr)
+    if "symlink" in says:
+        assert link.read_text() == "keep"

@@ -1,0 +1,109 @@
+"""The files commands take and write: a part checked before any slow work, an output path
+checked before slicing, and G-code written whole or not at all.
+
+Each check exits with one line naming the option or file (host.cli.fail); what only shows
+while writing (a full disk) is an OSError that names the file, which host/cli.py main()
+turns into exit 6.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from host import exitcodes
+
+GCODE_SUFFIXES = (".gcode", ".gco", ".g", ".nc")
+
+
+def is_gcode(path: Path) -> bool:
+    return path.suffix.lower() in GCODE_SUFFIXES
+
+
+def check_part(part: Path, gcode_ok: bool = True, any_suffix: bool = False) -> None:
+    """Exit 1 with one line unless `part` is a file we can take (before any slow work)."""
+    from host.cli import fail
+
+    kinds = "an STL or a G-code file" if gcode_ok else "an STL file"
+    if part.is_dir():
+        raise fail(f"{part}: is a directory, not {kinds}")
+    if not part.exists():
+        raise fail(f"{part}: no such file")
+    if not (any_suffix or part.suffix.lower() == ".stl" or (gcode_ok and is_gcode(part))):
+        raise fail(f"{part}: expected {kinds} (.stl" + (", .gcode" if gcode_ok else "") + ")")
+
+
+def check_submittable(part: Path) -> None:
+    """What `submit` checks before uploading: a part file, and for an STL one that loads, so a
+    broken mesh is one line and exit 1 here, not a job that fails later on the daemon."""
+    check_part(part)
+    if part.suffix.lower() == ".stl":
+        from slicer.mesh import load_stl
+
+        load_stl(part)
+
+
+def check_output(out: Path, option: str) -> None:
+    """Refuse an output path that cannot take a file, before slicing rather than after."""
+    from host.cli import fail
+
+    if out.is_dir():
+        raise fail(f"{option} {out}: is a directory; give a file name")
+    if not out.parent.is_dir():
+        raise fail(f"{option} {out}: the folder {out.parent} does not exist", exitcodes.IO_ERROR)
+
+
+def write_gcode_file(result, out: Path, progress=None) -> int:
+    """The sliced G-code into `out`; its line count. OSError names `out` and says what is left.
+
+    A regular file is written whole or not at all (slicer.pipeline.write_gcode's temporary
+    file, renamed when complete). A device or pipe (`-o /dev/full`, a fifo) is written
+    straight: renaming a file over it would replace the device node itself.
+    """
+    from slicer.pipeline import write_gcode
+
+    special = out.exists() and not out.is_file()
+    try:
+        if special:
+            return _write_straight(result, out)
+        return write_gcode(result, out, progress=progress)
+    except OSError as exc:
+        left = "" if special else "; no G-code file was left"
+        raise OSError(exc.errno, f"cannot write the G-code: {exc.strerror}{left}",
+                      str(out)) from None
+
+
+def _write_straight(result, out: Path) -> int:
+    lines = 0
+    with open(out, "w", encoding="ascii", newline="\n") as fh:
+        for block in result.gcode_blocks():
+            fh.write(block)
+            lines += block.count("\n")
+    return lines
+
+
+
+
+def check_plot_path(path: Path, option: str) -> Path:
+    """The file a figure goes to, refused before any work when it cannot be one.
+
+    matplotlib takes the format from the suffix and silently appends `.png` to a path without
+    one (`--plot /tmp` would write /tmp.png), so a missing suffix gets `.png` here, where the
+    command can report the real name; a format matplotlib cannot write is refused, and so is
+    a device (writing /dev/full would create /dev/full.png).
+    """
+    from host.cli import fail
+
+    if path.is_dir():
+        raise fail(f"{option} {path}: is a directory; give a file name such as "
+                   f"{path / 'layers.png'}")
+    if path.exists() and not path.is_file():
+        raise fail(f"{option} {path}: not a regular file")
+    if not path.suffix:
+        path = path.with_suffix(".png")
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    formats = FigureCanvasBase.get_supported_filetypes()
+    if path.suffix[1:].lower() not in formats:
+        raise fail(f"{option} {path}: cannot draw a '{path.suffix}' file (use .png, .svg or "
+                   ".pdf)")
+    check_output(path, option)
+    return path
