@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import pytest
 
-from conftest import shared_model_params
+from conftest import shared_model, shared_model_params
 from drivers.marlin_parse import command_code
 from print_helpers import (assert_prefix_once_in_order, expected_commands,
-                           host_writes_after, is_job_command, job_record, print_file, sim_url,
+                           host_writes_after, is_job_command, job_record, print_file, print_over_pty, sim_url,
                            sliced)
 
 __all__ = ["sliced"]  # the session fixture, imported to be found
@@ -43,11 +43,29 @@ STOPPING = {
 def test_a_stopping_fault_ends_every_model_safely(stl, fault, sliced):
     gcode = sliced(stl)
     url = sim_url("generic_marlin", speedup=SPEEDUP, **{f"{fault}_line": FAULT_LINE})
-    run = print_file(url, gcode, timeout=TIMEOUT)
+    assert_stopped_safely(print_file(url, gcode, timeout=TIMEOUT), gcode, fault)
+
+
+@pytest.mark.parametrize("fault", list(STOPPING))
+def test_a_stopping_fault_over_the_pseudo_terminal(fault, sliced):
+    """The same over a real pty, where an unplugged printer is a closed device, not an
+    exception the URL handler raises."""
+    gcode = sliced(shared_model("xyz_calibration_cube_20mm.stl"))
+    run = print_over_pty(gcode, timeout=TIMEOUT, speedup=SPEEDUP,
+                         **{f"{fault}_line": FAULT_LINE})
+    # a vanished tty reads as EOF ("device disconnected") or, if an ioctl notices first, as
+    # "[Errno 5] Input/output error": only the port's name is certain (drivers/serial_link.py)
+    assert_stopped_safely(run, gcode, fault, words="" if fault == "unplug" else None)
+
+
+def assert_stopped_safely(run, gcode, fault: str, words: str | None = None) -> None:
     sim, outcome = run.sim, run.outcome
 
-    state, words = STOPPING[fault]
+    state, usual_words = STOPPING[fault]
+    words = usual_words if words is None else words
     assert outcome.state == state and words in outcome.reason, outcome
+    if fault == "unplug":
+        assert run.session.port in outcome.reason, "the reason names the port"
     assert fault in run.watch.times, f"the {fault} fault never fired"
     t_fault = run.watch.times[fault]
 
