@@ -10,7 +10,7 @@ can prove it happened rather than trust a rate.
 from __future__ import annotations
 
 import collections
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -158,8 +158,7 @@ class PrintRun:
     session: PrinterSession
     watch: FaultWatch
     ended_at: float | None  # sim time when the host reported the outcome
-    command_buffer: int
-    notes: dict = field(default_factory=dict)
+    command_buffer: int  # the profile's BUFSIZE, the flow window's line limit
 
 
 def print_file(port: str, gcode: Path, printer: str = "generic_marlin", *,

@@ -90,7 +90,7 @@ SINGLE = {
     "garble": 0.004,
     "spurious_resend": 0.02,
 }
-CAUSES_RESENDS = ("corrupt", "noise", "drop_line", "spurious_resend")
+REFUSED_LINES = ("corrupt", "noise", "drop_line")  # the firmware asks for these again
 
 
 @pytest.mark.parametrize("fault", list(SINGLE))
@@ -106,7 +106,7 @@ def test_each_recoverable_fault_alone_still_prints_exactly_once_in_order(fault, 
     # resend follows, so on it that fault can only hit the few other commands
     assert run.watch.counts[fault] >= 1, f"{fault} never fired"
     assert set(run.watch.counts) == {fault}, "only the fault asked for fired"
-    if fault in CAUSES_RESENDS and fault != "spurious_resend":
+    if fault in REFUSED_LINES:
         assert run.outcome.resends > 0, "a line the firmware refused must be sent again"
 
 

@@ -18,8 +18,8 @@ import pytest
 
 from conftest import shared_model, shared_model_params
 from drivers.marlin_parse import command_code
-from print_helpers import (assert_prefix_once_in_order, expected_commands,
-                           host_writes_after, is_job_command, job_record, print_file, print_over_pty, sim_url,
+from print_helpers import (assert_prefix_once_in_order, expected_commands, host_writes_after,
+                           is_job_command, job_record, print_file, print_over_pty, sim_url,
                            sliced)
 
 __all__ = ["sliced"]  # the session fixture, imported to be found
