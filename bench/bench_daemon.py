@@ -2,12 +2,14 @@
 under 50 concurrent status requests while a job streams (and whether the stream slows).
 
     .venv/bin/python bench/bench_daemon.py [--lines 60000] [--speedup 1000] [--clients 50]
-        [--window 4] [--load auto|wrk|python] [--profile daemon.html]
+        [--window 4] [--load auto|wrk|python] [--interval 0.5] [--printer inproc|pty]
+        [--profile daemon.html|.pyisession|.txt]
 
 Each run streams the same synthetic G-code (short segments, the hard case for a host) to a
-simulated printer (`sim://generic_marlin`, inside the daemon's process, so it competes with
-the API for the same interpreter: harder than a real printer on USB). CPU is the streaming
-process's user+system time from /proc (Linux).
+simulated printer: `sim://generic_marlin` inside the streaming process (the default, so it
+competes with the API for the same interpreter: harder than a real printer), or with
+`--printer pty` `adahost simulate` in a child process on a pseudo-terminal, as a printer on
+USB would be. CPU is the streaming process's user+system time from /proc (Linux).
 
 The load runs in its own process - `wrk` when it is on PATH (apt-get install wrk), else a
 small asyncio + httpx client in a child interpreter - so its CPU is not charged to the
@@ -27,6 +29,8 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import httpx
@@ -36,10 +40,15 @@ ADAHOST = [sys.executable, "-m", "host.cli"]
 TICKS = os.sysconf("SC_CLK_TCK")
 STATUS_PATHS = ("/api/v1/printers", "/api/printer", "/api/job")  # what dashboards poll
 FINISHED = ("done", "failed", "cancelled", "interrupted")
+RENDERERS = {".html": "html", ".pyisession": "pyisession"}  # reload: pyinstrument --load
 
 WRK_SCRIPT = """
 local paths = {%s}
+local pause_ms = %d
 local i = 0
+if pause_ms > 0 then
+  delay = function() return pause_ms end
+end
 request = function()
   i = i + 1
   return wrk.format("GET", paths[(i %% #paths) + 1])
@@ -56,7 +65,7 @@ PYTHON_LOAD = """
 import asyncio, json, sys, time
 import httpx
 url, key, clients, seconds = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4])
-paths = sys.argv[5].split(",")
+paths, interval = sys.argv[5].split(","), float(sys.argv[6])
 async def main():
     lat, errors = [], 0
     limits = httpx.Limits(max_connections=clients)
@@ -71,10 +80,29 @@ async def main():
                 r = await client.get(path)
                 lat.append(time.perf_counter() - t)
                 errors += r.status_code != 200
+                await asyncio.sleep(max(0.0, interval - (time.perf_counter() - t)))
         await asyncio.gather(*(one(i) for i in range(clients)))
     print(json.dumps({"latencies": lat, "errors": errors}))
 asyncio.run(main())
 """
+
+
+@contextmanager
+def simulated_printer(kind: str, speedup: float, tmp: Path) -> Iterator[str]:
+    """The port to stream to: a sim:// URL, or a pty served by a child `adahost simulate`."""
+    if kind == "inproc":
+        yield f"sim://generic_marlin?speedup={speedup:g}"
+        return
+    link = tmp / "sim-pty"
+    proc = subprocess.Popen([*ADAHOST, "simulate", "--profile", "generic_marlin", "--speedup",
+                             f"{speedup:g}", "--link", str(link), "--quiet"], cwd=ROOT,
+                            stdout=subprocess.PIPE, text=True)
+    try:
+        proc.stdout.readline()  # the device path: the link exists from here on
+        yield str(link)
+    finally:
+        proc.send_signal(2)
+        proc.wait(10)
 
 
 def cpu_seconds(pid: int) -> float:
@@ -117,7 +145,7 @@ class Daemon:
         prefix = ADAHOST
         if profile is not None:
             prefix = [sys.executable, "-m", "pyinstrument", "-o", str(profile),
-                      "-r", "html" if profile.suffix == ".html" else "text", "-m", "host.cli"]
+                      "-r", RENDERERS.get(profile.suffix, "text"), "-m", "host.cli"]
         self.proc = subprocess.Popen([*prefix, "serve", "--config", str(config), "--state-dir",
                                       str(state), "--http-port", "0", "--log-level", "warning"],
                                      cwd=ROOT)
@@ -163,11 +191,15 @@ class Daemon:
         self.proc.wait(30)
 
 
-def run_load(daemon: Daemon, kind: str, clients: int, seconds: float, tmp: Path) -> dict:
-    """Closed-loop load from another process: requests, latency percentiles (ms), errors."""
+def run_load(daemon: Daemon, kind: str, clients: int, seconds: float, tmp: Path,
+             interval: float = 0.0) -> dict:
+    """Load from another process: requests, latency percentiles (ms), errors. Closed loop
+    (each client asks again at once) unless `interval` paces each client (wrk waits that
+    long after each answer; the python client to that long after each request began)."""
     if kind == "wrk":
         script = tmp / "status.lua"
-        script.write_text(WRK_SCRIPT % ", ".join(f'"{p}"' for p in STATUS_PATHS))
+        script.write_text(WRK_SCRIPT % (", ".join(f'"{p}"' for p in STATUS_PATHS),
+                                        round(interval * 1000)))
         out = subprocess.run(["wrk", "-t1", f"-c{clients}", f"-d{seconds:g}s", "--timeout", "30s",
                               "-s", str(script), "-H", f"X-Api-Key: {daemon.key}", daemon.url],
                              capture_output=True, text=True, check=True).stdout
@@ -176,7 +208,7 @@ def run_load(daemon: Daemon, kind: str, clients: int, seconds: float, tmp: Path)
         return {"requests": n, "p50": p50 / 1e3, "p95": p95 / 1e3, "p99": p99 / 1e3,
                 "max": worst / 1e3, "errors": errors}
     out = subprocess.run([sys.executable, "-c", PYTHON_LOAD, daemon.url, daemon.key,
-                          str(clients), str(seconds), ",".join(STATUS_PATHS)],
+                          str(clients), str(seconds), ",".join(STATUS_PATHS), str(interval)],
                          capture_output=True, text=True, check=True, cwd=ROOT).stdout
     data = json.loads(out)
     ms = sorted(1000 * x for x in data["latencies"])
@@ -210,11 +242,16 @@ def main() -> None:
     ap.add_argument("--clients", type=int, default=50)
     ap.add_argument("--window", type=float, default=4.0, help="seconds per measured window")
     ap.add_argument("--load", choices=("auto", "wrk", "python"), default="auto")
+    ap.add_argument("--interval", type=float, default=0.5, help="also a paced run: each "
+                    "client asks every INTERVAL s, as a dashboard does (0: skip it)")
     ap.add_argument("--profile", type=Path, help="run the daemon under pyinstrument")
+    ap.add_argument("--printer", choices=("inproc", "pty"), default="inproc",
+                    help="sim:// inside the streaming process, or `adahost simulate` in a "
+                    "child process on a pseudo-terminal (like a real printer on USB)")
     args = ap.parse_args()
     load_kind = args.load if args.load != "auto" else ("wrk" if shutil.which("wrk") else "python")
-    port = f"sim://generic_marlin?speedup={args.speedup:g}"
-    with tempfile.TemporaryDirectory(prefix="bench_daemon_") as tmp:
+    with tempfile.TemporaryDirectory(prefix="bench_daemon_") as tmp, \
+            simulated_printer(args.printer, args.speedup, Path(tmp)) as port:
         tmp = Path(tmp)
         gcode = tmp / "segments.gcode"
         lines = make_gcode(gcode, args.lines)
@@ -253,8 +290,15 @@ def main() -> None:
                 time.sleep(0.02)
             rate_a, cpu_a, _ = stream_window(daemon, job_id, args.window)
             rate_b, cpu_b, busy = stream_window(daemon, job_id, args.window, load)
+            paced = None
+            if args.interval > 0:
+                rate_c, _, paced = stream_window(daemon, job_id, args.window, lambda: run_load(
+                    daemon, load_kind, args.clients, args.window, tmp, args.interval))
             left = daemon.wait_done(job_id)
             show_latency("while printing", busy, args.window)
+            if paced is not None:
+                show_latency(f"paced {args.interval:g} s ", paced, args.window)
+                print(f"  stream under the paced load: {rate_c:8.0f} lines/s")
             print(f"  stream: {rate_a:8.0f} lines/s without load, {rate_b:8.0f} with it "
                   f"({rate_b / rate_a:.2f} of the unloaded rate)")
             if busy["requests"]:
