@@ -5,7 +5,10 @@ import json
 import threading
 
 import pytest
-from daemon_helpers import FakePrinters, RunningDaemon, gcode_file, two_printer_settings
+from daemon_helpers import (FakePrinters, RunningDaemon, gcode_file, two_printer_settings,
+                            wait_until)
+
+from host.daemon.settings import DaemonSettings, ServerSettings
 
 from host.daemon.slice_job import slice_in_subprocess
 from host.daemon.worker import SliceFailed, SliceRequest
@@ -45,6 +48,25 @@ def test_event_stream_follows_a_job(tmp_path):
         assert states == ["queued", "heating", "printing", "done"]
         assert progress and progress == sorted(progress)
         assert progress[-1] <= job["size"] and all(n >= 1 for n in progress)
+    finally:
+        d.close()
+
+
+def test_event_streams_past_the_limit_get_503_json(tmp_path):
+    base = two_printer_settings()
+    settings = DaemonSettings(server=ServerSettings(max_event_clients=2), printers=base.printers)
+    d = RunningDaemon(settings, tmp_path / "s", session_factory=FakePrinters())
+    try:
+        with d.client.stream("GET", "/api/v1/events") as first, \
+                d.client.stream("GET", "/api/v1/events") as second:
+            assert next(_events(first))["type"] == next(_events(second))["type"] == "hello"
+            refused = d.client.get("/api/v1/events")
+            assert refused.status_code == 503
+            assert "max_event_clients" in refused.json()["error"]
+        # both closed: their slots come back once the server notices the disconnects
+        wait_until(lambda: d.station.hub.subscriber_count == 0, what="streams released")
+        with d.client.stream("GET", "/api/v1/events") as again:
+            assert again.status_code == 200 and next(_events(again))["type"] == "hello"
     finally:
         d.close()
 

@@ -13,18 +13,24 @@
 
 The upload is the raw request body (curl --data-binary @part.stl), so the file streams to
 disk as it arrives and the CLI needs no multipart encoder.
+
+Handlers that answer from memory (status, temperatures, the job in progress) are `async def`
+and run on the event loop without a threadpool hop; those that touch SQLite or the upload
+folder are plain `def`, which FastAPI runs in its threadpool, off the loop.
 """
 from __future__ import annotations
 
 import asyncio
 from typing import Annotated
 
+import anyio
+
 from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
 
-from host.daemon.errors import BadRequest, Conflict
-from host.daemon.events import sse_frame
+from host.daemon.errors import BadRequest, Conflict, Unavailable
+from host.daemon.events import HubFull, sse_frame
 from host.daemon.station import Station
 from host.daemon.store import STATES
 from host.daemon.uploads import kind_of, store_stream, unique_path, upload_path
@@ -43,13 +49,13 @@ class Commands(BaseModel):
 
 
 @router.get("/printers")
-def printers(request: Request) -> list[dict]:
+async def printers(request: Request) -> list[dict]:
     station = station_of(request)
     return [station.printer_status(name, history=0) for name in station.workers]
 
 
 @router.get("/printers/{name}")
-def printer(request: Request, name: str, history: Annotated[int, Query(ge=0, le=1000)] = 60):
+async def printer(request: Request, name: str, history: Annotated[int, Query(ge=0, le=1000)] = 60):
     return station_of(request).printer_status(name, history=history)
 
 
@@ -134,21 +140,48 @@ def delete(request: Request, job_id: int) -> Response:
     return Response(status_code=204)
 
 
+class _EventStream(StreamingResponse):
+    """Ends as soon as the client goes (Starlette on ASGI 2.4 notices only at the next write,
+    up to a keepalive later, and the slot would stay taken until then), and removes its
+    subscriber however it ends, even if the body never started."""
+
+    def __init__(self, content, remove, **kwargs):
+        super().__init__(content, **kwargs)
+        self._remove = remove
+
+    async def __call__(self, scope, receive, send) -> None:
+        try:
+            async with anyio.create_task_group() as group:
+                async def watch() -> None:
+                    while (await receive())["type"] != "http.disconnect":
+                        pass
+                    group.cancel_scope.cancel()
+
+                group.start_soon(watch)
+                await super().__call__(scope, receive, send)
+                group.cancel_scope.cancel()
+        finally:
+            self._remove()
+
+
 @router.get("/events")
 async def events(request: Request) -> StreamingResponse:
     station = station_of(request)
     snapshot = [station.printer_status(name, history=0) for name in station.workers]
+    try:
+        queue, remove = station.hub.add_subscriber()
+    except HubFull as exc:
+        raise Unavailable(f"{exc}; close one or raise server.max_event_clients") from None
 
     async def stream():
-        async with station.hub.subscribe() as queue:
-            yield sse_frame({"type": "hello", "printers": snapshot})
-            while True:
-                try:
-                    event = await asyncio.wait_for(queue.get(), KEEPALIVE_S)
-                except TimeoutError:
-                    yield ": keepalive\n\n"  # proxies drop connections that stay silent
-                    continue
-                yield sse_frame(event)
+        yield sse_frame({"type": "hello", "printers": snapshot})
+        while True:
+            try:
+                event = await asyncio.wait_for(queue.get(), KEEPALIVE_S)
+            except TimeoutError:
+                yield ": keepalive\n\n"  # proxies drop connections that stay silent
+                continue
+            yield sse_frame(event)
 
-    return StreamingResponse(stream(), media_type="text/event-stream",
-                             headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
+    return _EventStream(stream(), remove, media_type="text/event-stream",
+                        headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})

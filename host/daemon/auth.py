@@ -49,7 +49,7 @@ def require_key(expected: str):
     """A FastAPI dependency that lets only requests carrying `expected` through."""
     expected_bytes = expected.encode()
 
-    def check(request: Request) -> None:
+    async def check(request: Request) -> None:  # async: no threadpool hop per request
         given = presented_key(request)
         if given is None:
             raise HTTPException(401, "an API key is needed (X-Api-Key header, "

@@ -21,3 +21,9 @@ class Conflict(StationError):
 
 class UnsupportedFile(StationError):
     status = 415
+
+
+class Unavailable(StationError):
+    """Out of a resource for now (event streams); try again later."""
+
+    status = 503

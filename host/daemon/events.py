@@ -2,7 +2,8 @@
 
 Workers publish from their own threads; each subscriber is an asyncio queue on the server's
 event loop, fed through `call_soon_threadsafe`. A client that stops reading loses its oldest
-events rather than growing the daemon's memory.
+events rather than growing the daemon's memory, and past `limit` subscribers a new one is
+refused (each costs a queue and a loop wake-up per event).
 """
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import asyncio
 import json
 import threading
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from typing import Any
 
@@ -23,8 +24,13 @@ def _put_dropping_oldest(queue: asyncio.Queue, event: dict[str, Any]) -> None:
     queue.put_nowait(event)
 
 
+class HubFull(Exception):
+    """As many subscribers as the hub allows are already listening."""
+
+
 class EventHub:
-    def __init__(self) -> None:
+    def __init__(self, limit: int | None = None) -> None:
+        self.limit = limit
         self._lock = threading.Lock()
         self._subscribers: set[tuple[asyncio.AbstractEventLoop, asyncio.Queue]] = set()
 
@@ -45,16 +51,26 @@ class EventHub:
         with self._lock:
             return len(self._subscribers)
 
-    @asynccontextmanager
-    async def subscribe(self) -> AsyncIterator[asyncio.Queue]:
+    def add_subscriber(self) -> tuple[asyncio.Queue, Callable[[], None]]:
+        """A new subscriber's queue and the call that removes it; HubFull past the limit."""
         entry = (asyncio.get_running_loop(), asyncio.Queue(QUEUE_LIMIT))
         with self._lock:
+            if self.limit is not None and len(self._subscribers) >= self.limit:
+                raise HubFull(f"{self.limit} event streams are open already (the limit)")
             self._subscribers.add(entry)
-        try:
-            yield entry[1]
-        finally:
+
+        def remove() -> None:
             with self._lock:
                 self._subscribers.discard(entry)
+        return entry[1], remove
+
+    @asynccontextmanager
+    async def subscribe(self) -> AsyncIterator[asyncio.Queue]:
+        queue, remove = self.add_subscriber()
+        try:
+            yield queue
+        finally:
+            remove()
 
 
 def sse_frame(event: dict[str, Any]) -> str:

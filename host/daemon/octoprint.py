@@ -25,6 +25,10 @@ It emulates exactly:
 
 Everything else (SD card, timelapse, slicing via OctoPrint's slicer, users, plugins) is
 absent and answers 404. An STL uploaded here is sliced by adahost with the printer's preset.
+
+Handlers that answer from memory (status, temperatures, the job in progress) are `async def`
+and run on the event loop without a threadpool hop; those that touch SQLite or the upload
+folder are plain `def`, which FastAPI runs in its threadpool, off the loop.
 """
 from __future__ import annotations
 
@@ -108,18 +112,18 @@ def _existing(request: Request, location: str, path: str) -> Path:
 # ---- server ---------------------------------------------------------------------------------
 
 @router.get("/version")
-def version() -> dict:
+async def version() -> dict:
     return {"api": "0.1", "server": OCTOPRINT_VERSION,
             "text": f"OctoPrint {OCTOPRINT_VERSION} (adahost {ADAHOST_VERSION})"}
 
 
 @router.get("/server")
-def server() -> dict:
+async def server() -> dict:
     return {"version": OCTOPRINT_VERSION, "safemode": None}
 
 
 @router.get("/settings")
-def settings() -> dict:
+async def settings() -> dict:
     return {"api": {"allowCrossOrigin": False},
             "feature": {"sdSupport": False, "temperatureGraph": True},
             "folder": {"uploads": "local"},
@@ -129,7 +133,7 @@ def settings() -> dict:
 
 
 @router.get("/connection")
-def connection(request: Request) -> dict:
+async def connection(request: Request) -> dict:
     w = _printer(request)
     state = _station(request).printer_state(w.name)
     baud = w.profile.serial.baud
@@ -147,7 +151,7 @@ class ConnectionCommand(BaseModel):
 
 
 @router.post("/connection", status_code=204)
-def connection_command(request: Request, body: ConnectionCommand) -> Response:
+async def connection_command(request: Request, body: ConnectionCommand) -> Response:
     w = _printer(request)
     if body.command != "connect":
         raise Conflict(f"'{body.command}' is not supported: adahost keeps its configured "
@@ -206,7 +210,7 @@ async def upload(request: Request, response: Response, location: str,
     want_select = want_print or _truthy(select)
     if await asyncio.to_thread(station.store.uses_source, target):
         raise Conflict(f"'{target.name}' belongs to a job that has not finished")
-    if want_print and station.is_busy(w.name):
+    if want_print and station.looks_busy(w.name):  # submit() decides under its lock
         raise Conflict(f"printer '{w.name}' is busy with another job")
     await asyncio.to_thread(store_file, file.file, target)
     effective_print = effective_select = False
@@ -296,7 +300,7 @@ def _job_file(request: Request, job: Job | None, selected: Path | None) -> dict[
 
 
 @router.get("/job")
-def job_info(request: Request) -> dict:
+async def job_info(request: Request) -> dict:
     station, w = _station(request), _printer(request)
     job = station.active_job(w.name)
     state = station.printer_state(w.name)
@@ -365,7 +369,7 @@ def _tempdata(reading: dict[str, Any], tool: str) -> dict[str, Any]:
 
 
 @router.get("/printer")
-def printer_state(request: Request, history: str | None = None, limit: int | None = None,
+async def printer_state(request: Request, history: str | None = None, limit: int | None = None,
                   exclude: str = "") -> dict:
     station, w = _station(request), _printer(request)
     if not _operational(w):
@@ -412,7 +416,7 @@ class ArbitraryCommand(BaseModel):
 
 
 @router.post("/printer/command", status_code=204)
-def printer_command(request: Request, body: ArbitraryCommand) -> Response:
+async def printer_command(request: Request, body: ArbitraryCommand) -> Response:
     w = _printer(request)
     if body.script is not None:
         raise BadRequest("G-code scripts are not supported; send 'commands'")

@@ -28,6 +28,7 @@ class ServerSettings(_Strict):
     host: str = "127.0.0.1"  # loopback unless the owner opens it up
     port: int = Field(DEFAULT_HTTP_PORT, ge=0, le=65535)
     max_upload_mb: float = Field(256.0, gt=0)
+    max_event_clients: int = Field(16, ge=1)  # open /api/v1/events streams; more get 503
     state_dir: Path | None = None  # None: --state-dir, $STATE_DIRECTORY, ~/.local/state/adahost
 
     @property

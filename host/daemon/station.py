@@ -37,7 +37,7 @@ class Station:
             d.mkdir(parents=True, exist_ok=True)
         self.store = JobStore(state_dir / "jobs.sqlite")
         self.interrupted_at_start = self.store.recover()
-        self.hub = EventHub()
+        self.hub = EventHub(limit=settings.server.max_event_clients)
         self.started_at = time.time()
         self._submit_lock = threading.Lock()
         self.selected: dict[str, Path | None] = {p.name: None for p in settings.printers}
