@@ -63,9 +63,8 @@ def print_command(
     ] = 5.0,
 ) -> None:
     from host.cli import fail
-    from host.files import check_output, check_part, is_gcode
-    from host.job import (GcodeFile, SliceStage, count_lines, interrupted_while_slicing,
-                          sliced_gcode)
+    from host.files import check_output, check_part, checked_gcode_lines, is_gcode
+    from host.job import GcodeFile, SliceStage, interrupted_while_slicing, sliced_gcode
     from host.ports import PortError, check_port, profile_for_port
     from host.slice_options import resolve_settings
 
@@ -85,7 +84,7 @@ def print_command(
         check_output(gcode_out, "--gcode-out")
     print(f"adahost: printer profile {printer.id} ({why})", file=sys.stderr)
     if is_gcode(part):
-        gcode = GcodeFile(part, count_lines(part), temporary=False)
+        gcode = GcodeFile(part, checked_gcode_lines(part), temporary=False)
     else:
         stage = SliceStage()
         try:

@@ -107,3 +107,47 @@ def check_plot_path(path: Path, option: str) -> Path:
                    ".pdf)")
     check_output(path, option)
     return path
+
+
+# Marlin's MAX_CMD_SIZE is 96 bytes for the whole line; the host adds "N<line> " and "*<sum>"
+MAX_COMMAND_CHARS = 80
+_CHUNK = 1 << 20
+
+
+def checked_gcode_lines(path: Path) -> int:
+    """The line count of a G-code file to print, refusing (exit 1, one line) what no printer
+    can take: an empty file, binary data, or a command longer than the firmware reads.
+
+    Read in 1 MB chunks; only the rare long lines are looked at one by one (a comment may be
+    long: the host strips it before sending).
+    """
+    from host.cli import fail
+
+    count, last, carry = 0, b"\n", b""
+    with path.open("rb") as fh:
+        while chunk := fh.read(_CHUNK):
+            if b"\0" in chunk:
+                raise fail(f"{path}: binary data (NUL bytes), not a G-code text file")
+            rows = (carry + chunk).split(b"\n")
+            carry = rows.pop()
+            for k, row in enumerate(rows):
+                _check_command_length(path, count + k + 1, row)
+            count += len(rows)
+            last = chunk[-1:]
+    if carry:
+        _check_command_length(path, count + 1, carry)
+    total = count + (last != b"\n")
+    if total == 0:
+        raise fail(f"{path}: empty G-code file, nothing to print")
+    return total
+
+
+def _check_command_length(path: Path, number: int, row: bytes) -> None:
+    if len(row) > MAX_COMMAND_CHARS:
+        command = row.split(b";", 1)[0].strip()
+        if len(command) > MAX_COMMAND_CHARS:
+            from host.cli import fail
+
+            raise fail(f"{path}: line {number:,} is a command of {len(command)} characters; "
+                       f"Marlin reads at most {MAX_COMMAND_CHARS} (96 with the line number "
+                       "and checksum)")

@@ -167,3 +167,20 @@ def test_ctrl_c_while_printing_cancels_safely_and_says_where(tmp_path):
     assert "heaters and motors were turned off" in last
     assert commands[-3:] == ["M104 S0", "M140 S0", "M84"]
     assert len(commands) < 40 * 50  # stopped, not finished
+
+
+@pytest.mark.parametrize("content, says", [
+    (b"", "empty G-code file, nothing to print"),
+    (b"G28\nG1 X1\x00\x07\nG1 X2\n", "binary data (NUL bytes)"),
+    (b"G28\n; a long comment is fine " + b"x" * 200 + b"\nG1 X1 " + b"Y1 " * 40 + b"\n",
+     "line 3 is a command of 125 characters"),  # it would never fit the firmware's buffer
+])
+def test_gcode_no_printer_can_take_is_refused_before_connecting(monkeypatch, capsys, tmp_path,
+                                                                content, says):
+    job = tmp_path / "job.gcode"
+    job.write_bytes(content)
+    monkeypatch.setattr("drivers.printer.PrinterSession.connect",
+                        lambda *a, **k: pytest.fail("connected"))
+    code, stdout, stderr = run(monkeypatch, capsys, "print", job, "--port", "sim://um2")
+    assert code == exitcodes.BAD_INPUT and stdout == ""
+    assert stderr.splitlines()[-1].startswith(f"adahost: error: {job}: {says}")
