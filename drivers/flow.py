@@ -108,6 +108,8 @@ class FlowWindow:
         """A probe goes beyond the command buffer (the firmware takes lines into its receive
         buffer while its queue is full) but never beyond the receive buffer; the copies of
         dropped lines count when the probe itself is served again."""
+        if not self._lines:
+            return True  # as fits(): with nothing in flight, waiting would wait forever
         ghost = self.ghost_bytes if ghosts else 0
         return self._ring_cost(wire_length) + ghost < self.rx_buffer
 

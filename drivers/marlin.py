@@ -29,7 +29,7 @@ from drivers.marlin_events import (Confirmed, Event, JobEnded, Message, Ready, S
 from drivers.marlin_parse import (clean_command, command_code, escape_for_um2, format_line,
                                   is_busy, is_start, is_wait, parse_capability, parse_error,
                                   parse_firmware_info, parse_ok, parse_resend,
-                                  parse_temperatures)
+                                  parse_temperatures, parse_unknown_command)
 from drivers.resend import ResendPolicy
 
 __all__ = ["MarlinProtocol", "Confirmed", "Event", "JobEnded", "Message", "Ready", "Stats",
@@ -183,13 +183,17 @@ class MarlinProtocol:
         if info is not None:
             self.firmware_info = info
             return
+        unknown = parse_unknown_command(line)
+        if unknown is not None and self.window.find(lambda sent: sent.command == unknown) is None:
+            # Not a line of ours: the rest of a line a flush cut, or one whose `N` got
+            # corrupted, ran unchecked; the ok it is about to get is not any line's.
+            self._stray_oks += 1
         self._emit(Message(line))
 
     def _on_ok(self, ok, now: float) -> None:
         self.stats.oks += 1
-        if len(self.window) and not self.window.waits():
-            gap = min(now - self._last_progress, self.timeout)
-            self._ok_gap = gap if self._ok_gap is None else 0.9 * self._ok_gap + 0.1 * gap
+        gap = min(now - self._last_progress, self.timeout) if (
+            len(self.window) and not self.window.waits()) else None
         self._last_progress = now
         if ok.temperatures:
             self._last_temp = now
@@ -206,15 +210,21 @@ class MarlinProtocol:
                 return
         elif self.resends.take_ok():  # the ok Marlin prints after each `Resend:`
             return
+        elif self._stray_oks:
+            self._stray_oks -= 1
+            return
         sent = self.window.retire_oldest()
         if sent is None:
             self._emit(Message("an ok arrived with nothing in flight", "warning"))
             return
+        if gap is not None:  # the pace of oks for lines, not of those after requests
+            self._ok_gap = gap if self._ok_gap is None else 0.9 * self._ok_gap + 0.1 * gap
         self._confirm(sent)
 
     def _on_resend(self, number: int, now: float) -> None:
         self.stats.resend_requests += 1
         self._last_progress = now
+        self._probes_unanswered = 0  # it reads what we send: alive, whatever it asks
         self.resends.on_request_line()
         horizon = 2 * self.window.command_buffer + 4
         decision = self.resends.decide(number, self._confirmed, self._next_number,
@@ -239,7 +249,10 @@ class MarlinProtocol:
                 self._emit(Message(f"the printer asks for line {number} again: resending",
                                    "warning"))
                 self._confirmed = number - 1
-            self._rewind(number)
+                self._rewind(number)
+                self.resends.recounted = True
+            else:
+                self._rewind(number)
 
     def _rewind(self, number: int) -> None:
         dropped = self.window.drop_from(number)
@@ -263,6 +276,7 @@ class MarlinProtocol:
             self.window.ghost_bytes = 0  # every copy sent before the resent line is gone
         self._confirmed = max(self._confirmed, sent.number)
         self._probes_unanswered = 0
+        self._stall_pass = False
         job = self._job
         if sent.origin == "job" and job is not None:
             job.last_confirmed = sent.source_index
@@ -299,7 +313,17 @@ class MarlinProtocol:
 
     def _may_send(self, sent: SentLine) -> bool:
         if sent.origin != "probe":
-            return self.window.fits(len(sent.wire))
+            if self.window.fits(len(sent.wire)):
+                return True
+            if (self._stall_pass and self._cursor < self._next_number
+                    and self.window.fits_probe(len(sent.wire))):
+                # after a silence, the lines held back by a rewind go past the command limit
+                # (never past the receive buffer): lines in flight the firmware will never
+                # answer (a copy it took for a duplicate) must not hold back the probe
+                # numbered after them
+                self.stats.stall_lines += 1
+                return True
+            return False
         # a probe served again: mind the old copies
         return self.window.fits_probe(len(sent.wire), ghosts=self._cursor < self._next_number)
 
@@ -387,8 +411,10 @@ class MarlinProtocol:
         return last + interval
 
     def _stall_deadline(self) -> float | None:
-        if self.state in ("new", "halted", "disconnected") or not len(self.window):
+        if self.state in ("new", "halted", "disconnected"):
             return None
+        if not len(self.window) and self._cursor >= self._next_number:
+            return None  # nothing owed: lines held back by a rewind still count below
         waits = self.window.waits()
         if "user" in waits:
             return None
@@ -416,10 +442,13 @@ class MarlinProtocol:
         # of a dropped line can still sit in the receive buffer.
         self.resends.forget_echoes()
         self.window.ghost_bytes = 0
+        self._stray_oks = 0
+        self._stall_pass = self._cursor < self._next_number
         if self.state == "connecting":
             self.connect(now)  # the board may have been booting: say hello again
             return
-        if self._probe_outstanding():
+        if self.window.find(lambda sent: sent.origin in QUERIES) is not None:
+            # a probe that went out; one still queued behind held-back lines asked nothing
             self._probes_unanswered += 1
             if self._probes_unanswered >= self.max_probes:
                 waited = self.timeout * (self.max_probes + 1)
@@ -480,6 +509,8 @@ class MarlinProtocol:
         self._confirmed = -1
         self.resends.reset()
         self._probes_unanswered = 0
+        self._stray_oks = 0  # oks owed to commands that ran unchecked, not to our lines
+        self._stall_pass = False
         self._ok_gap: float | None = None  # a running mean of the time between oks
         self._last_progress = 0.0
         self._built: SentLine | None = None

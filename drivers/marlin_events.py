@@ -57,5 +57,6 @@ class Stats:
     stale_ignored: int = 0
     probes: int = 0
     early_probes: int = 0
+    stall_lines: int = 0  # lines let past the command limit after a silence
     oks: int = 0
     extra: dict = field(default_factory=dict)

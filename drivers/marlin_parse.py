@@ -235,6 +235,17 @@ def parse_firmware_info(line: str) -> dict[str, str] | None:
     return {key: value.strip() for key, value in _INFO_FIELD.findall(line[start:])}
 
 
+_UNKNOWN_COMMAND = re.compile(r'^echo:\s*Unknown command:\s*"(.*)"\s*$')
+
+
+def parse_unknown_command(line: str) -> str | None:
+    """The text of `echo:Unknown command: "M9999"`, without a trailing `*checksum`."""
+    match = _UNKNOWN_COMMAND.match(line)
+    if match is None:
+        return None
+    return _TRAILING_CHECKSUM.sub("", match.group(1)).strip()
+
+
 def is_busy(line: str) -> bool:
     """HOST_KEEPALIVE's `echo:busy: processing` / `paused for user` / `paused for input`."""
     return line.startswith(("echo:busy:", "busy:", "echo: busy:"))

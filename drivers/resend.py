@@ -23,7 +23,9 @@ class ResendPolicy:
         self.target: int | None = None  # the line last rewound to, until it is confirmed
         self.echo_budget = 0  # requests for `target` still expected from lines behind it
         self.oks_owed = 0  # plain oks that belong to requests, not to lines
+        self.recounted = False  # the last rewind went below the lines counted confirmed
         self._error_counted = False
+        self._error_before = self._bare = False
         self._stale_number: int | None = None
         self._stale_repeats = 0
         self._served: deque[int] = deque(maxlen=64)
@@ -33,11 +35,14 @@ class ResendPolicy:
         """Count the coming ok here, so a garbled `Resend:` line does not leave it unowned."""
         if "no line number" in text.lower():
             return  # a line without N is dropped with neither resend nor ok
+        self._error_before = True
         if self.resend_sends_ok:
             self.oks_owed += 1
             self._error_counted = True
 
     def on_request_line(self) -> None:
+        # Marlin prints `Error:...` before each request; one without is a repeated line
+        self._bare, self._error_before = not self._error_before, False
         if self._error_counted:
             self._error_counted = False
         elif self.resend_sends_ok:
@@ -74,6 +79,8 @@ class ResendPolicy:
             if not near and self._stale_repeats >= 3:
                 return RESET
             return STALE
+        if number == self.target and self._bare:
+            return ECHO  # the same request printed twice, not a new fault
         if number == self.target and self.echo_budget > 0:
             self.echo_budget -= 1
             return ECHO
@@ -82,6 +89,7 @@ class ResendPolicy:
     def rewound(self, number: int, dropped: int) -> None:
         """The protocol rewound to `number`, dropping that many lines from the window."""
         self._served.append(number)
+        self.recounted = False
         self.target = number
         self.echo_budget = max(0, dropped - 1)  # each later line in flight may echo once
 
@@ -91,7 +99,10 @@ class ResendPolicy:
         if number != self.target:
             return False
         self.target, self.echo_budget = None, 0
-        return True
+        recounted, self.recounted = self.recounted, False
+        # after a recount the ok may be a later line's (the firmware had it all along), so
+        # the copies of the dropped lines may still sit in its receive buffer
+        return not recounted
 
     def forget_echoes(self) -> None:
         """After a long silence every old copy has arrived: what comes now is no echo."""

@@ -5,6 +5,15 @@ fit, a command queue of BUFSIZE, the line-number check before the checksum check
 `Error:` / `Resend:` / `ok` triple with the receive buffer flushed, M110, M105's `ok T:`.
 Every step is explicit (deliver bytes, parse a line, execute a command) so a test or
 hypothesis decides the interleaving; nothing here knows about time.
+
+A line-number error flushes the receive buffer while the rest of the stream keeps arriving, so
+the line that was half in the buffer arrives as a tail without its `N`. Marlin runs a line that
+does not start with `N` unchecked (queue.cpp: `npos = (*command == 'N') ? command : nullptr`).
+Marlin 1.0/1.1 refuse such a line when it has a `*` ("No Line Number with checksum", with
+neither resend nor ok); Marlin 2.x dropped that branch and runs it. A tail that begins at its
+command therefore runs out of order on Marlin 2 and no host can tell (the firmware says only
+`ok`): `unchecked_runs` counts those, so a test can set them apart. Any other tail is an unknown
+command, answered `echo:Unknown command` and `ok`.
 """
 from __future__ import annotations
 
@@ -19,8 +28,9 @@ HOST_COMMANDS = ("M105", "M110", "M115", "M155")
 
 class FirmwareModel:
     def __init__(self, bufsize: int = 4, rx_size: int = 128, *, advanced_ok: bool = False,
-                 reads_while_busy: bool = False) -> None:
+                 reads_while_busy: bool = False, refuses_starred_tails: bool = False) -> None:
         self.bufsize = bufsize
+        self.refuses_starred_tails = refuses_starred_tails  # Marlin 1.x; 2.x runs them
         # Marlin 1.1/2.x read serial from idle() too (manage_inactivity), so a line never waits
         # in the receive buffer while the queue has a free slot; without this a test decides
         # when lines are parsed, as for firmware that reads only from its main loop.
@@ -35,10 +45,23 @@ class FirmwareModel:
         self.executed: list[str] = []  # every command taken from the queue, in order
         self.rx_overflow = False
         self.halted = False
+        self.unchecked_runs = 0  # un-numbered lines run as commands (undetectable, see above)
+        # bytes at the head of the wire that are the tail of a line a flush cut: that line has
+        # had its fault, and a second one in the same line could hide the first
+        self.cut_tail = 0
 
     # host side
     def write(self, data: bytes) -> None:
         self.wire += data
+
+    def lose_line(self) -> None:
+        """Drop the first whole line on the wire. Not the rest of one begun in the receive
+        buffer: that would join two lines, a second fault on a line that may have had one."""
+        midline = self.cut_tail > 0 or (self.rx and not self.rx.endswith(b"\n"))
+        start = self.wire.find(b"\n") + 1 if midline else 0
+        end = self.wire.find(b"\n", start)
+        if (start or not midline) and end >= 0:
+            del self.wire[start:end + 1]
 
     def corrupt(self, position: int) -> bool:
         """Change one byte in transit (never a newline, never into one)."""
@@ -46,6 +69,8 @@ class FirmwareModel:
         if not candidates:
             return False
         i = candidates[position % len(candidates)]
+        if i < self.cut_tail:
+            return False
         start = self.wire.rfind(b"\n", 0, i) + 1
         end = self.wire.find(b"\n", i)
         line = self.wire[start:end if end >= 0 else len(self.wire)]
@@ -60,6 +85,7 @@ class FirmwareModel:
     def deliver(self, count: int) -> None:
         """Move `count` bytes from the wire into the receive buffer, dropping what overflows."""
         chunk, self.wire = self.wire[:count], self.wire[count:]
+        self.cut_tail = max(0, self.cut_tail - len(chunk))
         while chunk:
             # a firmware that reads while busy takes each line as its newline arrives
             end = chunk.find(b"\n") + 1 if self.reads_while_busy else 0
@@ -88,13 +114,13 @@ class FirmwareModel:
             if line.startswith("M112"):
                 self.halted = True
                 self.replies.append("Error:Printer halted. kill() called!")
-            elif "*" in line:
-                # the tail of a line cut by a flush; Marlin 1.0 refuses it without resend or ok
+            elif "*" in line and self.refuses_starred_tails:
                 self.replies.append(f"Error:No Line Number with checksum, Last Line: {self.last_n}")
             elif re.match(r"[GMT]\d", line):
+                self.unchecked_runs += line != "M108"  # the host's own, sent un-numbered
                 self.queue.append(line)
-            elif line.split()[0] != "M108":
-                # a line whose N was corrupted: Marlin runs it unchecked, as an unknown command
+            else:
+                # a line whose N was corrupted, or a cut tail: run unchecked, an unknown command
                 self.replies.append(f'echo:Unknown command: "{line}"')
                 self.replies.append("ok")
             return True
@@ -123,6 +149,8 @@ class FirmwareModel:
 
     def _line_error(self, message: str) -> bool:
         self.replies.append(f"Error:{message}, Last Line: {self.last_n}")
+        if self.rx and not self.rx.endswith(b"\n"):  # a line half in the buffer: cut
+            self.cut_tail = self.wire.find(b"\n") + 1 or len(self.wire)
         self.rx.clear()
         self.replies.append(f"Resend: {self.last_n + 1}")
         self.replies.append("ok")

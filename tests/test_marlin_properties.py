@@ -11,7 +11,7 @@ keepalives, long silences). Whatever happens, the protocol must
 """
 from __future__ import annotations
 
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import HealthCheck, assume, event, example, given, settings
 from hypothesis import strategies as st
 
 from drivers.marlin import JobEnded, MarlinProtocol
@@ -43,11 +43,13 @@ step = st.one_of(
 class Run:
     """The protocol and the model wired together, with the checks on every write."""
 
-    def __init__(self, command_buffer: int, rx_buffer: int, flow: str = "conservative") -> None:
+    def __init__(self, command_buffer: int, rx_buffer: int, flow: str = "conservative",
+                 firmware: str = "marlin2") -> None:
         self.proto = MarlinProtocol(command_buffer=command_buffer, rx_buffer=rx_buffer,
                                     timeout=5.0, poll_interval=1e9, max_probes=3, flow=flow)
         self.firmware = FirmwareModel(bufsize=command_buffer, rx_size=rx_buffer,
-                                      reads_while_busy=flow == "queue")
+                                      reads_while_busy=flow == "queue",
+                                      refuses_starred_tails=firmware == "marlin1")
         self.flow = flow
         self.rx_buffer = rx_buffer
         self.command_buffer = command_buffer
@@ -74,8 +76,8 @@ class Run:
                 self.sent[number] = command
             self.last_sent_seq[number] = len(self.requests)
         in_flight = [s for s in self.proto.window if s.origin != "probe"]
-        if self.flow == "conservative":
-            assert len(in_flight) <= self.command_buffer
+        if self.flow == "conservative" and not self.proto.stats.stall_lines:
+            assert len(in_flight) <= self.command_buffer  # more only after a silence
         # the lines the queue may not have taken yet fit the receive buffer (probe included)
         beyond = list(self.proto.window)[self.command_buffer if self.flow == "queue" else 0:]
         assert sum(len(s.wire) for s in beyond) < self.rx_buffer
@@ -104,8 +106,8 @@ class Run:
                     self.read(fw.replies.popleft())
         elif kind == "corrupt":
             fw.corrupt(arg)
-        elif kind == "lose_line" and b"\n" in fw.wire:
-            fw.wire = fw.wire[fw.wire.index(b"\n") + 1:]
+        elif kind == "lose_line":
+            fw.lose_line()
         elif kind == "lose_reply" and fw.replies and fw.replies[0].startswith("ok"):
             fw.replies.popleft()
         elif kind == "garble_reply" and fw.replies and not fw.replies[0].startswith("Error"):
@@ -168,11 +170,14 @@ def connect(run: Run) -> None:
 
 @settings(max_examples=500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(steps=st.lists(step, max_size=250), buffer=st.sampled_from([1, 2, 4, 8]),
-       rx=st.sampled_from([64, 128, 256]))
-def test_random_faults_never_duplicate_skip_or_overrun(steps, buffer, rx):
+       rx=st.sampled_from([64, 128, 256]), firmware=st.sampled_from(["marlin1", "marlin2"]))
+# N2 corrupted: the flush cut N5 after "N5 ", and a second fault took that tail's "*"
+@example(steps=[("deliver", 1), ("corrupt", 0), ("time", 1.0), ("deliver", 77), ("parse", 1),
+                ("corrupt", 9999)], buffer=4, rx=128, firmware="marlin1")
+def test_random_faults_never_duplicate_skip_or_overrun(steps, buffer, rx, firmware):
     # conservative only: under "queue", a lost line then a probe still overruns the model
     # (hypothesis: lose_line, deliver 25, reply 2, time 5.0 at BUFSIZE 1) - not yet fixed
-    run = Run(buffer, rx)
+    run = Run(buffer, rx, firmware=firmware)
     connect(run)
     run.proto.start_job(JOB)
     run.pump_out()
@@ -185,6 +190,9 @@ def test_random_faults_never_duplicate_skip_or_overrun(steps, buffer, rx):
     executed = run.firmware.job_commands()
     event(f"ended {end.state}, {'with' if end.resends else 'without'} resends")
     assert not run.firmware.rx_overflow, "the host overran the receive buffer"
+    # Marlin 2 runs a cut tail that begins at its command, unchecked and saying only ok: a
+    # fault of the firmware's protocol no host can see (tests/marlin_model.py)
+    assume(run.firmware.unchecked_runs == 0)
     if end.state == "done":
         assert executed == EXPECTED
         assert end.last_confirmed_line == len(JOB)

@@ -16,9 +16,10 @@ JOB_COMMANDS = ["G28", "G1 X1 Y1 F3000", "G1 X2 Y2", "G1 X3 Y3", "G1 X4 Y4", "M1
 
 
 def connected(**options) -> MarlinProtocol:
-    # temperature polls stay out of the way unless a test asks for them
+    # temperature polls stay out of the way unless a test asks for them; the window rule is
+    # pinned (these tests count lines under "conservative"), whatever FIRMWARE_RULES says
     proto = MarlinProtocol(**{"command_buffer": 4, "rx_buffer": 128, "poll_interval": 1e9,
-                              **options})
+                              "flow": "conservative", **options})
     proto.connect(0.0)
     sent = numbered(proto.bytes_to_send(0.0))
     proto.receive_line("ok", 0.0)
@@ -432,3 +433,76 @@ def test_um2_no_line_number_error_is_recovered_by_the_next_line():
         proto.receive_line(line, 1.0)
     assert numbered(proto.bytes_to_send(1.0)) == [(2, "G1 X1"), (3, "G1 X2")]
     assert any(isinstance(e, Message) and e.level == "warning" for e in proto.events())
+
+
+def test_the_ok_of_an_unknown_fragment_is_not_taken_for_a_line():
+    # a flush cut N3 after "N3 G1 X1*": the rest ("98") ran as an unknown command with an ok
+    # of its own, which is no line's; line 2 is still in flight
+    proto = connected()
+    proto.start_job(f"G1 X{i}" for i in range(10))
+    proto.bytes_to_send(1.0)  # 2..5
+    proto.receive_line('echo:Unknown command: "98"', 1.0)
+    proto.receive_line("ok", 1.0)
+    assert [sent.number for sent in proto.window] == [2, 3, 4, 5]
+    proto.receive_line("ok", 1.0)
+    assert [sent.number for sent in proto.window] == [3, 4, 5]
+
+
+def test_an_unknown_command_of_the_job_keeps_its_ok():
+    proto = connected()
+    proto.start_job(["M9876", "G1 X1"])
+    proto.bytes_to_send(1.0)
+    proto.receive_line('echo:Unknown command: "M9876"', 1.0)
+    proto.receive_line("ok", 1.0)
+    assert [sent.command for sent in proto.window] == ["G1 X1"]
+
+
+def test_a_request_printed_twice_is_served_once():
+    proto = connected()
+    proto.start_job(f"G1 X{i}" for i in range(10))
+    proto.bytes_to_send(1.0)  # 2..5
+    for line in ["Error:checksum mismatch, Last Line: 1", "Resend: 2", "Resend: 2", "ok"]:
+        proto.receive_line(line, 1.0)
+    assert [n for n, _ in numbered(proto.bytes_to_send(1.0))] == [2, 3, 4, 5]
+    assert proto.bytes_to_send(1.0) is None
+    assert proto.stats.resends_honoured == 1 and proto.stats.echoes_ignored == 1
+
+
+def test_a_probe_held_back_by_old_copies_goes_out_when_nothing_is_in_flight():
+    # every line in flight was dropped by a request and their copies filled the ghost
+    # budget: with nothing left in flight the probe at the cursor must still go
+    proto = connected(command_buffer=4, rx_buffer=64, timeout=5.0)
+    proto.start_job(f"G1 X{i}.123 Y{i}.456 E0.{i}" for i in range(10))
+    first = numbered(proto.bytes_to_send(1.0))
+    proto.poll(6.0)  # timeout: a probe joins the window
+    probe = numbered(proto.bytes_to_send(6.0))
+    assert probe[-1][1] == "M105"
+    for line in ["Error:Line Number is not Last Line Number+1, Last Line: 1", "Resend: 2",
+                 "ok"]:
+        proto.receive_line(line, 6.1)
+    again = numbered(proto.bytes_to_send(6.1))
+    assert again and again[0] == first[0]
+    assert proto.next_deadline() is not None  # never a window that waits with no clock
+
+
+def test_a_line_the_firmware_will_never_answer_does_not_wedge_a_full_window():
+    # a repeated stale request is served; the firmware already had line 2 and drops the copy
+    # without an ok; after the timeout the held-back lines go past the command limit, then the probe
+    proto = connected(command_buffer=1, timeout=5.0)
+    proto.start_job(f"G1 X{i}" for i in range(5))
+    assert numbered(proto.bytes_to_send(1.0)) == [(2, "G1 X0")]
+    proto.receive_line("ok", 1.0)
+    assert numbered(proto.bytes_to_send(1.0)) == [(3, "G1 X1")]
+    proto.receive_line("ok", 1.1)
+    assert numbered(proto.bytes_to_send(1.1)) == [(4, "G1 X2")]
+    for _ in range(2):
+        proto.receive_line("Error:Line Number is not Last Line Number+1, Last Line: 1", 1.2)
+        proto.receive_line("Resend: 2", 1.2)
+        proto.receive_line("ok", 1.2)
+    assert numbered(proto.bytes_to_send(1.2)) == [(2, "G1 X0")]
+    assert proto.bytes_to_send(1.3) is None
+    proto.poll(6.3)  # the full timeout after the last reply
+    after = numbered(proto.bytes_to_send(6.3))
+    assert after == [(3, "G1 X1"), (4, "G1 X2"), (5, "M105")]
+    assert proto.stats.stall_lines == 2
+
