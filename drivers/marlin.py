@@ -26,6 +26,7 @@ from drivers.flow import FIRMWARE_RULES, FlowWindow, SentLine, SentRing
 from drivers.job_lines import JobLines
 from drivers.marlin_events import (Confirmed, Event, JobEnded, Message, Ready, Stats,
                                    Temperatures)
+from drivers.move_time import MoveClock
 from drivers.marlin_parse import (clean_command, command_code, escape_for_um2, format_line,
                                   is_busy, is_start, is_wait, parse_capability, parse_error,
                                   parse_firmware_info, parse_ok, parse_resend,
@@ -44,6 +45,9 @@ SAFE_STOP_COMMANDS = ("M104 S0", "M140 S0", "M84")  # heaters off, motors off
 QUERIES = ("poll", "probe", "fence")  # origins of the host's own M105 lines
 EARLY_PROBE_FACTOR = 10.0  # an ok this many mean gaps overdue is probed for
 EARLY_PROBE_MIN_S = 0.05
+# Firmware that sends no busy keepalive and reads nothing while a move waits for the planner:
+# its silence is not counted against it while the moves it took may still be running.
+SILENT_FIRMWARE = frozenset({"um2"})
 
 State = str  # "new", "connecting", "idle", "printing", "halted", "disconnected"
 
@@ -57,6 +61,7 @@ class MarlinProtocol:
         self._flow = flow  # None: the rule of the firmware (drivers.flow.FIRMWARE_RULES)
         self.window = FlowWindow(command_buffer, rx_buffer, self._flow_rule(firmware))
         self.firmware = firmware
+        self._moves = MoveClock() if firmware in SILENT_FIRMWARE else None
         self.timeout = timeout
         self.long_timeout = long_timeout
         self.poll_interval = poll_interval
@@ -92,6 +97,7 @@ class MarlinProtocol:
         """The firmware turned out to be another (M115 said so): its quirks and flow rule."""
         self.firmware = firmware
         self.window.rule = self._flow_rule(firmware)
+        self._moves = MoveClock() if firmware in SILENT_FIRMWARE else None
 
     def _flow_rule(self, firmware: str) -> str:
         return self._flow or FIRMWARE_RULES.get(firmware, "conservative")
@@ -275,6 +281,8 @@ class MarlinProtocol:
         if self.resends.confirmed(sent.number):
             self.window.ghost_bytes = 0  # every copy sent before the resent line is gone
         self._confirmed = max(self._confirmed, sent.number)
+        if self._moves is not None:
+            self._moves.acknowledged(sent.number)
         self._probes_unanswered = 0
         self._stall_pass = False
         job = self._job
@@ -367,6 +375,8 @@ class MarlinProtocol:
             else:
                 self._host_queue.popleft()
             self.ring.add(sent)
+            if self._moves is not None:
+                self._moves.sent(sent.number, sent.command)
             self._next_number += 1
             self._cursor = self._next_number
         if sent.origin == "probe":
@@ -422,9 +432,17 @@ class MarlinProtocol:
             return self._last_progress + min(self.timeout, 2.0)
         if waits:
             return self._last_progress + self.long_timeout
+        busy = self._busy()
         if self._ok_gap is not None and not self._probe_outstanding():
-            return self._last_progress + min(self.timeout, self._early_probe_after())
-        return self._last_progress + self.timeout
+            return self._last_progress + busy + min(self.timeout, self._early_probe_after())
+        return self._last_progress + busy + self.timeout
+
+    def _busy(self) -> float:
+        """Seconds the firmware may stay silent working through moves it took (silent
+        firmware only; the others say `busy:`)."""
+        if self._moves is None:
+            return 0.0
+        return self._moves.backlog(sent.number for sent in self.window)
 
     def _early_probe_after(self) -> float:
         """Oks come at a steady pace; one far overdue is probably lost. Asking costs a
@@ -433,7 +451,7 @@ class MarlinProtocol:
 
     def _on_stall(self, now: float) -> None:
         if (self.state != "connecting" and not self.window.waits()
-                and now - self._last_progress < self.timeout):
+                and now < self._last_progress + self.timeout + self._busy()):
             self.stats.early_probes += 1
             self._probe()  # overdue, not yet timed out: ask, and keep the clock running
             return
@@ -514,6 +532,8 @@ class MarlinProtocol:
         self._ok_gap: float | None = None  # a running mean of the time between oks
         self._last_progress = 0.0
         self._built: SentLine | None = None
+        if self._moves is not None:
+            self._moves = MoveClock()
         self.window.clear()
         self.ring.clear()
 

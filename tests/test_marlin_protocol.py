@@ -506,3 +506,61 @@ def test_a_line_the_firmware_will_never_answer_does_not_wedge_a_full_window():
     assert after == [(3, "G1 X1"), (4, "G1 X2"), (5, "M105")]
     assert proto.stats.stall_lines == 2
 
+
+def um2_printing(moves: int, seconds_each: float, command_buffer: int = 8) -> MarlinProtocol:
+    """A UM2 protocol with a job of `moves` long moves of `seconds_each` at F600 (10 mm/s)."""
+    proto = connected(firmware="um2", command_buffer=command_buffer, rx_buffer=128,
+                      timeout=5.0)
+    length = 10.0 * seconds_each
+    proto.start_job(["G1 F600"] + [f"G1 X{length * ((i + 1) % 2):.0f}" for i in range(moves)])
+    return proto
+
+
+def test_um2_silence_while_its_planner_runs_long_moves_is_not_a_lost_connection():
+    # the UM2 acknowledges moves as it plans them: 16 planned at once, then each next ok
+    # waits for a 40 s move to finish, with no keepalive and no probe read meanwhile
+    proto = um2_printing(30, 40.0)
+    now = 1.0
+    for _ in range(17):  # G1 F600 and 16 moves into the planner
+        proto.bytes_to_send(now)
+        proto.receive_line("ok", now)
+    proto.bytes_to_send(now)
+    for _ in range(3):  # each further ok after one move's 40 s
+        deadline = proto.next_deadline()
+        assert deadline > now + 40.0
+        proto.poll(now + 39.0)
+        assert not any(isinstance(e, (Message, JobEnded)) for e in proto.events())
+        assert proto.stats.probes == 0
+        now += 40.0
+        proto.receive_line("ok", now)
+        proto.bytes_to_send(now)
+    assert proto.state == "printing" and proto.job_active
+
+
+def test_um2_that_really_went_silent_is_still_found_lost():
+    proto = um2_printing(30, 40.0)
+    now = 1.0
+    for _ in range(17):
+        proto.bytes_to_send(now)
+        proto.receive_line("ok", now)
+    proto.bytes_to_send(now)
+    gave_up = None
+    for _ in range(10):
+        deadline = proto.next_deadline()
+        if deadline is None:
+            break
+        gave_up = deadline
+        proto.poll(deadline)
+        proto.bytes_to_send(deadline)
+    end = ended(proto)
+    assert end is not None and end.state == "connection_lost"
+    # each wait is the timeout plus the planner's 16 moves and the lines in flight, no more
+    assert 1.0 + 4 * 16 * 40.0 < gave_up < 1.0 + 4 * (25 * 40.0 + 5.0)
+
+
+def test_marlin2_silence_counts_from_the_timeout_alone():
+    # Marlin 2 says busy: when it is; a silence of 5 s is suspect whatever the moves
+    proto = connected(timeout=5.0)
+    proto.start_job([f"G1 X{400 * (i % 2)} F600" for i in range(10)])
+    proto.bytes_to_send(1.0)
+    assert proto.next_deadline() <= 6.0
