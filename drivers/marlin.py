@@ -24,27 +24,21 @@ from typing import Iterable
 from drivers import resend
 from drivers.flow import FIRMWARE_RULES, FlowWindow, SentLine, SentRing
 from drivers.job_lines import JobLines
+from drivers.marlin_deadlines import Deadlines
 from drivers.marlin_events import (Confirmed, Event, JobEnded, Message, Ready, Stats,
                                    Temperatures)
+from drivers.marlin_parse import (clean_command, command_code, escape_for_um2, is_busy, is_start,
+                                  is_wait, parse_capability, parse_error, parse_firmware_info,
+                                  parse_ok, parse_resend, parse_temperatures,
+                                  parse_unknown_command)
+from drivers.marlin_sending import Sending
 from drivers.move_time import MoveClock
-from drivers.marlin_parse import (clean_command, command_code, escape_for_um2, format_line,
-                                  is_busy, is_start, is_wait, parse_capability, parse_error,
-                                  parse_firmware_info, parse_ok, parse_resend,
-                                  parse_temperatures, parse_unknown_command)
 from drivers.resend import ResendPolicy
 
 __all__ = ["MarlinProtocol", "Confirmed", "Event", "JobEnded", "Message", "Ready", "Stats",
            "Temperatures"]
 
-# Commands that may keep the firmware from answering for minutes (homing, probing, heating,
-# waiting for moves) and those that wait for a person (filament change, pause for user).
-LONG_COMMANDS = frozenset({"G28", "G29", "G33", "G34", "G35", "G4", "G76", "M109", "M190",
-                           "M191", "M303", "M400", "M48", "M226"})
-USER_WAIT_COMMANDS = frozenset({"M0", "M1", "M600", "M25", "M125"})
 SAFE_STOP_COMMANDS = ("M104 S0", "M140 S0", "M84")  # heaters off, motors off
-QUERIES = ("poll", "probe", "fence")  # origins of the host's own M105 lines
-EARLY_PROBE_FACTOR = 10.0  # an ok this many mean gaps overdue is probed for
-EARLY_PROBE_MIN_S = 0.05
 # Firmware that sends no busy keepalive and reads nothing while a move waits for the planner:
 # its silence is not counted against it while the moves it took may still be running.
 SILENT_FIRMWARE = frozenset({"um2"})
@@ -52,7 +46,10 @@ SILENT_FIRMWARE = frozenset({"um2"})
 State = str  # "new", "connecting", "idle", "printing", "halted", "disconnected"
 
 
-class MarlinProtocol:
+class MarlinProtocol(Sending, Deadlines):
+    """The state machine: commands from the host and what the printer said are handled here;
+    what goes out next is drivers.marlin_sending's, what time does drivers.marlin_deadlines'."""
+
     def __init__(self, command_buffer: int = 4, rx_buffer: int = 128, *,
                  firmware: str = "marlin2", timeout: float = 5.0, long_timeout: float = 600.0,
                  poll_interval: float = 2.0, max_probes: int = 3, learn_buffer: bool = True,
@@ -298,192 +295,8 @@ class MarlinProtocol:
         self._emit(Confirmed(sent))
         self._maybe_finish()
 
-    # ------------------------------------------------------------------ what to send
-
-    def bytes_to_send(self, now: float) -> bytes | None:
-        out = self._urgent
-        self._urgent = []
-        if self.state not in ("halted", "disconnected", "new"):
-            was_empty = not len(self.window)
-            while True:
-                sent = self._next_line()
-                if sent is None or not self._may_send(sent):
-                    break
-                self._commit(sent)
-                out.append(sent.wire)
-            if was_empty and len(self.window):
-                self._last_progress = now  # the stall clock starts with the first line out
-        if not out:
-            return None
-        data = b"".join(out)
-        self.stats.bytes_sent += len(data)
-        return data
-
-    def _may_send(self, sent: SentLine) -> bool:
-        if sent.origin != "probe":
-            if self.window.fits(len(sent.wire)):
-                return True
-            if (self._stall_pass and self._cursor < self._next_number
-                    and self.window.fits_probe(len(sent.wire))):
-                # after a silence, the lines held back by a rewind go past the command limit
-                # (never past the receive buffer): lines in flight the firmware will never
-                # answer (a copy it took for a duplicate) must not hold back the probe
-                # numbered after them
-                self.stats.stall_lines += 1
-                return True
-            return False
-        # a probe served again: mind the old copies
-        return self.window.fits_probe(len(sent.wire), ghosts=self._cursor < self._next_number)
-
-    def _next_line(self) -> SentLine | None:
-        """The line that goes out next, built but not yet committed."""
-        if self._cursor < self._next_number:
-            return self.ring.get(self._cursor)
-        if self._host_queue:
-            command, origin = self._host_queue[0]
-            return self._build(command, origin)
-        job = self._job
-        if job is None or job.paused or job.cancelling or self.state != "printing":
-            return None
-        if job.pending is None:
-            self._read_job_line(job)
-            if job.pending is None:
-                self._maybe_finish()
-                return None
-        command, index, markers = job.pending
-        return self._build(command, "job", index, markers)
-
-    def _build(self, command: str, origin: str, index: int | None = None,
-               markers: tuple = ()) -> SentLine:
-        number = self._next_number
-        cached = self._built
-        if cached is not None and cached.number == number and cached.command == command \
-                and cached.origin == origin:
-            return cached
-        code = command_code(command)
-        waits = "user" if code in USER_WAIT_COMMANDS else "long" if code in LONG_COMMANDS else ""
-        self._built = SentLine(number, command, format_line(number, command), origin, index,
-                               markers, waits)
-        return self._built
-
-    def _commit(self, sent: SentLine) -> None:
-        if self._cursor < self._next_number:
-            self._cursor += 1  # a line served again from the ring
-        else:
-            if sent.origin == "job":
-                self._job.pending = None
-            else:
-                self._host_queue.popleft()
-            self.ring.add(sent)
-            if self._moves is not None:
-                self._moves.sent(sent.number, sent.command)
-            self._next_number += 1
-            self._cursor = self._next_number
-        if sent.origin == "probe":
-            self.stats.probes += 1
-        self.window.add(sent)
-        self.stats.lines_sent += 1
-
-    def _read_job_line(self, job: JobLines) -> None:
-        try:
-            job.prepare(self._escaped)
-        except OSError as exc:
-            self.cancel(f"cannot read the job at line {job.read + 1}: {exc.strerror or exc}")
-
     def _escaped(self, command: str) -> str:
         return escape_for_um2(command) if self.firmware == "um2" else command
-
-    # ------------------------------------------------------------------ time
-
-    def poll(self, now: float) -> None:
-        """Temperature polling and the communication timeout; call at next_deadline()."""
-        if self.state in ("idle", "printing"):
-            poll_at = self._next_poll()
-            if poll_at is not None and now >= poll_at:
-                self._host_queue.append(("M105", "poll"))
-                self._last_poll = now
-        deadline = self._stall_deadline()
-        if deadline is not None and now >= deadline:
-            self._on_stall(now)
-
-    def next_deadline(self) -> float | None:
-        times = [t for t in (self._stall_deadline(),
-                             self._next_poll() if self.state in ("idle", "printing") else None)
-                 if t is not None]
-        return min(times) if times else None
-
-    def _next_poll(self) -> float | None:
-        if any(origin in QUERIES for _, origin in self._host_queue) or self.window.find(
-                lambda sent: sent.origin in QUERIES):
-            return None
-        last = max(self._last_temp, self._last_poll)
-        interval = self.poll_interval * (3 if self._autoreport else 1)
-        return last + interval
-
-    def _stall_deadline(self) -> float | None:
-        if self.state in ("new", "halted", "disconnected"):
-            return None
-        if not len(self.window) and self._cursor >= self._next_number:
-            return None  # nothing owed: lines held back by a rewind still count below
-        waits = self.window.waits()
-        if "user" in waits:
-            return None
-        if self.state == "connecting":
-            return self._last_progress + min(self.timeout, 2.0)
-        if waits:
-            return self._last_progress + self.long_timeout
-        busy = self._busy()
-        if self._ok_gap is not None and not self._probe_outstanding():
-            return self._last_progress + busy + min(self.timeout, self._early_probe_after())
-        return self._last_progress + busy + self.timeout
-
-    def _busy(self) -> float:
-        """Seconds the firmware may stay silent working through moves it took (silent
-        firmware only; the others say `busy:`)."""
-        if self._moves is None:
-            return 0.0
-        return self._moves.backlog(sent.number for sent in self.window)
-
-    def _early_probe_after(self) -> float:
-        """Oks come at a steady pace; one far overdue is probably lost. Asking costs a
-        short M105, while waiting the full timeout leaves a blob on the part."""
-        return max(EARLY_PROBE_MIN_S, EARLY_PROBE_FACTOR * self._ok_gap)
-
-    def _on_stall(self, now: float) -> None:
-        if (self.state != "connecting" and not self.window.waits()
-                and now < self._last_progress + self.timeout + self._busy()):
-            self.stats.early_probes += 1
-            self._probe()  # overdue, not yet timed out: ask, and keep the clock running
-            return
-        self._last_progress = now
-        # After so long every old copy has arrived: what comes now is no echo, and no copy
-        # of a dropped line can still sit in the receive buffer.
-        self.resends.forget_echoes()
-        self.window.ghost_bytes = 0
-        self._stray_oks = 0
-        self._stall_pass = self._cursor < self._next_number
-        if self.state == "connecting":
-            self.connect(now)  # the board may have been booting: say hello again
-            return
-        if self.window.find(lambda sent: sent.origin in QUERIES) is not None:
-            # a probe that went out; one still queued behind held-back lines asked nothing
-            self._probes_unanswered += 1
-            if self._probes_unanswered >= self.max_probes:
-                waited = self.timeout * (self.max_probes + 1)
-                self.connection_lost(f"the printer stopped answering (nothing for {waited:.0f} s)")
-                return
-        self._emit(Message("no answer from the printer: probing with M105", "warning"))
-        self._probe()
-
-    def _probe(self) -> None:
-        if any(origin in QUERIES for _, origin in self._host_queue):
-            return  # a queued temperature poll is as good a probe
-        self._host_queue.appendleft(("M105", "probe"))
-
-    def _probe_outstanding(self) -> bool:
-        """An M105 of the host's own is in flight or waiting to go."""
-        return (self.window.find(lambda sent: sent.origin in QUERIES) is not None
-                or any(origin in QUERIES for _, origin in self._host_queue))
 
     # ------------------------------------------------------------------ endings
 

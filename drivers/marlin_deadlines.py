@@ -1,0 +1,108 @@
+"""What MarlinProtocol does because time passed: temperature polls, the stall deadline, and
+the numbered M105 probes that find a lost `ok` (or a printer that stopped answering).
+
+A mixin of drivers.marlin.MarlinProtocol, apart because the timeouts are a concern of their
+own; it works on the protocol's clocks (`_last_progress`, `_last_poll`, `_last_temp`,
+`_ok_gap`) and probe counters, which the protocol creates and resets.
+"""
+from __future__ import annotations
+
+from drivers.marlin_events import Message
+
+QUERIES = ("poll", "probe", "fence")  # origins of the host's own M105 lines
+EARLY_PROBE_FACTOR = 10.0  # an ok this many mean gaps overdue is probed for
+EARLY_PROBE_MIN_S = 0.05
+
+
+class Deadlines:
+    """Polls, stall deadline and probes of MarlinProtocol (mixed into it)."""
+
+    def poll(self, now: float) -> None:
+        """Temperature polling and the communication timeout; call at next_deadline()."""
+        if self.state in ("idle", "printing"):
+            poll_at = self._next_poll()
+            if poll_at is not None and now >= poll_at:
+                self._host_queue.append(("M105", "poll"))
+                self._last_poll = now
+        deadline = self._stall_deadline()
+        if deadline is not None and now >= deadline:
+            self._on_stall(now)
+
+    def next_deadline(self) -> float | None:
+        times = [t for t in (self._stall_deadline(),
+                             self._next_poll() if self.state in ("idle", "printing") else None)
+                 if t is not None]
+        return min(times) if times else None
+
+    def _next_poll(self) -> float | None:
+        if any(origin in QUERIES for _, origin in self._host_queue) or self.window.find(
+                lambda sent: sent.origin in QUERIES):
+            return None
+        last = max(self._last_temp, self._last_poll)
+        interval = self.poll_interval * (3 if self._autoreport else 1)
+        return last + interval
+
+    def _stall_deadline(self) -> float | None:
+        if self.state in ("new", "halted", "disconnected"):
+            return None
+        if not len(self.window) and self._cursor >= self._next_number:
+            return None  # nothing owed: lines held back by a rewind still count below
+        waits = self.window.waits()
+        if "user" in waits:
+            return None
+        if self.state == "connecting":
+            return self._last_progress + min(self.timeout, 2.0)
+        if waits:
+            return self._last_progress + self.long_timeout
+        busy = self._busy()
+        if self._ok_gap is not None and not self._probe_outstanding():
+            return self._last_progress + busy + min(self.timeout, self._early_probe_after())
+        return self._last_progress + busy + self.timeout
+
+    def _busy(self) -> float:
+        """Seconds the firmware may stay silent working through moves it took (silent
+        firmware only; the others say `busy:`)."""
+        if self._moves is None:
+            return 0.0
+        return self._moves.backlog(sent.number for sent in self.window)
+
+    def _early_probe_after(self) -> float:
+        """Oks come at a steady pace; one far overdue is probably lost. Asking costs a
+        short M105, while waiting the full timeout leaves a blob on the part."""
+        return max(EARLY_PROBE_MIN_S, EARLY_PROBE_FACTOR * self._ok_gap)
+
+    def _on_stall(self, now: float) -> None:
+        if (self.state != "connecting" and not self.window.waits()
+                and now < self._last_progress + self.timeout + self._busy()):
+            self.stats.early_probes += 1
+            self._probe()  # overdue, not yet timed out: ask, and keep the clock running
+            return
+        self._last_progress = now
+        # After so long every old copy has arrived: what comes now is no echo, and no copy
+        # of a dropped line can still sit in the receive buffer.
+        self.resends.forget_echoes()
+        self.window.ghost_bytes = 0
+        self._stray_oks = 0
+        self._stall_pass = self._cursor < self._next_number
+        if self.state == "connecting":
+            self.connect(now)  # the board may have been booting: say hello again
+            return
+        if self.window.find(lambda sent: sent.origin in QUERIES) is not None:
+            # a probe that went out; one still queued behind held-back lines asked nothing
+            self._probes_unanswered += 1
+            if self._probes_unanswered >= self.max_probes:
+                waited = self.timeout * (self.max_probes + 1)
+                self.connection_lost(f"the printer stopped answering (nothing for {waited:.0f} s)")
+                return
+        self._emit(Message("no answer from the printer: probing with M105", "warning"))
+        self._probe()
+
+    def _probe(self) -> None:
+        if any(origin in QUERIES for _, origin in self._host_queue):
+            return  # a queued temperature poll is as good a probe
+        self._host_queue.appendleft(("M105", "probe"))
+
+    def _probe_outstanding(self) -> bool:
+        """An M105 of the host's own is in flight or waiting to go."""
+        return (self.window.find(lambda sent: sent.origin in QUERIES) is not None
+                or any(origin in QUERIES for _, origin in self._host_queue))
