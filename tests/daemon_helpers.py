@@ -60,7 +60,7 @@ class FakeSession:
 
     def run_job(self, lines, total_lines=None, on_event=None) -> JobOutcome:
         self._cancel.clear()
-        n = 0
+        n, layer = 0, None
         for line in lines:
             while not self._running.is_set() and not self._cancel.is_set():
                 self.waiting_paused.set()
@@ -72,7 +72,9 @@ class FakeSession:
             if command:
                 self.executed.append(command)
             n += 1
-            on_event(Progress(n, total_lines, None, None, 0.0, None))
+            if line.startswith(";LAYER:"):
+                layer = int(line[7:])
+            on_event(Progress(n, total_lines, layer, None, 0.0, None))
             if n == self.hold_at:
                 self.held.set()
                 self.release.wait(WAIT_S)

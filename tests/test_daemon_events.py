@@ -59,7 +59,9 @@ def test_event_streams_past_the_limit_get_503_json(tmp_path):
     try:
         with d.client.stream("GET", "/api/v1/events") as first, \
                 d.client.stream("GET", "/api/v1/events") as second:
-            assert next(_events(first))["type"] == next(_events(second))["type"] == "hello"
+            # kept: an abandoned line iterator makes httpx close its connection
+            streams = _events(first), _events(second)
+            assert [next(s)["type"] for s in streams] == ["hello", "hello"]
             refused = d.client.get("/api/v1/events")
             assert refused.status_code == 503
             assert "max_event_clients" in refused.json()["error"]

@@ -9,7 +9,9 @@ It emulates exactly:
     GET    /api/server                    {version, safemode}
     GET    /api/settings                  minimal: api, feature (no SD), webcam (none), plugins
     GET    /api/connection                current {state, port, baudrate, printerProfile}, options
-    POST   /api/connection                connect (reconnect now); disconnect is refused (409)
+    POST   /api/connection                connect (reconnect now; 400 for a port or baud rate not
+                                          offered), disconnect (stays closed until connect; 409
+                                          while a job runs), fake_ack (204, nothing to do)
     GET    /api/files, /api/files/local   uploaded files, with free/total bytes
     POST   /api/files/local               multipart file, select, print, path -> 201 + Location;
                                           409 when print=true and the printer is busy or the
@@ -55,7 +57,8 @@ router = APIRouter()
 downloads = APIRouter()
 
 _STATE_TEXT = {"offline": "Offline", "connecting": "Opening serial connection",
-               "error": "Offline after error", "idle": "Operational", "slicing": "Starting",
+               "error": "Offline after error", "closed": "Offline", "idle": "Operational",
+               "slicing": "Starting",
                "heating": "Printing", "printing": "Printing", "paused": "Paused"}
 
 
@@ -137,8 +140,10 @@ async def connection(request: Request) -> dict:
     w = _printer(request)
     state = _station(request).printer_state(w.name)
     baud = w.profile.serial.baud
-    return {"current": {"state": _STATE_TEXT.get(state, "Operational"), "port": w.settings.port,
-                        "baudrate": baud, "printerProfile": w.profile.id},
+    connected = _operational(w)  # OctoPrint names no port or baud rate while closed
+    return {"current": {"state": _STATE_TEXT.get(state, "Operational"),
+                        "port": w.settings.port if connected else None,
+                        "baudrate": baud if connected else None, "printerProfile": w.profile.id},
             "options": {"ports": [w.settings.port], "baudrates": [baud],
                         "printerProfiles": [{"id": w.profile.id, "name": w.profile.name}],
                         "portPreference": w.settings.port, "baudratePreference": baud,
@@ -148,15 +153,30 @@ async def connection(request: Request) -> dict:
 class ConnectionCommand(BaseModel):
     model_config = ConfigDict(extra="allow")
     command: Literal["connect", "disconnect", "fake_ack"]
+    port: str | None = None
+    baudrate: int | None = None
+    printerProfile: str | None = None
 
 
 @router.post("/connection", status_code=204)
 async def connection_command(request: Request, body: ConnectionCommand) -> Response:
+    """As OctoPrint: connect (or reconnect) with the offered options only, disconnect until
+    the next connect. Unlike OctoPrint, a disconnect never aborts a running job (409: cancel
+    it first), and fake_ack is accepted but does nothing: the protocol recovers a lost `ok`
+    on its own timeouts."""
     w = _printer(request)
-    if body.command != "connect":
-        raise Conflict(f"'{body.command}' is not supported: adahost keeps its configured "
-                       "printers connected")
-    w.request_reconnect()
+    if body.command == "connect":
+        offered = {"port": (body.port, w.settings.port), "baudrate":
+                   (body.baudrate, w.profile.serial.baud), "printerProfile":
+                   (body.printerProfile, w.profile.id)}
+        for field, (given, only) in offered.items():
+            if given is not None and given != only:
+                raise BadRequest(f"{field} {given!r} is not among the options ({only!r})")
+        w.request_reconnect()
+    elif body.command == "disconnect":
+        if not w.request_disconnect():
+            raise Conflict(f"printer '{w.name}' is running a job; cancel it before "
+                           "disconnecting")
     return Response(status_code=204)
 
 
@@ -319,7 +339,7 @@ async def job_info(request: Request) -> dict:
             "printTimeLeftOrigin": origin if left is not None else None}
     answer = {"job": {"file": _job_file(request, job, station.selected.get(w.name)),
                       "estimatedPrintTime": job.estimated_s if job else None,
-                      "lastPrintTime": None,
+                      "averagePrintTime": None, "lastPrintTime": None,
                       "filament": None, "user": None},
               "progress": progress, "state": _STATE_TEXT.get(state, "Operational")}
     if w.error:
