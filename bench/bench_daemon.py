@@ -298,7 +298,9 @@ def main() -> None:
             show_latency("while printing", busy, args.window)
             if paced is not None:
                 show_latency(f"paced {args.interval:g} s ", paced, args.window)
-                print(f"  stream under the paced load: {rate_c:8.0f} lines/s")
+                ended = " (the job ended before this window: use more --lines)" if (
+                    daemon.job(job_id)["state"] in FINISHED and rate_c == 0) else ""
+                print(f"  stream under the paced load: {rate_c:8.0f} lines/s{ended}")
             print(f"  stream: {rate_a:8.0f} lines/s without load, {rate_b:8.0f} with it "
                   f"({rate_b / rate_a:.2f} of the unloaded rate)")
             if busy["requests"]:
