@@ -28,10 +28,11 @@ from typing import Iterable
 
 PROBE_RESERVE = 16  # bytes of `N123456 M105*123\n`
 RULES = ("queue", "ring", "conservative")
-# The rule each firmware gets unless told otherwise; any other firmware: conservative. Marlin 2
-# stays conservative by default while drivers/sim reads serial only from its main loop (it
-# would drop bytes under "queue" when a command blocks with the queue not full); choose
-# flow="queue" for real Marlin 1.1/2.x boards.
+# The rule each firmware gets unless told otherwise; any other firmware: conservative. drivers/sim
+# now reads serial while a command blocks for marlin2/raise3d, and "queue" loses no byte there
+# (tests/test_sim_flow_queue.py); Marlin 2 stays conservative by default only because, under
+# line faults with more than BUFSIZE lines in flight, the resend handling rewinds to lines the
+# firmware already holds and cascades (each cycle waiting out a probe).
 FIRMWARE_RULES = {"um2": "ring"}
 
 
