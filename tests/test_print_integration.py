@@ -133,26 +133,6 @@ def test_a_part_prints_on_each_printer_profile(printer, puck_stl, sliced):
     assert max(r.hotend for r in history) > 150
 
 
-@pytest.mark.xfail(strict=True, reason="drivers/sim/link.py: InboundLink.deliver's 1e-6 byte "
-                   "tolerance is below the float step of sim times past 2**20 s")
-def test_a_long_run_keeps_every_byte_past_two_to_the_twenty_sim_seconds():
-    """A line sent after 2**20 sim seconds (12 days at speed-up 1, 52 s at 20000) arrives
-    whole when its end is due. Today a line of some lengths arrives one byte short, and the
-    pty printer raises SimulatorStuck and goes silent (3DBenchy at speed-up 20000 on a busy
-    machine). Strict: once link.py is fixed this passes and the marker must go."""
-    from drivers.sim.link import InboundLink
-
-    short = []
-    for k in range(200):  # lines of every length from 6 to 205 bytes
-        line = b"G1 X1" + b"0" * k + b"\n"
-        link = InboundLink(115200, 0.0, 1024)
-        link.send(line, 2.0 ** 20 + k * 0.37)
-        link.deliver(link.next_eol_arrival())
-        if len(link.ring) != len(line):
-            short.append(len(line))
-    assert not short, f"{len(short)} of 200 lines arrived short (lengths {short[:5]}...)"
-
-
 def test_cancel_mid_print_turns_heaters_and_motors_off(sliced):
     gcode = sliced(EXAMPLE_STL)
     session = PrinterSession(sim_url("generic_marlin", speedup=SPEEDUP), baud=115200,

@@ -136,3 +136,21 @@ def test_sans_io_simulation_is_deterministic():
         return sim.transcript
 
     assert run() == run()
+
+
+def test_a_long_run_keeps_every_byte_past_two_to_the_twenty_sim_seconds():
+    """A line sent after 2**20 sim seconds (12 days at speed-up 1, 52 s at 20000) arrives
+    whole when its end is due. A fixed rounding slack once let some lengths arrive one byte
+    short, and the pty printer raised SimulatorStuck and went silent (3DBenchy at speed-up
+    20000 on a busy machine)."""
+    from drivers.sim.link import InboundLink
+
+    short = []
+    for k in range(200):  # lines of every length from 6 to 205 bytes
+        line = b"G1 X1" + b"0" * k + b"\n"
+        link = InboundLink(115200, 0.0, 1024)
+        link.send(line, 2.0 ** 20 + k * 0.37)
+        link.deliver(link.next_eol_arrival())
+        if len(link.ring) != len(line):
+            short.append(len(line))
+    assert not short, f"{len(short)} of 200 lines arrived short (lengths {short[:5]}...)"

@@ -44,8 +44,12 @@ class InboundLink:
         """Move every byte that has arrived by `now` into the ring, dropping what does not fit."""
         while self.segments:
             seg = self.segments[0]
+            # A byte due at `now` must count as arrived although `now` was computed as
+            # start + n * byte_time: the slack covers the float step of times this large
+            # (past 2**20 s a fixed 1e-6 byte was finer than that step and lines came up short).
+            slack = 1e-6 + 8.0 * math.ulp(max(abs(now), abs(seg.start))) / self.byte_time
             arrived = min(len(seg.data), int(math.floor((now - seg.start) / self.byte_time
-                                                        + 1e-6)))
+                                                        + slack)))
             if arrived > seg.pos:
                 chunk = seg.data[seg.pos:arrived]
                 room = self.capacity - len(self.ring)
