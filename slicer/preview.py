@@ -154,13 +154,16 @@ def pick_layers(spec: str, count: int) -> list[int]:
     """Layer indices from `0,12,50%,last` (negative counts from the end); ValueError on junk."""
     chosen = []
     for item in filter(None, (s.strip() for s in spec.split(","))):
-        if item == "last":
-            i = count - 1
-        elif item.endswith("%"):
-            i = round(float(item[:-1]) / 100 * (count - 1))
-        else:
-            i = int(item)
-            i = count + i if i < 0 else i
+        try:
+            if item == "last":
+                i = count - 1
+            elif item.endswith("%"):
+                i = round(float(item[:-1]) / 100 * (count - 1))
+            else:
+                i = int(item)
+                i = count + i if i < 0 else i
+        except ValueError:
+            raise ValueError(f"'{item}' is not a layer (a number, N%, or 'last')") from None
         if not 0 <= i < count:
             raise ValueError(f"layer '{item}' is outside 0..{count - 1}")
         chosen.append(i)

@@ -65,3 +65,9 @@ def test_pick_layers(spec, expected):
 def test_pick_layers_rejects_junk(spec):
     with pytest.raises(ValueError):
         pick_layers(spec, 100)
+
+
+@pytest.mark.parametrize("spec", ["abc", "1,x%"])
+def test_pick_layers_names_the_bad_item(spec):
+    with pytest.raises(ValueError, match="is not a layer"):
+        pick_layers(spec, 100)
