@@ -7,7 +7,7 @@ latency it prints the streaming host beside one-line-at-a-time sending, the link
 (bytes/s over mean bytes per line) and the window limit any host that never overruns the
 receive buffer must obey (window bytes over the round trip).
 
-    .venv/bin/python bench/bench_stream.py [--lines 2000] [--baud 250000]
+    .venv/bin/python bench/bench_stream.py [--lines 2000] [--baud 250000] [--latencies 0,2]
 """
 from __future__ import annotations
 
@@ -71,6 +71,8 @@ def main() -> None:
     parser.add_argument("--baud", type=int, default=250000)
     parser.add_argument("--flow", default="conservative", choices=["conservative", "queue", "ring"],
                         help="the window rule (drivers.flow); queue: lines beyond BUFSIZE fit RX")
+    parser.add_argument("--latencies", default="0,2,8,16",
+                        help="USB latencies in ms, comma-separated")
     args = parser.parse_args()
     lines = job(args.lines)
     mean_bytes = sum(len(format_line(1000 + i, c)) for i, c in enumerate(lines)) / len(lines)
@@ -83,12 +85,12 @@ def main() -> None:
           f"{link_limit:.0f} lines/s; window {window:.0f} B ({args.flow}) of a 128 B receive buffer, BUFSIZE 4")
     print(f"{'latency':>8} {'stream l/s':>11} {'of link':>8} {'window lim':>11} {'of window':>10}"
           f" {'cpu us/l':>9} {'resends':>8} {'1-line l/s':>11} {'speed-up':>9}")
-    for latency in (0, 2, 8, 16):
+    for latency in (float(ms) for ms in args.latencies.split(",")):
         stream = run(latency, args.baud, lines, one_line=False, flow=args.flow)
         single = run(latency, args.baud, lines[:args.pingpong_lines], one_line=True)
         rtt = 2 * latency / 1000
         window_limit = min(link_limit, window / (window / bytes_s + rtt) / mean_bytes)
-        print(f"{latency:>6} ms {stream['lines_s']:>11.0f} {stream['lines_s'] / link_limit:>8.0%}"
+        print(f"{latency:>6g} ms {stream['lines_s']:>11.0f} {stream['lines_s'] / link_limit:>8.0%}"
               f" {window_limit:>11.0f} {stream['lines_s'] / window_limit:>10.0%}"
               f" {stream['cpu_us']:>9.0f} {stream['resends']:>8} {single['lines_s']:>11.0f}"
               f" {stream['lines_s'] / single['lines_s']:>8.1f}x")
