@@ -39,7 +39,7 @@ class JobLines:
                 if ";" in raw and (marker := parse_progress_comment(raw)) is not None:
                     markers.append(marker)
                 continue
-            if command_code(command) == "M110":
+            if command[0] in "Mm" and command_code(command) == "M110":
                 continue  # the host owns line numbering
             self.pending = (escape(command), self.read, tuple(markers))
             return

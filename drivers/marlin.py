@@ -196,7 +196,7 @@ class MarlinProtocol(Sending, Deadlines):
     def _on_ok(self, ok, now: float) -> None:
         self.stats.oks += 1
         gap = min(now - self._last_progress, self.timeout) if (
-            len(self.window) and not self.window.waits()) else None
+            len(self.window) and not self._slowest_wait()) else None
         self._last_progress = now
         if ok.temperatures:
             self._last_temp = now

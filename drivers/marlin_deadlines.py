@@ -29,14 +29,14 @@ class Deadlines:
             self._on_stall(now)
 
     def next_deadline(self) -> float | None:
-        times = [t for t in (self._stall_deadline(),
-                             self._next_poll() if self.state in ("idle", "printing") else None)
-                 if t is not None]
-        return min(times) if times else None
+        stall = self._stall_deadline()
+        poll = self._next_poll() if self.state in ("idle", "printing") else None
+        if stall is None or poll is None:
+            return poll if stall is None else stall
+        return min(stall, poll)
 
     def _next_poll(self) -> float | None:
-        if any(origin in QUERIES for _, origin in self._host_queue) or self.window.find(
-                lambda sent: sent.origin in QUERIES):
+        if self._query_queued() or self._query_in_flight():
             return None
         last = max(self._last_temp, self._last_poll)
         interval = self.poll_interval * (3 if self._autoreport else 1)
@@ -47,8 +47,8 @@ class Deadlines:
             return None
         if not len(self.window) and self._cursor >= self._next_number:
             return None  # nothing owed: lines held back by a rewind still count below
-        waits = self.window.waits()
-        if "user" in waits:
+        waits = self._slowest_wait()
+        if waits == "user":
             return None
         if self.state == "connecting":
             return self._last_progress + min(self.timeout, 2.0)
@@ -87,7 +87,7 @@ class Deadlines:
         if self.state == "connecting":
             self.connect(now)  # the board may have been booting: say hello again
             return
-        if self.window.find(lambda sent: sent.origin in QUERIES) is not None:
+        if self._query_in_flight():
             # a probe that went out; one still queued behind held-back lines asked nothing
             self._probes_unanswered += 1
             if self._probes_unanswered >= self.max_probes:
@@ -98,11 +98,35 @@ class Deadlines:
         self._probe()
 
     def _probe(self) -> None:
-        if any(origin in QUERIES for _, origin in self._host_queue):
+        if self._query_queued():
             return  # a queued temperature poll is as good a probe
         self._host_queue.appendleft(("M105", "probe"))
 
     def _probe_outstanding(self) -> bool:
         """An M105 of the host's own is in flight or waiting to go."""
-        return (self.window.find(lambda sent: sent.origin in QUERIES) is not None
-                or any(origin in QUERIES for _, origin in self._host_queue))
+        return self._query_in_flight() or self._query_queued()
+
+    # Plain loops below, not window.find(lambda)/any(genexpr): these run twice per line and the
+    # window holds a handful of lines, so the closures and generators were most of their cost.
+
+    def _query_in_flight(self) -> bool:
+        for sent in self.window:
+            if sent.origin in QUERIES:
+                return True
+        return False
+
+    def _query_queued(self) -> bool:
+        for _, origin in self._host_queue:
+            if origin in QUERIES:
+                return True
+        return False
+
+    def _slowest_wait(self) -> str:
+        """"user", "long" or "": the slowest kind of command in flight (window.waits())."""
+        kind = ""
+        for sent in self.window:
+            if sent.waits == "user":
+                return "user"
+            if sent.waits:
+                kind = sent.waits
+        return kind

@@ -107,7 +107,7 @@ class PrinterSession:
         self.firmware: FirmwareInfo | None = None
         self.temperatures: TemperatureReading | None = None
         self._history: deque[TemperatureReading] = deque(maxlen=history)
-        self._inbox: queue.Queue = queue.Queue()
+        self._inbox: queue.SimpleQueue = queue.SimpleQueue()
         self._link: SerialLink | None = None
         self._thread: threading.Thread | None = None
         self._ready = threading.Event()

@@ -37,7 +37,7 @@ class ProgressTracker:
                 self.layer_count = int(value)
             elif key in ("TIME", "PRINT_TIME"):
                 self.estimate_total_s = value
-        if command_code(line.command) == "M73":
+        if line.command[:1] in "Mm" and command_code(line.command) == "M73":  # G1s skip it
             percent, minutes = parse_m73(line.command)
             if percent is not None:
                 self.percent = percent
