@@ -27,6 +27,9 @@ from dataclasses import dataclass
 from typing import Iterable
 
 PROBE_RESERVE = 16  # bytes of `N123456 M105*123\n`
+# Marlin's MAX_CMD_SIZE (Marlin 1.0 to 2.x): a longer line is cut by the firmware, so its
+# checksum is lost and the line is asked for again and again
+MAX_CMD_SIZE = 96
 RULES = ("queue", "ring", "conservative")
 # The rule each firmware gets unless told otherwise; any other firmware: conservative. drivers/sim
 # now reads serial while a command blocks for marlin2/raise3d, and "queue" loses no byte there
@@ -104,6 +107,10 @@ class FlowWindow:
         if self.rule == "conservative" and len(self._lines) >= self.command_buffer:
             return False
         return self._ring_cost(wire_length) + self.ghost_bytes + PROBE_RESERVE < self.rx_buffer
+
+    def can_ever_take(self, wire_length: int) -> bool:
+        """Whether a line this long (newline included) could ever be sent and read whole."""
+        return wire_length - 1 < MAX_CMD_SIZE and wire_length + PROBE_RESERVE < self.rx_buffer
 
     def fits_probe(self, wire_length: int, ghosts: bool = False) -> bool:
         """A probe goes beyond the command buffer (the firmware takes lines into its receive

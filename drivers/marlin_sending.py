@@ -7,7 +7,7 @@ is a concern of its own; it works on the protocol's state (window, ring, `_curso
 """
 from __future__ import annotations
 
-from drivers.flow import SentLine
+from drivers.flow import MAX_CMD_SIZE, PROBE_RESERVE, SentLine
 from drivers.job_lines import JobLines
 from drivers.marlin_parse import command_code, format_line
 
@@ -72,7 +72,14 @@ class Sending:
                 self._maybe_finish()
                 return None
         command, index, markers = job.pending
-        return self._build(command, "job", index, markers)
+        sent = self._build(command, "job", index, markers)
+        if not self.window.can_ever_take(len(sent.wire)):
+            # waiting for room that never comes would hang the job; stop it and say where
+            self.cancel(f"line {index} of the job is {len(sent.wire)} bytes with its number "
+                        f"and checksum, more than the firmware takes in one line "
+                        f"({min(MAX_CMD_SIZE, self.window.rx_buffer - PROBE_RESERVE)} bytes)")
+            return None
+        return sent
 
     def _build(self, command: str, origin: str, index: int | None = None,
                markers: tuple = ()) -> SentLine:

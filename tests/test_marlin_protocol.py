@@ -564,3 +564,18 @@ def test_marlin2_silence_counts_from_the_timeout_alone():
     proto.start_job([f"G1 X{400 * (i % 2)} F600" for i in range(10)])
     proto.bytes_to_send(1.0)
     assert proto.next_deadline() <= 6.0
+
+
+@pytest.mark.parametrize("length", [96, 130])  # past Marlin's MAX_CMD_SIZE; past the RX ring
+def test_a_line_no_firmware_can_take_stops_the_job_there_instead_of_hanging(length):
+    proto, firmware = connected(), FirmwareModel()
+    firmware.last_n = 1
+    too_long = "M117 " + "x" * (length - 5)
+    proto.start_job(["G28", "G1 X1 Y1", too_long, "G1 X2 Y2"])
+    firmware.run_until_idle(proto, 1.0)
+    end = ended(proto)
+    assert end is not None and end.state == "cancelled"
+    assert "line 3 of the job" in end.reason
+    assert firmware.job_commands()[:2] == ["G28", "G1 X1 Y1"]
+    assert too_long not in firmware.job_commands() and "G1 X2 Y2" not in firmware.job_commands()
+    assert not firmware.rx_overflow
