@@ -1,9 +1,18 @@
 """Shared fixtures: the shipped example part and, where present, ../shared/models."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings as hypothesis_settings
+
+# CI runs each property with the same derived examples every time (a red CI run replays on any
+# machine, and a loaded runner cannot fail a test by wall-clock deadline); developers' runs stay
+# random and keep exploring, with failures stored in .hypothesis/ and pinned with @example.
+hypothesis_settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True)
+if os.environ.get("CI"):
+    hypothesis_settings.load_profile("ci")
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE_STL = ROOT / "examples" / "bracket.stl"
