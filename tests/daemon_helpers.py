@@ -13,6 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import httpx
+import pytest
 
 from drivers.errors import ConnectionLost
 from drivers.printer import FirmwareInfo, JobOutcome, Progress, TemperatureReading
@@ -198,3 +199,18 @@ def prusaslicer_upload(client: httpx.Client, path: Path, print_: bool = True,
         return client.post(f"{prefix}/api/files/local",
                            files={"file": (path.name, fh, "application/octet-stream")},
                            data={"print": "true" if print_ else "false", "path": ""})
+
+
+# fixtures shared by the daemon API tests (import them by name into a test module)
+@pytest.fixture
+def printers():
+    return FakePrinters()
+
+
+@pytest.fixture
+def daemon(tmp_path, printers):
+    d = RunningDaemon(two_printer_settings(), tmp_path / "state", session_factory=printers)
+    wait_until(lambda: all(w.link == "idle" for w in d.station.workers.values()),
+               what="both printers connected")
+    yield d
+    d.close()

@@ -10,22 +10,9 @@ import stat
 
 import httpx
 import pytest
+from daemon_helpers import daemon, printers  # noqa: F401  (fixtures)
 from daemon_helpers import (FakePrinters, RunningDaemon, commands_of, gcode_file,
                             prusaslicer_upload, two_printer_settings, wait_until)
-
-
-@pytest.fixture
-def printers():
-    return FakePrinters()
-
-
-@pytest.fixture
-def daemon(tmp_path, printers):
-    d = RunningDaemon(two_printer_settings(), tmp_path / "state", session_factory=printers)
-    wait_until(lambda: all(w.link == "idle" for w in d.station.workers.values()),
-               what="both printers connected")
-    yield d
-    d.close()
 
 
 def test_api_key_is_required_and_checked(daemon):

@@ -1,24 +1,10 @@
 """OctoPrint's connection commands and the answer fields fixed against docs.octoprint.org."""
 from __future__ import annotations
 
-import pytest
-from daemon_helpers import FakePrinters, RunningDaemon, gcode_file, two_printer_settings, wait_until
+from daemon_helpers import daemon, printers  # noqa: F401  (fixtures)
+from daemon_helpers import gcode_file, wait_until
 
 from host.daemon.store import JobStore
-
-
-@pytest.fixture
-def printers():
-    return FakePrinters()
-
-
-@pytest.fixture
-def daemon(tmp_path, printers):
-    d = RunningDaemon(two_printer_settings(), tmp_path / "state", session_factory=printers)
-    wait_until(lambda: all(w.link == "idle" for w in d.station.workers.values()),
-               what="both printers connected")
-    yield d
-    d.close()
 
 
 def test_disconnect_closes_the_port_until_connect(daemon, printers):
