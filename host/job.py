@@ -108,6 +108,8 @@ def where(outcome, layer: int | None, layer_count: int | None) -> str:
     text = f"line {outcome.last_confirmed_line:,}"
     if layer is not None:
         text += f" ({layer_text(layer, layer_count)})"
+    elif layer_count:
+        text += f" (before layer 1 of {layer_count})"  # still in the start G-code
     return text
 
 

@@ -184,3 +184,13 @@ def test_gcode_no_printer_can_take_is_refused_before_connecting(monkeypatch, cap
     code, stdout, stderr = run(monkeypatch, capsys, "print", job, "--port", "sim://um2")
     assert code == exitcodes.BAD_INPUT and stdout == ""
     assert stderr.splitlines()[-1].startswith(f"adahost: error: {job}: {says}")
+
+
+def test_where_a_job_stopped_names_the_layer_even_before_the_first():
+    from drivers.printer import JobOutcome
+    from host.job import where
+
+    stopped = JobOutcome(state="cancelled", last_confirmed_line=1234)
+    assert where(stopped, 11, 80) == "line 1,234 (layer 12 of 80)"
+    assert where(stopped, None, 80) == "line 1,234 (before layer 1 of 80)"
+    assert where(stopped, None, None) == "line 1,234"
