@@ -9,7 +9,9 @@ can prove it happened rather than trust a rate.
 """
 from __future__ import annotations
 
+
 import collections
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -161,6 +163,9 @@ class PrintRun:
     command_buffer: int  # the profile's BUFSIZE, the flow window's line limit
 
 
+WATCHDOG_S = 300.0  # real seconds; the longest job here takes well under half of it
+
+
 def print_file(port: str, gcode: Path, printer: str = "generic_marlin", *,
                timeout: float = 5.0, server=None) -> PrintRun:
     """Connect to `port` (a sim:// URL, or the pty of `server`), print `gcode`, close."""
@@ -183,10 +188,16 @@ def print_file(port: str, gcode: Path, printer: str = "generic_marlin", *,
         if isinstance(event, JobOutcome):
             ended_at["sim"] = clock.now()
 
+    # a job that stops making progress must fail its test, never hang the suite: after
+    # WATCHDOG_S the session is closed, which ends run_job with "connection_lost"
+    watchdog = threading.Timer(WATCHDOG_S, session.close)
+    watchdog.daemon = True
+    watchdog.start()
     try:
         outcome = session.run_job(file_lines(gcode), total_lines=count_lines(gcode),
                                   on_event=on_event)
     finally:
+        watchdog.cancel()
         session.close()
     return PrintRun(outcome, sim, session, watch, ended_at.get("sim"), serial.command_buffer)
 
