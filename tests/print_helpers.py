@@ -9,7 +9,6 @@ can prove it happened rather than trust a rate.
 """
 from __future__ import annotations
 
-
 import collections
 import threading
 from dataclasses import dataclass
