@@ -112,14 +112,15 @@ class FlowWindow:
         """Whether a line this long (newline included) could ever be sent and read whole."""
         return wire_length - 1 < MAX_CMD_SIZE and wire_length + PROBE_RESERVE < self.rx_buffer
 
-    def fits_probe(self, wire_length: int, ghosts: bool = False) -> bool:
+    def fits_probe(self, wire_length: int, ghosts: bool = False, read: int = 0) -> bool:
         """A probe goes beyond the command buffer (the firmware takes lines into its receive
         buffer while its queue is full) but never beyond the receive buffer; the copies of
-        dropped lines count when the probe itself is served again."""
+        dropped lines count when the probe itself is served again, and `read` bytes in flight
+        are known to have left the receive buffer."""
         if not self._lines:
             return True  # as fits(): with nothing in flight, waiting would wait forever
         ghost = self.ghost_bytes if ghosts else 0
-        return self._ring_cost(wire_length) + ghost < self.rx_buffer
+        return self._ring_cost(wire_length) + ghost - read < self.rx_buffer
 
     def add(self, line: SentLine) -> None:
         self._lines.append(line)
@@ -153,6 +154,14 @@ class FlowWindow:
         dropped.reverse()
         return dropped
 
+    def remove(self, predicate) -> list[SentLine]:
+        """Take out the lines in flight that match, wherever they are (they were settled)."""
+        taken = [line for line in self._lines if predicate(line)]
+        if taken:
+            self._lines = deque(line for line in self._lines if not predicate(line))
+            self.bytes -= sum(len(line.wire) for line in taken)
+        return taken
+
     def clear(self) -> None:
         self._lines.clear()
         self.bytes = self.ghost_bytes = 0
@@ -178,6 +187,14 @@ class SentRing:
 
     def get(self, number: int) -> SentLine | None:
         return self._lines.get(number)
+
+    def remove(self, predicate) -> list[SentLine]:
+        """Take out the lines in flight that match, wherever they are (they were settled)."""
+        taken = [line for line in self._lines if predicate(line)]
+        if taken:
+            self._lines = deque(line for line in self._lines if not predicate(line))
+            self.bytes -= sum(len(line.wire) for line in taken)
+        return taken
 
     def clear(self) -> None:
         self._lines.clear()

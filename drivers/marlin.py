@@ -207,10 +207,14 @@ class MarlinProtocol(Sending, Deadlines):
             # Only M105 answers `ok T:`; the firmware works in order, so every line sent
             # before that M105 is done, even one whose own ok was lost.
             m105 = self.window.find(lambda sent: command_code(sent.command) == "M105")
-            if m105 is not None:
-                for sent in self.window.retire_through(m105.number):
-                    self._confirm(sent)
+            if m105 is None:
+                # the late answer of an M105 settled at a timeout: it is no other line's ok
+                self._emit(Message("a temperature answer came with no M105 in flight",
+                                   "warning"))
                 return
+            for sent in self.window.retire_through(m105.number):
+                self._confirm(sent)
+            return
         elif self.resends.take_ok():  # the ok Marlin prints after each `Resend:`
             return
         elif self._stray_oks:
@@ -342,6 +346,7 @@ class MarlinProtocol(Sending, Deadlines):
         self._probes_unanswered = 0
         self._stray_oks = 0  # oks owed to commands that ran unchecked, not to our lines
         self._stall_pass = False
+        self._stale_probe_bytes = 0  # bytes of probes a full timeout old, for the next probe
         self._ok_gap: float | None = None  # a running mean of the time between oks
         self._last_progress = 0.0
         self._built: SentLine | None = None

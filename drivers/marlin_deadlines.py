@@ -54,10 +54,12 @@ class Deadlines:
             return self._last_progress + min(self.timeout, 2.0)
         if waits:
             return self._last_progress + self.long_timeout
-        busy = self._busy()
         if self._ok_gap is not None and not self._probe_outstanding():
-            return self._last_progress + busy + min(self.timeout, self._early_probe_after())
-        return self._last_progress + busy + self.timeout
+            # no move allowance before asking: a probe to a firmware still busy with its
+            # moves just waits its turn in the receive buffer, and an ok lost there would
+            # otherwise cost the whole backlog of moves standing still
+            return self._last_progress + min(self.timeout, self._early_probe_after())
+        return self._last_progress + self._busy() + self.timeout
 
     def _busy(self) -> float:
         """Seconds the firmware may stay silent working through moves it took (silent
@@ -94,13 +96,55 @@ class Deadlines:
                 waited = self.timeout * (self.max_probes + 1)
                 self.connection_lost(f"the printer stopped answering (nothing for {waited:.0f} s)")
                 return
+            # A live firmware has read a probe that waited a full timeout (a Marlin reads
+            # its serial while the host waits): its bytes no longer hold back the next probe,
+            # which would otherwise never fit a window full of lines whose oks were lost.
+            self._stale_probe_bytes = sum(len(sent.wire) for sent in self.window
+                                          if sent.origin in QUERIES)
+            if self._only_queries_in_flight():
+                self._settle_queries()
+                if self._cursor >= self._next_number:
+                    self._maybe_finish()  # only M105s were owed: nothing to probe for
+                    return
         self._emit(Message("no answer from the printer: probing with M105", "warning"))
         self._probe()
 
+    def _settle_queries(self) -> None:
+        """After a full timeout of silence with only the host's own M105s in flight, forget them.
+
+        An `ok T:` retires through the OLDEST M105 in flight, the only thing it proves. With
+        one answer lost and nothing but M105s in flight, every later answer is matched to the
+        M105 before its own, one M105 always looks owed, and each probe for it is one more
+        M105: a loop that never ends a job whose fence lost its answer, nor stops probing an
+        idle printer. (With job lines among them, their plain oks retire the phantom M105 and
+        the next answer lands on its own M105: no settling is needed, nor safe.)
+
+        An M105 does nothing, so forgetting one that never arrived costs nothing: the next
+        numbered line makes the firmware ask for it, and the ring still holds it. Its bytes
+        stay counted as ghosts until the next silence, in case the firmware has not read them.
+        A fence settled unanswered proves nothing, so it is sent again.
+        """
+        for sent in self.window.remove(lambda line: True):
+            self.window.ghost_bytes += len(sent.wire)
+            self.resends.confirmed(sent.number)
+            if sent.origin == "fence" and self._job is not None:
+                self._job.fenced = False
+
+    def _only_queries_in_flight(self) -> bool:
+        for sent in self.window:
+            if sent.origin not in QUERIES:
+                return False
+        return True
+
     def _probe(self) -> None:
-        if self._query_queued():
-            return  # a queued temperature poll is as good a probe
-        self._host_queue.appendleft(("M105", "probe"))
+        queue = self._host_queue
+        if queue and queue[0][1] == "probe":
+            return
+        # A queued poll is the same M105, but as a poll it waits for room in the window, and
+        # with an ok lost the window never frees: it becomes the probe, which goes first and
+        # may pass the command limit.
+        self._host_queue = queue = type(queue)(q for q in queue if q[1] not in ("poll", "probe"))
+        queue.appendleft(("M105", "probe"))
 
     def _probe_outstanding(self) -> bool:
         """An M105 of the host's own is in flight or waiting to go."""

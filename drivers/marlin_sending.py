@@ -54,7 +54,8 @@ class Sending:
                 return True
             return False
         # a probe served again: mind the old copies
-        return self.window.fits_probe(len(sent.wire), ghosts=self._cursor < self._next_number)
+        return self.window.fits_probe(len(sent.wire), ghosts=self._cursor < self._next_number,
+                                      read=self._stale_probe_bytes)
 
     def _next_line(self) -> SentLine | None:
         """The line that goes out next, built but not yet committed."""
@@ -109,6 +110,7 @@ class Sending:
             self._cursor = self._next_number
         if sent.origin == "probe":
             self.stats.probes += 1
+            self._stale_probe_bytes = 0
         self.window.add(sent)
         self.stats.lines_sent += 1
 

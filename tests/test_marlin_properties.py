@@ -44,9 +44,10 @@ class Run:
     """The protocol and the model wired together, with the checks on every write."""
 
     def __init__(self, command_buffer: int, rx_buffer: int, flow: str = "conservative",
-                 firmware: str = "marlin2") -> None:
+                 firmware: str = "marlin2", poll_interval: float = 1e9) -> None:
         self.proto = MarlinProtocol(command_buffer=command_buffer, rx_buffer=rx_buffer,
-                                    timeout=5.0, poll_interval=1e9, max_probes=3, flow=flow)
+                                    timeout=5.0, poll_interval=poll_interval, max_probes=3,
+                                    flow=flow)
         self.firmware = FirmwareModel(bufsize=command_buffer, rx_size=rx_buffer,
                                       reads_while_busy=flow == "queue",
                                       refuses_starred_tails=firmware == "marlin1")
@@ -78,9 +79,13 @@ class Run:
         in_flight = [s for s in self.proto.window if s.origin != "probe"]
         if self.flow == "conservative" and not self.proto.stats.stall_lines:
             assert len(in_flight) <= self.command_buffer  # more only after a silence
-        # the lines the queue may not have taken yet fit the receive buffer (probe included)
+        # the lines the queue may not have taken yet fit the receive buffer (probe included;
+        # a probe older than the newest went unanswered through a full timeout, so the
+        # firmware read it: the model's own rx_overflow is the judge of that)
         beyond = list(self.proto.window)[self.command_buffer if self.flow == "queue" else 0:]
-        assert sum(len(s.wire) for s in beyond) < self.rx_buffer
+        probes = [s for s in beyond if s.origin == "probe"]
+        counted = [s for s in beyond if s.origin != "probe"] + probes[-1:]
+        assert sum(len(s.wire) for s in counted) < self.rx_buffer
         self.firmware.write(data)
 
     def read(self, line: str) -> None:
@@ -123,6 +128,10 @@ class Run:
         elif kind == "noise":
             self.read(arg)
         elif kind == "time":
+            # a live firmware reads its serial while the host waits that long
+            fw.deliver(len(fw.wire))
+            while fw.parse():
+                pass
             self.silences += 1
             self.now += arg
             self.proto.poll(self.now)
@@ -130,9 +139,11 @@ class Run:
         self.now += 0.001
         self.pump_out()
 
-    def drain(self) -> None:
-        """No more faults: let everything flow until the job ends."""
+    def drain(self, lost_oks: frozenset[int] = frozenset()) -> None:
+        """Let everything flow until the job ends, losing only the oks counted in `lost_oks`
+        (0 is the first ok the firmware sends from here on)."""
         fw = self.firmware
+        oks = 0
         for _ in range(20_000):
             if not self.proto.job_active:
                 return
@@ -143,7 +154,12 @@ class Run:
                 moved = True
             moved |= fw.execute()
             while fw.replies:
-                self.read(fw.replies.popleft())
+                reply = fw.replies.popleft()
+                if reply.startswith("ok"):
+                    oks += 1
+                    if oks - 1 in lost_oks:
+                        continue
+                self.read(reply)
             self.now += 0.01
             deadline = self.proto.next_deadline()
             if not moved and deadline is not None:
@@ -219,3 +235,22 @@ def test_without_faults_nothing_is_ever_resent(steps, buffer, flow):
     assert run.requests == []
     assert run.proto.stats.lines_sent == len(run.sent)
     assert run.firmware.job_commands() == EXPECTED
+
+
+@settings(max_examples=200, deadline=None)
+@given(lost=st.frozensets(st.integers(0, 70), max_size=6), buffer=st.sampled_from([1, 2, 4]),
+       poll=st.sampled_from([1e9, 0.05, 0.5]))
+# the fence's answer lost (the 44th ok of this run): the job never ended, each probe's answer
+# being taken for the M105 before it (fixed by settling M105s at a timeout)
+@example(lost=frozenset({43}), buffer=4, poll=1e9)
+def test_lost_oks_anywhere_still_end_the_job_done(lost, buffer, poll):
+    # three answers lost in a row can be three M105s' (max_probes): that printer went silent
+    assume(not any({k, k + 1, k + 2} <= lost for k in lost))
+    run = Run(buffer, 128, poll_interval=poll)
+    connect(run)
+    run.proto.start_job(JOB)
+    run.drain(lost)
+    ends = [e for e in run.events if isinstance(e, JobEnded)]
+    assert [e.state for e in ends] == ["done"], ends
+    assert run.firmware.job_commands() == EXPECTED
+    assert run.requests == [], "a lost ok is found by a probe, never by a resend"

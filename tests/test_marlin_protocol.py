@@ -249,6 +249,93 @@ def test_a_lost_ok_is_recovered_by_a_numbered_probe_without_sending_any_line_twi
     assert sorted(n for n, _ in sent + probe + fence) == [2, 3, 4, 5, 6, 7]
 
 
+def test_a_lost_answer_to_the_fence_still_ends_the_job_done():
+    # each probe's answer used to be taken for the M105 before it, so one M105 always looked
+    # owed and the job never ended (seen in full-suite prints with lost oks)
+    proto = connected(timeout=5.0)
+    proto.start_job(["G1 X1"])
+    assert numbered(proto.bytes_to_send(1.0)) == [(2, "G1 X1")]
+    proto.receive_line("ok", 1.1)
+    assert numbered(proto.bytes_to_send(1.1)) == [(3, "M105")]  # the fence; its answer is lost
+    proto.poll(proto.next_deadline())
+    again = numbered(proto.bytes_to_send(6.2))
+    assert again == [(4, "M105")] and proto.job_active  # fenced again, not probed for ever
+    proto.receive_line(TEMPERATURE_OK, 6.3)
+    assert ended(proto) == JobEnded("done", "", 1, 0)
+    assert proto.next_deadline() is None or proto.next_deadline() > 1e8  # nothing owed
+
+
+def test_an_idle_printer_is_not_probed_for_ever_after_a_lost_temperature_answer():
+    proto = connected(timeout=5.0, poll_interval=2.0)
+    proto.poll(3.0)
+    assert numbered(proto.bytes_to_send(3.0)) == [(2, "M105")]  # its answer is lost
+    proto.poll(8.1)  # a full timeout: the poll is settled, nothing else is owed
+    assert proto.bytes_to_send(8.1) is None
+    assert proto.state == "idle" and not proto.in_flight
+    assert proto.stats.probes == 0
+    proto.poll(8.2)  # temperatures are still polled, the next one now due
+    assert numbered(proto.bytes_to_send(8.2)) == [(3, "M105")]
+    proto.receive_line(TEMPERATURE_OK, 8.3)
+    assert not proto.in_flight and proto.stats.probes == 0
+
+
+def test_a_late_temperature_answer_is_not_taken_for_a_lines_ok():
+    proto = connected(timeout=5.0, poll_interval=2.0)
+    proto.poll(3.0)
+    proto.bytes_to_send(3.0)
+    proto.poll(8.1)  # the poll settled unanswered
+    proto.start_job(["G1 X1"])
+    assert numbered(proto.bytes_to_send(8.2)) == [(3, "G1 X1")]
+    proto.receive_line(TEMPERATURE_OK, 8.3)  # the old poll's answer, very late
+    assert proto.in_flight == 1 and proto.job_active
+    proto.receive_line("ok", 8.4)
+    assert numbered(proto.bytes_to_send(8.4)) == [(4, "M105")]  # the fence
+
+
+def test_a_settled_m105_that_never_arrived_is_served_from_the_ring():
+    proto = connected(timeout=5.0, poll_interval=2.0)
+    proto.poll(3.0)
+    proto.bytes_to_send(3.0)  # N2 M105 is lost on the wire
+    proto.poll(8.1)
+    proto.start_job(["G1 X1"])
+    assert numbered(proto.bytes_to_send(8.2)) == [(3, "G1 X1")]
+    for line in ["Error:Line Number is not Last Line Number+1, Last Line: 1", "Resend: 2", "ok"]:
+        proto.receive_line(line, 8.3)
+    assert numbered(proto.bytes_to_send(8.3)) == [(2, "M105"), (3, "G1 X1")]
+
+
+def test_a_queued_poll_becomes_the_probe_when_the_window_is_full_of_lost_oks():
+    # a poll waits for room in the window like a job line; with the ok that would free it
+    # lost it waited for ever, and the stall took it for the probe it asked for
+    proto = connected(timeout=5.0, command_buffer=1, poll_interval=0.5)
+    proto.start_job(["G1 X1", "G1 X2"])
+    assert numbered(proto.bytes_to_send(1.0)) == [(2, "G1 X1")]  # its ok is lost
+    proto.poll(1.6)  # a poll is queued, and the window (1 line) has no room for it
+    assert proto.bytes_to_send(1.6) is None
+    proto.poll(6.1)
+    assert numbered(proto.bytes_to_send(6.1)) == [(3, "M105")]
+    proto.receive_line(TEMPERATURE_OK, 6.2)
+    assert numbered(proto.bytes_to_send(6.2)) == [(4, "G1 X2")]
+
+
+def test_a_second_probe_goes_out_when_lost_oks_fill_the_window_and_a_probe_is_lost():
+    proto = connected(timeout=5.0)
+    proto.start_job([f"G1 X{i}0.00 Y{i}0.00 E{i}" for i in range(6)])  # 27 B on the wire
+    sent = numbered(proto.bytes_to_send(1.0))
+    # the window is full (4 x 27 B and a probe's reserve), and every ok for these is lost
+    assert len(sent) == 4
+    proto.poll(6.0)
+    first = numbered(proto.bytes_to_send(6.0))
+    assert [c for _, c in first] == ["M105"]  # its answer is lost too
+    proto.poll(11.0)  # the first probe had a full timeout: read, so there is room again
+    second = numbered(proto.bytes_to_send(11.0))
+    assert [c for _, c in second] == ["M105"] and second[0][0] == first[0][0] + 1
+    proto.receive_line(TEMPERATURE_OK, 11.1)  # taken for the first probe: all four done
+    assert proto.state == "printing" and proto._confirmed == first[0][0]
+    proto.receive_line("ok", 11.2)  # never mind the pairing: the job goes on
+    assert numbered(proto.bytes_to_send(11.2))
+
+
 def test_an_early_probe_is_not_a_timeout():
     proto = connected(timeout=5.0, max_probes=1)
     proto.start_job(f"G1 X{i}" for i in range(8))
@@ -526,15 +613,21 @@ def test_um2_silence_while_its_planner_runs_long_moves_is_not_a_lost_connection(
         proto.receive_line("ok", now)
     proto.bytes_to_send(now)
     for _ in range(3):  # each further ok after one move's 40 s
-        deadline = proto.next_deadline()
-        assert deadline > now + 40.0
+        # an overdue ok may be asked for early (the M105 waits in the receive buffer) ...
+        early = proto.next_deadline()
+        if early < now + 39.0:
+            proto.poll(early)
+            proto.bytes_to_send(early)
+        # ... but the printer is not given up on while its moves may still be running
+        assert proto.next_deadline() > now + 40.0
         proto.poll(now + 39.0)
         assert not any(isinstance(e, (Message, JobEnded)) for e in proto.events())
-        assert proto.stats.probes == 0
+        assert proto.stats.probes - proto.stats.early_probes == 0
         now += 40.0
         proto.receive_line("ok", now)
         proto.bytes_to_send(now)
     assert proto.state == "printing" and proto.job_active
+    assert proto.stats.early_probes <= 3
 
 
 def test_um2_that_really_went_silent_is_still_found_lost():
