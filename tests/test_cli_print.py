@@ -107,9 +107,6 @@ def test_a_pty_nobody_answers_on_is_connection_lost_with_the_wait(monkeypatch, c
     assert "no answer from the printer within 0.5 s" in last and "Traceback" not in stderr
 
 
-@pytest.mark.xfail(strict=False, reason="open: the bound compares the job's file line with the "
-                   "firmware's line number N; under load the last confirmed line can land one "
-                   "past it (seen once: 131 <= 130)")
 def test_silence_mid_print_says_the_line_and_layer(monkeypatch, capsys, tmp_path):
     job = small_gcode(tmp_path / "j.gcode", layers=6, moves_per_layer=40)
     code, stdout, stderr = run(monkeypatch, capsys, "print", job, "--timeout", "0.3",
@@ -120,7 +117,12 @@ def test_silence_mid_print_says_the_line_and_layer(monkeypatch, capsys, tmp_path
                      r"printer stopped answering", last)
     assert found, last
     line, layer = int(found[1]), int(found[2])
-    assert 0 < line <= 130  # nothing confirmed after the printer fell silent
+    # The printer fell silent on taking N130, so N129 is the last line it can have confirmed.
+    # N0 and N1 are the handshake: N129 is at most the job's 128th command (fewer when
+    # temperature polls took numbers). The report counts file lines, comments included.
+    command_lines = [i for i, row in enumerate(job.read_text().splitlines(), start=1)
+                     if row and not row.startswith(";")]
+    assert 0 < line <= command_lines[128 - 1]
     text = job.read_text().splitlines()[:line]
     # counted from 1: the layer whose ;LAYER: comment (counted from 0) comes last before it
     assert layer == sum(row.startswith(";LAYER:") for row in text)

@@ -93,18 +93,10 @@ SINGLE = {
 REFUSED_LINES = ("corrupt", "noise", "drop_line")  # the firmware asks for these again
 
 
-LOST_OK_STALL = pytest.mark.xfail(
-    strict=False, reason="open bug: in full-suite runs a job with lost oks (UM2 and Marlin 2) "
-    "stalled with its temperature polls answered and no job line sent; the watchdog ends it "
-    "(not reproduced alone; see issue 5)")
-
-
 @pytest.mark.parametrize("fault", list(SINGLE))
 @pytest.mark.parametrize("printer", ["generic_marlin", "ultimaker2plus"])
 def test_each_recoverable_fault_alone_still_prints_exactly_once_in_order(fault, printer,
-                                                                        sliced, request):
-    if fault == "drop_ok":
-        request.applymarker(LOST_OK_STALL)
+                                                                        sliced):
     gcode = sliced(shared_model("xyz_calibration_cube_20mm.stl"), printer)
     url = sim_url(printer, speedup=SPEEDUP, seed=7, **{fault: SINGLE[fault]})
     run = print_file(url, gcode, printer, timeout=0.3)
