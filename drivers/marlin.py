@@ -39,6 +39,7 @@ __all__ = ["MarlinProtocol", "Confirmed", "Event", "JobEnded", "Message", "Ready
            "Temperatures"]
 
 SAFE_STOP_COMMANDS = ("M104 S0", "M140 S0", "M84")  # heaters off, motors off
+HEATER_WAITS = frozenset({"M109", "M190", "M191"})  # the waits M108 ends
 # Firmware that sends no busy keepalive and reads nothing while a move waits for the planner:
 # its silence is not counted against it while the moves it took may still be running.
 SILENT_FIRMWARE = frozenset({"um2"})
@@ -77,6 +78,7 @@ class MarlinProtocol(Sending, Deadlines):
         self._autoreport = False
         self._last_temp = float("-inf")
         self._last_poll = float("-inf")
+        self._m108_at = float("-inf")
         self._reset_numbering()
 
     # ------------------------------------------------------------------ commands from the host
@@ -125,9 +127,20 @@ class MarlinProtocol(Sending, Deadlines):
         if job is None or job.cancelling:
             return
         job.stop(reason)
-        if self.capabilities.get("EMERGENCY_PARSER"):
-            self._urgent.append(b"M108\n")  # break out of an M109/M190 wait at once
+        self._break_heater_wait(float("-inf"))
         self._host_queue.extend((c, "safety") for c in SAFE_STOP_COMMANDS)
+
+    def _break_heater_wait(self, now: float) -> None:
+        """M108, which the emergency parser acts on as it arrives: an M109/M190 wait ends.
+
+        It only ends a wait running then (the next wait sets wait_for_heatup again), so a
+        cancelled job sends it again (at most twice a second) on each report while a wait is
+        in flight: a few bytes, each earning one ok."""
+        if not self.capabilities.get("EMERGENCY_PARSER") or now < self._m108_at + 0.5:
+            return
+        self._m108_at = now
+        self._urgent.append(b"M108\n")
+        self._stray_oks += 1  # the line also reaches the queue, which just says ok
 
     def emergency_stop(self, already_sent: bool = False) -> None:
         """M112 ahead of everything; the firmware halts and needs a reset."""
@@ -177,6 +190,11 @@ class MarlinProtocol(Sending, Deadlines):
         if readings is not None:
             self._last_temp = now
             self._emit(Temperatures(readings, now))
+            if self._job is not None and self._job.cancelling and self.window.find(
+                    lambda sent: command_code(sent.command) in HEATER_WAITS) is not None:
+                # (any in flight, not just the oldest: the ok M108 is owed shifts which
+                # line the host takes for the running one until that ok arrives)
+                self._break_heater_wait(now)
             return
         capability = parse_capability(line)
         if capability is not None:

@@ -466,6 +466,30 @@ def test_cancel_stops_the_job_then_heaters_and_motors_off():
     assert end.state == "cancelled" and end.last_confirmed_line == len(moves)
 
 
+def test_cancel_with_the_emergency_parser_counts_the_ok_m108_earns_in_the_queue():
+    # Marlin 2 with EMERGENCY_PARSER acts on M108 as it arrives, and its queue then runs it
+    # as a no-op with an ok: taken for a line's, the job would end before M84 was done
+    proto = connected()
+    proto.capabilities["EMERGENCY_PARSER"] = True
+    proto.start_job(["M109 S200", "G1 X1"])
+    assert numbered(proto.bytes_to_send(1.0)) == [(2, "M109 S200"), (3, "G1 X1")]
+    proto.cancel()
+    out = proto.bytes_to_send(1.1)
+    assert out.startswith(b"M108\n")  # ahead of everything, un-numbered
+    sent = numbered(out)
+    # oks for M109 (its wait broken), M108 (from the queue), G1 X1 and the three safety lines
+    for k in range(5):
+        proto.receive_line("ok", 1.2 + k / 10)
+        sent += numbered(proto.bytes_to_send(1.2 + k / 10) or b"")
+    assert [s.command for s in proto.window] == ["M84"], "five oks, and M84's is still owed"
+    proto.receive_line("ok", 1.7)
+    sent += numbered(proto.bytes_to_send(1.7))
+    assert [c for _, c in sent] == ["M104 S0", "M140 S0", "M84", "M105"]  # then the fence
+    proto.receive_line(TEMPERATURE_OK, 2.0)
+    end = ended(proto)
+    assert end is not None and end.state == "cancelled"
+
+
 def test_pause_holds_job_lines_but_not_commands():
     proto = connected()
     proto.start_job(f"G1 X{i}" for i in range(10))

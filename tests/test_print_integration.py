@@ -160,3 +160,36 @@ def test_cancel_mid_print_turns_heaters_and_motors_off(sliced):
     assert job == expected[:len(job)]
     assert 1000 < len(job) < len(expected) - 1000  # stopped, not finished
     assert outcome.last_confirmed_line > 1000
+
+
+def test_cancel_while_heating_breaks_the_wait_with_m108(sliced):
+    """Cancelled in the start G-code's heater waits: the emergency parser ends the wait, the
+    job stops without heating up, and the ok M108 earns in the queue is no line's."""
+    gcode = sliced(EXAMPLE_STL)
+    session = PrinterSession(sim_url("generic_marlin", speedup=10), baud=115200,
+                             command_buffer=4, rx_buffer=128)
+    session.connect(timeout=20.0)
+    cancelled = threading.Event()
+
+    def on_event(event):
+        # the bed's wait line (M190 prints one a second): the firmware is waiting
+        if type(event).__name__ == "TemperatureReading" and event.bed_target and \
+                not cancelled.is_set():
+            cancelled.set()
+            session.cancel()
+
+    try:
+        outcome = session.run_job(file_lines(gcode), total_lines=count_lines(gcode),
+                                  on_event=on_event)
+    finally:
+        session.close()
+    sim = session.link.serial.simulator
+    assert outcome.state == "cancelled", outcome
+    record = list(sim.record)
+    waits = [e for e in record if e.command.startswith(("M190", "M109"))]
+    assert waits and all(e.end - e.start < 20.0 for e in waits), \
+        "a wait ran on (heating the bed from cold takes minutes)"
+    commands = [e.command for e in record if not e.command.startswith(HOUSEKEEPING)]
+    assert commands[-3:] == ["M104 S0", "M140 S0", "M84"]
+    assert not any(e.command.startswith("G1 ") and " E" in e.command for e in record), \
+        "nothing was extruded"

@@ -174,6 +174,30 @@ def test_m190_waits_for_the_bed():
     assert abs(float(re.search(r"B:([\d.]+)", report).group(1)) - 60) < 1
 
 
+def test_m108_ends_a_heater_wait_at_once_and_says_only_ok():
+    with pty_printer("marlin2") as (server, port):
+        send(port, "M109 S200")
+        assert "W:" in readline(port)  # waiting
+        send(port, "M108")  # the emergency parser ends the wait mid-line-read
+        lines = until_ok(port)  # M109's ok
+        lines += until_ok(port)  # M108's, from the queue: nothing else
+        send(port, "M105")
+        report = readline(port)
+    assert not [line for line in lines if "Unknown" in line]
+    m109 = next(e for e in server.simulator.record if e.command == "M109 S200")
+    assert m109.end - m109.start < 3.0  # heating to 200 takes about a minute
+    assert float(re.search(r"T:([\d.]+)", report).group(1)) < 150
+
+
+def test_um2_has_no_m108_to_end_a_heater_wait():
+    with pty_printer("um2") as (server, port):
+        send(port, "M109 S180", "M108")
+        until_ok(port)  # M109's, after the whole heat-up
+        assert readline(port) == "ok"  # its Marlin 1.0 skips unknown codes quietly
+    m109 = next(e for e in server.simulator.record if e.command == "M109 S180")
+    assert m109.end - m109.start > 20.0
+
+
 def test_m112_halts_until_reset():
     with pty_printer("marlin2") as (server, port):
         send(port, "G4 S30", "M112")  # the emergency parser acts mid-dwell

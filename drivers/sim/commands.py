@@ -215,7 +215,12 @@ def _wait_heater(f: "Firmware", heater, residency: float, no_wait_for_cooling: b
     next_line = f.now + 1.0 if um2 else f.now  # Marlin 2 prints at once, the UM2 after 1 s
     residency_start: float | None = None
     first = True
+    if f.wait_broken_at <= f.now:
+        f.wait_broken_at = math.inf  # an M108 from before this wait (wait_for_heatup = true)
     while True:
+        if f.wait_broken_at <= f.now:  # M108 (EMERGENCY_PARSER): the wait ends, then its ok
+            f.wait_broken_at = math.inf
+            return
         temp = heater.reading(f.now)
         if um2 and bed:
             done = temp >= target - window
@@ -240,7 +245,7 @@ def _wait_heater(f: "Firmware", heater, residency: float, no_wait_for_cooling: b
             change = heater.time_to_reach(target - window + 1e-6, f.now)
         else:
             change = heater.time_to_reach(target + window - 1e-6, f.now)
-        yield max(f.now, min(next_line, change))
+        yield max(f.now, min(next_line, change, f.wait_broken_at))
 
 
 def m_wait_hotend(f: "Firmware", p: dict, entry):
@@ -378,7 +383,7 @@ HANDLERS = {
     "M17": _nothing, "M18": m_synchronize, "M84": m_synchronize, "M73": _nothing,
     "M75": _nothing, "M76": _nothing, "M77": _nothing, "M82": m_e_absolute,
     "M83": m_e_relative, "M104": m_set_hotend, "M105": m_report_temps, "M106": _nothing,
-    "M107": _nothing, "M109": m_wait_hotend, "M110": m_line_number, "M112": m_kill,
+    "M107": _nothing, "M108": _nothing, "M109": m_wait_hotend, "M110": m_line_number, "M112": m_kill,
     "M113": m_keepalive, "M114": m_position, "M115": m_firmware_info, "M117": _nothing,
     "M118": _nothing, "M140": m_set_bed, "M155": m_autoreport, "M190": m_wait_bed,
     "M201": lambda f, p, e: m_axis_limits(f, p, e, "max_acceleration"),
@@ -390,4 +395,5 @@ HANDLERS = {
 
 
 # codes the firmware was built without (they fall through to its unknown-command handling)
-MISSING = {"um2": {"M113", "M155", "G29"}, "raise3d": {"G29"}}
+# (M108 is Marlin 1.1's; in the queue it does nothing where the emergency parser acted)
+MISSING = {"um2": {"M108", "M113", "M155", "G29"}, "raise3d": {"G29"}}

@@ -76,11 +76,16 @@ class Firmware:
         self.keepalive_interval = 2.0  # DEFAULT_KEEPALIVE_INTERVAL
         self.busy_next = math.inf
         self.stopped = False
+        self.wait_broken_at = math.inf  # when an M108 reached the emergency parser
         self.hotend.set_target(0.0, self.now)
         self.bed.set_target(0.0, self.now)
 
     def emit(self, text: str) -> None:
         self._emit(text, self.now)
+
+    def break_wait(self, at: float) -> None:
+        """M108 seen by the emergency parser at `at`: a heater wait running then ends."""
+        self.wait_broken_at = min(self.wait_broken_at, at)
 
     def ok(self, acc: Accepted | None) -> None:
         if self.fw.advanced_ok:

@@ -20,6 +20,7 @@ from drivers.sim.record import Record
 
 BOOT_TIME = 1.0  # s from reset to `start` (the bootloader waits for an upload first)
 _M112 = re.compile(rb"^\s*(N\d+\s*)?M112(\D|$)")
+_M108 = re.compile(rb"^\s*(N\d+\s*)?M108(\D|$)")
 ERR_KILLED = "Error:Printer halted. kill() called!"
 ERR_RUNAWAY = "Error:Thermal Runaway, system stopped! Heater_ID: 0"
 
@@ -236,11 +237,14 @@ class Simulator:
 
     def _scan_emergency(self, data: bytes, arrivals: list[float]) -> None:
         """EMERGENCY_PARSER: the RX interrupt sees every byte (even dropped ones) and kills on
-        M112 at the end of its line, whatever the main loop is busy with."""
+        M112 at the end of its line, whatever the main loop is busy with; M108 ends a heater
+        wait the same way."""
         for byte, t in zip(data, arrivals):
             if byte in (10, 13):
                 if _M112.match(bytes(self._ep_line)):
                     self._kill_times.append(t)
+                elif _M108.match(bytes(self._ep_line)):
+                    self.firmware.break_wait(t)  # wait_for_heatup = false, from the ISR
                 self._ep_line.clear()
             else:
                 self._ep_line.append(byte)
