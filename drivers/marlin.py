@@ -213,6 +213,7 @@ class MarlinProtocol(Sending, Deadlines):
 
     def _on_ok(self, ok, now: float) -> None:
         self.stats.oks += 1
+        self._stale_probe_bytes = 0  # it answers: the next probe waits for room as usual
         gap = min(now - self._last_progress, self.timeout) if (
             len(self.window) and not self._slowest_wait()) else None
         self._last_progress = now
@@ -237,6 +238,14 @@ class MarlinProtocol(Sending, Deadlines):
             return
         elif self._stray_oks:
             self._stray_oks -= 1
+            return
+        oldest = self.window.oldest()
+        if oldest is not None and oldest.origin == "fence":
+            # The fence is an M105, answered `ok T:`, and only M105s follow it: this plain ok
+            # is a line's the host already counted done (a recount ran it ahead). Taken for
+            # the fence's, the job would end before its last line ran. (Were it the fence's
+            # answer garbled, the fence is settled at the timeout and sent again.)
+            self._emit(Message("a plain ok came for the closing M105: not its answer", "warning"))
             return
         sent = self.window.retire_oldest()
         if sent is None:
@@ -280,6 +289,7 @@ class MarlinProtocol(Sending, Deadlines):
                 self._rewind(number)
 
     def _rewind(self, number: int) -> None:
+        self._stale_probe_bytes = 0
         dropped = self.window.drop_from(number)
         self.resends.rewound(number, len(dropped))
         self._cursor = number

@@ -96,16 +96,19 @@ class Deadlines:
                 waited = self.timeout * (self.max_probes + 1)
                 self.connection_lost(f"the printer stopped answering (nothing for {waited:.0f} s)")
                 return
-            # A live firmware has read a probe that waited a full timeout (a Marlin reads
-            # its serial while the host waits): its bytes no longer hold back the next probe,
-            # which would otherwise never fit a window full of lines whose oks were lost.
-            self._stale_probe_bytes = sum(len(sent.wire) for sent in self.window
-                                          if sent.origin in QUERIES)
             if self._only_queries_in_flight():
                 self._settle_queries()
                 if self._cursor >= self._next_number:
                     self._maybe_finish()  # only M105s were owed: nothing to probe for
                     return
+            elif self.window.rule != "queue":
+                # A live firmware has read a probe that waited a full timeout (a Marlin reads
+                # its serial while the host waits): its bytes no longer hold back the new
+                # probe, which would otherwise never fit a window full of lines whose oks
+                # were lost. Not under "queue", whose count of ring bytes is exact: there the
+                # old probe may still wait behind lines the queue has no room for.
+                self._stale_probe_bytes = sum(len(sent.wire) for sent in self.window
+                                              if sent.origin in QUERIES)
         self._emit(Message("no answer from the printer: probing with M105", "warning"))
         self._probe()
 

@@ -128,10 +128,18 @@ class Run:
         elif kind == "noise":
             self.read(arg)
         elif kind == "time":
-            # a live firmware reads its serial while the host waits that long
+            # A silence: the firmware executes nothing (stuck in a command), but a live one
+            # reads its serial while the host waits that long, and the host reads what it
+            # says meanwhile (a reply is sent as it is made, so none is left for later).
             fw.deliver(len(fw.wire))
             while fw.parse():
                 pass
+            while fw.replies:
+                self.read(fw.replies.popleft())
+                self.pump_out()
+                fw.deliver(len(fw.wire))
+                while fw.parse():
+                    pass
             self.silences += 1
             self.now += arg
             self.proto.poll(self.now)
@@ -190,9 +198,15 @@ def connect(run: Run) -> None:
 # N2 corrupted: the flush cut N5 after "N5 ", and a second fault took that tail's "*"
 @example(steps=[("deliver", 1), ("corrupt", 0), ("time", 1.0), ("deliver", 77), ("parse", 1),
                 ("corrupt", 9999)], buffer=4, rx=128, firmware="marlin1")
+# two stale requests made the host recount one line ahead, and the last line's plain ok then
+# retired the fence: "done" with M117 still in the firmware's queue
+@example(steps=[("deliver", 1), ("deliver", 44), ("parse", 1), ("execute", 1), ("reply", 1),
+                ("corrupt", 52), ("stale_resend", 1), ("stale_resend", 1)], buffer=4, rx=128,
+         firmware="marlin1")
 def test_random_faults_never_duplicate_skip_or_overrun(steps, buffer, rx, firmware):
-    # conservative only: under "queue", a lost line then a probe still overruns the model
-    # (hypothesis: lose_line, deliver 25, reply 2, time 5.0 at BUFSIZE 1) - not yet fixed
+    # conservative only: under "queue" a silence with the firmware's queue full and its
+    # receive buffer nearly so still lets a second probe overrun the model (hypothesis:
+    # time 1.0, time 4.0 at BUFSIZE 4, RX 256) - why "queue" is not yet a default
     run = Run(buffer, rx, firmware=firmware)
     connect(run)
     run.proto.start_job(JOB)
@@ -244,8 +258,9 @@ def test_without_faults_nothing_is_ever_resent(steps, buffer, flow):
 # being taken for the M105 before it (fixed by settling M105s at a timeout)
 @example(lost=frozenset({43}), buffer=4, poll=1e9)
 def test_lost_oks_anywhere_still_end_the_job_done(lost, buffer, poll):
-    # three answers lost in a row can be three M105s' (max_probes): that printer went silent
-    assume(not any({k, k + 1, k + 2} <= lost for k in lost))
+    # three lost among four answers can leave three M105s in a row unanswered (one answer
+    # taken for an earlier M105): max_probes, so that printer went silent
+    assume(not any(len(lost & {k, k + 1, k + 2, k + 3}) >= 3 for k in lost))
     run = Run(buffer, 128, poll_interval=poll)
     connect(run)
     run.proto.start_job(JOB)

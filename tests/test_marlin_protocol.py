@@ -265,6 +265,20 @@ def test_a_lost_answer_to_the_fence_still_ends_the_job_done():
     assert proto.next_deadline() is None or proto.next_deadline() > 1e8  # nothing owed
 
 
+def test_a_plain_ok_is_never_taken_for_the_fences_answer():
+    # after a recount ran the host one line ahead, the last line's ok came with only the
+    # fence in flight, and the job was reported done with that line still queued
+    proto = connected(timeout=5.0)
+    proto.start_job(["G1 X1"])
+    proto.bytes_to_send(1.0)
+    proto.receive_line("ok", 1.1)
+    assert numbered(proto.bytes_to_send(1.1)) == [(3, "M105")]
+    proto.receive_line("ok", 1.2)  # some line's, not the M105's
+    assert proto.job_active and ended(proto) is None
+    proto.receive_line(TEMPERATURE_OK, 1.3)
+    assert ended(proto) == JobEnded("done", "", 1, 0)
+
+
 def test_an_idle_printer_is_not_probed_for_ever_after_a_lost_temperature_answer():
     proto = connected(timeout=5.0, poll_interval=2.0)
     proto.poll(3.0)
