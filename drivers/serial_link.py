@@ -126,8 +126,22 @@ class SerialLink:
                         self.inbox.put((raw.decode("ascii", "replace"), now))
         except Exception as exc:  # the port went away under us (USB unplugged)
             if not self._closing.is_set():
-                reason = f"{self.port}: {_reason(exc)}"
+                reason = f"{self.port}: {_read_failure(exc)}"
         self.inbox.put(LinkClosed(reason))
+
+
+# What a vanished tty reads as: EOF (pyserial: "device reports readiness to read but returned
+# no data (device disconnected or multiple access on port?)") or, when an ioctl notices first,
+# EIO, ENXIO or ENODEV; the user is told one thing for all of them.
+_GONE = ("disconnected", "[Errno 5]", "[Errno 6]", "[Errno 19]", "Input/output error",
+         "No such device")
+
+
+def _read_failure(exc: BaseException) -> str:
+    text = _reason(exc)
+    if any(sign in text for sign in _GONE):
+        return f"disconnected (the port went away: unplugged or switched off?) [{text}]"
+    return text
 
 
 def _reason(exc: BaseException) -> str:

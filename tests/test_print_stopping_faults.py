@@ -54,8 +54,8 @@ def test_a_stopping_fault_over_the_pseudo_terminal(fault, sliced):
     run = print_over_pty(gcode, timeout=TIMEOUT, speedup=SPEEDUP,
                          **{f"{fault}_line": FAULT_LINE})
     # a vanished tty reads as EOF ("device disconnected") or, if an ioctl notices first, as
-    # "[Errno 5] Input/output error": only the port's name is certain (drivers/serial_link.py)
-    assert_stopped_safely(run, gcode, fault, words="" if fault == "unplug" else None)
+    # "[Errno 5] Input/output error"; both are told as "disconnected" (drivers/serial_link.py)
+    assert_stopped_safely(run, gcode, fault)
 
 
 def assert_stopped_safely(run, gcode, fault: str, words: str | None = None) -> None:
@@ -98,3 +98,18 @@ def assert_stopped_safely(run, gcode, fault: str, words: str | None = None) -> N
     assert 0 < confirmed <= executed, "the outcome claims a line the printer did not run"
     # lines run whose ok never came: the queue's and the oks lost on the wire (unplug)
     assert executed - confirmed <= 2 * run.command_buffer
+
+
+@pytest.mark.parametrize("message", [
+    "device reports readiness to read but returned no data (device disconnected or multiple "
+    "access on port?)",
+    "read failed: [Errno 5] Input/output error",
+])
+def test_a_vanished_port_is_told_as_disconnected_however_it_fails(message):
+    import serial
+
+    from drivers.serial_link import _read_failure
+
+    told = _read_failure(serial.SerialException(message))
+    assert told.startswith("disconnected (the port went away") and message in told
+    assert _read_failure(serial.SerialException("read failed: parity")) == "read failed: parity"
