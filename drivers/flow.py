@@ -188,14 +188,6 @@ class SentRing:
     def get(self, number: int) -> SentLine | None:
         return self._lines.get(number)
 
-    def remove(self, predicate) -> list[SentLine]:
-        """Take out the lines in flight that match, wherever they are (they were settled)."""
-        taken = [line for line in self._lines if predicate(line)]
-        if taken:
-            self._lines = deque(line for line in self._lines if not predicate(line))
-            self.bytes -= sum(len(line.wire) for line in taken)
-        return taken
-
     def clear(self) -> None:
         self._lines.clear()
 

@@ -133,16 +133,15 @@ def test_a_part_prints_on_each_printer_profile(printer, puck_stl, sliced):
     assert max(r.hotend for r in history) > 150
 
 
-def test_cancel_mid_print_turns_heaters_and_motors_off(sliced):
-    gcode = sliced(EXAMPLE_STL)
-    session = PrinterSession(sim_url("generic_marlin", speedup=SPEEDUP), baud=115200,
-                             command_buffer=4, rx_buffer=128)
+def cancel_when(url: str, gcode, should_cancel):
+    """Print `gcode` on `url` and cancel at the first session event `should_cancel` accepts;
+    (outcome, simulator)."""
+    session = PrinterSession(url, baud=115200, command_buffer=4, rx_buffer=128)
     session.connect(timeout=20.0)
     cancelled = threading.Event()
 
     def on_event(event):
-        if type(event).__name__ == "Progress" and event.lines_confirmed > 1000 and \
-                not cancelled.is_set():
+        if not cancelled.is_set() and should_cancel(event):
             cancelled.set()
             session.cancel()
 
@@ -151,7 +150,13 @@ def test_cancel_mid_print_turns_heaters_and_motors_off(sliced):
                                   on_event=on_event)
     finally:
         session.close()
-    sim = session.link.serial.simulator
+    return outcome, session.link.serial.simulator
+
+
+def test_cancel_mid_print_turns_heaters_and_motors_off(sliced):
+    gcode = sliced(EXAMPLE_STL)
+    outcome, sim = cancel_when(sim_url("generic_marlin", speedup=SPEEDUP), gcode, lambda e: (
+        type(e).__name__ == "Progress" and e.lines_confirmed > 1000))
     assert outcome.state == "cancelled"
     commands = [c for c in sim.record.commands() if not c.startswith(HOUSEKEEPING)]
     assert commands[-3:] == ["M104 S0", "M140 S0", "M84"]
@@ -166,24 +171,9 @@ def test_cancel_while_heating_breaks_the_wait_with_m108(sliced):
     """Cancelled in the start G-code's heater waits: the emergency parser ends the wait, the
     job stops without heating up, and the ok M108 earns in the queue is no line's."""
     gcode = sliced(EXAMPLE_STL)
-    session = PrinterSession(sim_url("generic_marlin", speedup=10), baud=115200,
-                             command_buffer=4, rx_buffer=128)
-    session.connect(timeout=20.0)
-    cancelled = threading.Event()
-
-    def on_event(event):
-        # the bed's wait line (M190 prints one a second): the firmware is waiting
-        if type(event).__name__ == "TemperatureReading" and event.bed_target and \
-                not cancelled.is_set():
-            cancelled.set()
-            session.cancel()
-
-    try:
-        outcome = session.run_job(file_lines(gcode), total_lines=count_lines(gcode),
-                                  on_event=on_event)
-    finally:
-        session.close()
-    sim = session.link.serial.simulator
+    # a report with the bed's target set: M140 S60 went out, M190 is next or running
+    outcome, sim = cancel_when(sim_url("generic_marlin", speedup=10), gcode, lambda e: (
+        type(e).__name__ == "TemperatureReading" and bool(e.bed_target)))
     assert outcome.state == "cancelled", outcome
     record = list(sim.record)
     waits = [e for e in record if e.command.startswith(("M190", "M109"))]
