@@ -7,6 +7,8 @@ own; it works on the protocol's clocks (`_last_progress`, `_last_poll`, `_last_t
 """
 from __future__ import annotations
 
+from collections import deque
+
 from drivers.marlin_events import Message
 
 QUERIES = ("poll", "probe", "fence")  # origins of the host's own M105 lines
@@ -127,7 +129,7 @@ class Deadlines:
         stay counted as ghosts until the next silence, in case the firmware has not read them.
         A fence settled unanswered proves nothing, so it is sent again.
         """
-        for sent in self.window.remove(lambda line: True):
+        for sent in self.window.remove(lambda line: line.origin in QUERIES):
             self.window.ghost_bytes += len(sent.wire)
             self.resends.confirmed(sent.number)
             if sent.origin == "fence" and self._job is not None:
@@ -146,8 +148,8 @@ class Deadlines:
         # A queued poll is the same M105, but as a poll it waits for room in the window, and
         # with an ok lost the window never frees: it becomes the probe, which goes first and
         # may pass the command limit.
-        self._host_queue = queue = type(queue)(q for q in queue if q[1] not in ("poll", "probe"))
-        queue.appendleft(("M105", "probe"))
+        self._host_queue = deque(q for q in queue if q[1] not in ("poll", "probe"))
+        self._host_queue.appendleft(("M105", "probe"))
 
     def _probe_outstanding(self) -> bool:
         """An M105 of the host's own is in flight or waiting to go."""
