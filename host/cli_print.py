@@ -61,7 +61,12 @@ def print_command(
     timeout: Annotated[float, typer.Option(
         "--timeout", metavar="S", help="Seconds without an answer before probing the printer.")
     ] = 5.0,
+    flow: Annotated[Optional[str], typer.Option(
+        "--flow", metavar="RULE", help="How many lines may be in flight: conservative, queue "
+        "(Marlin 1.1/2: about twice the rate over a slow USB link) or ring (the UM2's). "
+        "Default: the profile's, else the firmware's.", show_default=False)] = None,
 ) -> None:
+    from drivers.flow import RULES
     from host.cli import fail
     from host.files import check_output, check_part, checked_gcode_lines, is_gcode
     from host.job import GcodeFile, SliceStage, interrupted_while_slicing, sliced_gcode
@@ -73,6 +78,8 @@ def print_command(
                         ("--timeout", timeout)):
         if value is not None and value <= 0:
             raise fail(f"{name} {value:g}: must be more than 0")
+    if flow is not None and flow not in RULES:
+        raise fail(f"--flow {flow}: must be one of {', '.join(RULES)}")
     profile, why = profile_for_port(port, profile)
     printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
                                          strategy, region, set_)
@@ -95,13 +102,13 @@ def print_command(
                                             "printer") from None
     try:
         outcome, progress = _connect_and_print(port, baud, one_line, connect_timeout, timeout,
-                                               printer, gcode)
+                                               flow, printer, gcode)
     finally:
         gcode.remove_if_temporary()
     _report(outcome, progress)
 
 
-def _connect_and_print(port, baud, one_line, connect_timeout, timeout, printer, gcode):
+def _connect_and_print(port, baud, one_line, connect_timeout, timeout, flow, printer, gcode):
     """(outcome, last progress event) of the job; one line and an exit for a port that never
     became a printer."""
     from drivers.errors import ConnectionLost
@@ -114,7 +121,8 @@ def _connect_and_print(port, baud, one_line, connect_timeout, timeout, printer, 
     session = PrinterSession(port, baud=baud or serial.baud,
                              command_buffer=1 if one_line else serial.command_buffer,
                              rx_buffer=serial.rx_buffer, firmware=serial.firmware,
-                             timeout=timeout, learn_buffer=not one_line)
+                             timeout=timeout, learn_buffer=not one_line,
+                             flow="conservative" if one_line else flow or serial.flow)
     try:
         try:
             info = session.connect(timeout=connect_timeout)

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -30,6 +30,8 @@ class SerialSpec(BaseModel):
     firmware: Literal["marlin2", "um2", "raise3d"] = "marlin2"
     command_buffer: int = Field(4, ge=1, le=64)  # Marlin BUFSIZE
     rx_buffer: int = Field(128, ge=16)  # bytes the board's serial buffer holds
+    # How many lines may be in flight (drivers/flow.py); None: the firmware's default rule
+    flow: Optional[Literal["conservative", "queue", "ring"]] = None
 
 
 class PrinterProfile(BaseModel):

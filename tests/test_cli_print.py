@@ -107,6 +107,30 @@ def test_a_pty_nobody_answers_on_is_connection_lost_with_the_wait(monkeypatch, c
     assert "no answer from the printer within 0.5 s" in last and "Traceback" not in stderr
 
 
+def test_flow_option_reaches_the_session_and_a_wrong_one_is_one_line(monkeypatch, capsys,
+                                                                     tmp_path):
+    from drivers import printer
+
+    rules = []
+    real_init = printer.PrinterSession.__init__
+
+    def recording_init(self, *args, **kwargs):
+        rules.append(kwargs.get("flow"))
+        real_init(self, *args, **kwargs)
+
+    monkeypatch.setattr(printer.PrinterSession, "__init__", recording_init)
+    job = small_gcode(tmp_path / "j.gcode", layers=2, moves_per_layer=10)
+    port = "sim://generic_marlin?speedup=2000"
+    code, _, stderr = run(monkeypatch, capsys, "print", job, "--port", port, "--flow", "queue")
+    assert code == exitcodes.OK, stderr
+    code, _, stderr = run(monkeypatch, capsys, "print", job, "--port", port)
+    assert code == exitcodes.OK, stderr
+    assert rules == ["queue", None]  # None: the profile's rule, else the firmware's
+    code, _, stderr = run(monkeypatch, capsys, "print", job, "--port", port, "--flow", "fast")
+    assert code == exitcodes.BAD_INPUT and len(rules) == 2
+    assert stderr.splitlines()[-1].startswith("adahost: error: --flow fast: must be one of")
+
+
 def test_silence_mid_print_says_the_line_and_layer(monkeypatch, capsys, tmp_path):
     job = small_gcode(tmp_path / "j.gcode", layers=6, moves_per_layer=40)
     code, stdout, stderr = run(monkeypatch, capsys, "print", job, "--timeout", "0.3",

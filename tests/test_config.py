@@ -34,6 +34,18 @@ def test_unknown_key_in_profile_names_file_and_key(tmp_path):
     assert str(bad) in str(err.value) and "machine.bed_xx: unknown key" in str(err.value)
 
 
+def test_a_profile_may_choose_the_flow_rule_and_only_a_known_one(tmp_path):
+    text = (load_printer.__globals__["CONFIG_DIR"] / "printers" / "generic_marlin.toml").read_text()
+    assert load_printer("generic_marlin").serial.flow is None  # the firmware's own rule
+    chosen = tmp_path / "queue.toml"
+    chosen.write_text(text.replace("[serial]", '[serial]\nflow = "queue"'))
+    assert load_printer(chosen).serial.flow == "queue"
+    bad = tmp_path / "fast.toml"
+    bad.write_text(text.replace("[serial]", '[serial]\nflow = "fast"'))
+    with pytest.raises(ConfigError, match="serial.flow"):
+        load_printer(bad)
+
+
 def test_unknown_printer_lists_known_ones():
     with pytest.raises(ConfigError, match="known: .*ultimaker2plus"):
         load_printer("prusa_mk9")

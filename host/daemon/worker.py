@@ -75,7 +75,8 @@ def open_printer_session(printer: PrinterSettings, profile: PrinterProfile) -> S
 
     return PrinterSession(port=printer.port, baud=profile.serial.baud,
                           command_buffer=profile.serial.command_buffer,
-                          rx_buffer=profile.serial.rx_buffer, firmware=profile.serial.firmware)
+                          rx_buffer=profile.serial.rx_buffer, firmware=profile.serial.firmware,
+                          flow=profile.serial.flow)
 
 
 class PrinterWorker:
