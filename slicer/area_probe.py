@@ -27,12 +27,11 @@ exactly on a vertex height sums its broad halves directly too: there the sums' r
 """
 from __future__ import annotations
 
-import weakref
 
 import numpy as np
 
 from slicer.intersect import facet_table
-from slicer.mesh import Mesh
+from slicer.mesh import Mesh, per_mesh
 
 NARROW = 1e-2  # mm: halves thinner than this are evaluated directly (1e-3 loses 1e-10 relative)
 BAND = 1.0  # mm: height of the bands whose bottoms are the sums' origins
@@ -205,12 +204,4 @@ def distinct(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return ordered[new], rank
 
 
-_PROBES: "weakref.WeakKeyDictionary[Mesh, AreaProbe]" = weakref.WeakKeyDictionary()
-
-
-def area_probe(mesh: Mesh) -> AreaProbe:
-    """The mesh's AreaProbe, built on first use and kept while the mesh lives."""
-    probe = _PROBES.get(mesh)
-    if probe is None:
-        probe = _PROBES[mesh] = AreaProbe(mesh)
-    return probe
+area_probe = per_mesh(AreaProbe)  # the mesh's AreaProbe, built on first use

@@ -12,12 +12,11 @@ counter-clockwise and holes clockwise, and it names its two end points by mesh e
 """
 from __future__ import annotations
 
-import weakref
 from dataclasses import dataclass
 
 import numpy as np
 
-from slicer.mesh import Mesh
+from slicer.mesh import Mesh, per_mesh
 
 # pairs (facet, plane) handled at once; bounds memory when thousands of planes are asked for
 CHUNK_PAIRS = 1 << 20
@@ -66,14 +65,7 @@ class FacetTable:
         self.edges = edge_of[rows, np.where((a + 1) % 3 == b, a, b)]  # long, lower, upper
 
 
-_TABLES: "weakref.WeakKeyDictionary[Mesh, FacetTable]" = weakref.WeakKeyDictionary()
-
-
-def facet_table(mesh: Mesh) -> FacetTable:
-    table = _TABLES.get(mesh)
-    if table is None:
-        table = _TABLES[mesh] = FacetTable(mesh)
-    return table
+facet_table = per_mesh(FacetTable)
 
 
 class PlaneSpans:

@@ -12,10 +12,11 @@ the file.
 """
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Callable, Literal, TypeVar
 
 import numpy as np
 
@@ -270,3 +271,19 @@ def place_on_bed(mesh: Mesh, machine: MachineSpec) -> Mesh:
     lo, hi = mesh.bounds
     shift = np.array([*(centre - 0.5 * (lo[:2] + hi[:2])), -lo[2]])
     return mesh.moved(mesh.vertices + shift)
+
+
+Built = TypeVar("Built")
+
+
+def per_mesh(build: Callable[["Mesh"], Built]) -> Callable[["Mesh"], Built]:
+    """`build(mesh)` done once per mesh and kept while the mesh lives (the stages that share
+    a per-mesh table, the schedule and the slicer, then build it once)."""
+    cache: "weakref.WeakKeyDictionary[Mesh, Built]" = weakref.WeakKeyDictionary()
+
+    def get(mesh: "Mesh") -> Built:
+        value = cache.get(mesh)
+        if value is None:
+            value = cache[mesh] = build(mesh)
+        return value
+    return get
