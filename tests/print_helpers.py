@@ -166,8 +166,9 @@ WATCHDOG_S = 300.0  # real seconds; the longest job here takes well under half o
 
 
 def print_file(port: str, gcode: Path, printer: str = "generic_marlin", *,
-               timeout: float = 5.0, server=None) -> PrintRun:
-    """Connect to `port` (a sim:// URL, or the pty of `server`), print `gcode`, close."""
+               timeout: float = 5.0, server=None, cancel_if=None) -> PrintRun:
+    """Connect to `port` (a sim:// URL, or the pty of `server`), print `gcode`, close; with
+    `cancel_if`, cancel at the first session event it accepts."""
     from host.config import load_printer
 
     serial = load_printer(printer).serial
@@ -182,10 +183,14 @@ def print_file(port: str, gcode: Path, printer: str = "generic_marlin", *,
         sim, clock, lock = port_object.simulator, port_object.clock, port_object._lock
     watch = FaultWatch(sim, lock)
     ended_at = {}
+    cancelled = threading.Event()
 
     def on_event(event):
         if isinstance(event, JobOutcome):
             ended_at["sim"] = clock.now()
+        elif cancel_if is not None and not cancelled.is_set() and cancel_if(event):
+            cancelled.set()
+            session.cancel()
 
     # a job that stops making progress must fail its test, never hang the suite: after
     # WATCHDOG_S the session is closed, which ends run_job with "connection_lost"

@@ -16,13 +16,11 @@ on the link about half the time), which is most of this file's time.
 """
 from __future__ import annotations
 
-import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
 from conftest import EXAMPLE_STL, SHARED_STLS, shared_model, shared_model_params
-from drivers.printer import PrinterSession
 from host.job import count_lines, file_lines
 from print_helpers import (HOUSEKEEPING, RANDOM_FAULTS, assert_exactly_once_in_order,
                            expected_commands, print_file, print_over_pty, sim_url, sliced)
@@ -133,30 +131,11 @@ def test_a_part_prints_on_each_printer_profile(printer, puck_stl, sliced):
     assert max(r.hotend for r in history) > 150
 
 
-def cancel_when(url: str, gcode, should_cancel):
-    """Print `gcode` on `url` and cancel at the first session event `should_cancel` accepts;
-    (outcome, simulator)."""
-    session = PrinterSession(url, baud=115200, command_buffer=4, rx_buffer=128)
-    session.connect(timeout=20.0)
-    cancelled = threading.Event()
-
-    def on_event(event):
-        if not cancelled.is_set() and should_cancel(event):
-            cancelled.set()
-            session.cancel()
-
-    try:
-        outcome = session.run_job(file_lines(gcode), total_lines=count_lines(gcode),
-                                  on_event=on_event)
-    finally:
-        session.close()
-    return outcome, session.link.serial.simulator
-
-
 def test_cancel_mid_print_turns_heaters_and_motors_off(sliced):
     gcode = sliced(EXAMPLE_STL)
-    outcome, sim = cancel_when(sim_url("generic_marlin", speedup=SPEEDUP), gcode, lambda e: (
+    run = print_file(sim_url("generic_marlin", speedup=SPEEDUP), gcode, cancel_if=lambda e: (
         type(e).__name__ == "Progress" and e.lines_confirmed > 1000))
+    outcome, sim = run.outcome, run.sim
     assert outcome.state == "cancelled"
     commands = [c for c in sim.record.commands() if not c.startswith(HOUSEKEEPING)]
     assert commands[-3:] == ["M104 S0", "M140 S0", "M84"]
@@ -172,8 +151,9 @@ def test_cancel_while_heating_breaks_the_wait_with_m108(sliced):
     job stops without heating up, and the ok M108 earns in the queue is no line's."""
     gcode = sliced(EXAMPLE_STL)
     # a report with the bed's target set: M140 S60 went out, M190 is next or running
-    outcome, sim = cancel_when(sim_url("generic_marlin", speedup=10), gcode, lambda e: (
+    run = print_file(sim_url("generic_marlin", speedup=10), gcode, cancel_if=lambda e: (
         type(e).__name__ == "TemperatureReading" and bool(e.bed_target)))
+    outcome, sim = run.outcome, run.sim
     assert outcome.state == "cancelled", outcome
     record = list(sim.record)
     waits = [e for e in record if e.command.startswith(("M190", "M109"))]
