@@ -21,7 +21,7 @@ from concurrent.futures import ThreadPoolExecutor
 import pytest
 
 from conftest import EXAMPLE_STL, SHARED_STLS, shared_model, shared_model_params
-from host.job import count_lines, file_lines
+from host.job import count_lines
 from print_helpers import (HOUSEKEEPING, RANDOM_FAULTS, assert_exactly_once_in_order,
                            expected_commands, print_file, print_over_pty, sim_url, sliced)
 
