@@ -1,90 +1,43 @@
 """A connected printer: the Marlin protocol (drivers.marlin) driven over a serial link.
 
-This is the one object the CLI (`adahost print`) and the daemon both use to run a job.
-CONTRACT (implemented by the streaming work; the daemon codes against exactly this):
+This is the one object the CLI (`adahost print`) and the daemon both use to run a job:
 
     session = PrinterSession(port="sim://ultimaker2plus" | "/dev/ttyUSB0", baud=250000,
                              command_buffer=8, rx_buffer=128)
     info = session.connect(timeout=10.0)      # opens the port, waits for the firmware, M110, M115
-    outcome = session.run_job(lines, total_lines=n, on_event=callback)   # blocks until finished
-    # from other threads while run_job runs:
-    session.pause(); session.resume(); session.cancel(); session.emergency_stop()
+    job = session.start_job(lines, total_lines=n, on_event=callback)   # returns at once
+    job.wait(timeout) -> JobOutcome | None; job.progress; job.done
+    job.pause(); job.resume(); job.cancel(); job.emergency_stop()      # from any thread
     session.send_command("M105")              # queued between job lines (OctoPrint's /command)
     session.temperatures                      # latest TemperatureReading or None
     session.temperature_history               # list of the last few hundred readings
     session.close()
 
-`on_event` is called from the session's thread with one of the event dataclasses below; it
-must return quickly (hand off to a queue). `run_job` never raises for printer faults: it
-returns a JobOutcome whose `state` says how the job ended and `last_confirmed_line` where.
-It raises ConnectionLost only from `connect`.
+`on_event` is called from the session's thread with one of the dataclasses of
+drivers.session_events; it must return quickly (hand off to a queue). A job never raises for
+printer faults: its last event, and what `wait` returns, is a JobOutcome whose `state` says
+how it ended and `last_confirmed_line` where. Only `connect` raises ConnectionLost.
+`run_job(...)` is `start_job(...).wait()`, for scripts and benchmarks.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Literal
+import queue
+import threading
+import time
+from collections import deque
+from typing import Callable, Iterable
 
-JobState = Literal["done", "cancelled", "printer_error", "connection_lost", "reset"]
+from drivers import marlin
+from drivers.errors import ConnectionLost
+from drivers.marlin_parse import hotend_and_bed
+from drivers.print_job import EventCallback, PrintJob, Steer
+from drivers.serial_link import LinkClosed, SerialLink
+from drivers.session_events import (FirmwareInfo, JobOutcome, JobState, LogLine, Progress,
+                                    SessionEvent, TemperatureReading)
 
+__all__ = ["FirmwareInfo", "JobOutcome", "JobState", "LogLine", "PrintJob", "PrinterSession",
+           "Progress", "SessionEvent", "TemperatureReading"]
 
-@dataclass(frozen=True)
-class FirmwareInfo:
-    name: str  # FIRMWARE_NAME from M115, "" when it did not say
-    capabilities: dict[str, bool] = field(default_factory=dict)  # Cap: lines
-    raw: str = ""
-
-
-@dataclass(frozen=True)
-class TemperatureReading:
-    time: float  # time.monotonic() when received
-    hotend: float
-    hotend_target: float
-    bed: float | None
-    bed_target: float | None
-
-
-@dataclass(frozen=True)
-class Progress:
-    lines_confirmed: int  # job lines the firmware acknowledged
-    lines_total: int | None
-    layer: int | None  # from the last ;LAYER:n comment passed
-    layer_count: int | None
-    elapsed_s: float
-    remaining_s: float | None  # from M73 R / the G-code estimate, corrected by progress
-
-
-@dataclass(frozen=True)
-class LogLine:
-    direction: Literal["sent", "received", "info"]
-    text: str
-
-
-@dataclass(frozen=True)
-class JobOutcome:
-    state: JobState
-    last_confirmed_line: int  # 1-based index into the job's lines; 0 when none confirmed
-    reason: str = ""  # one line for the user when state != "done"
-    elapsed_s: float = 0.0
-    resends: int = 0
-
-
-# ---------------------------------------------------------------------------------------------
-# the implementation
-
-import queue  # noqa: E402  (the contract's dataclasses above come first, as the daemon reads them)
-import threading  # noqa: E402
-import time  # noqa: E402
-from collections import deque  # noqa: E402
-from typing import Callable, Iterable  # noqa: E402
-
-from drivers import marlin  # noqa: E402
-from drivers.errors import ConnectionLost  # noqa: E402
-from drivers.marlin_parse import hotend_and_bed  # noqa: E402
-from drivers.progress import ProgressTracker  # noqa: E402
-from drivers.serial_link import LinkClosed, SerialLink  # noqa: E402
-
-Event = FirmwareInfo | TemperatureReading | Progress | LogLine | JobOutcome
-PROGRESS_INTERVAL_S = 0.25  # Progress events at most this often (and at each new layer)
 _CLOSE = object()
 
 
@@ -112,7 +65,7 @@ class PrinterSession:
         self._thread: threading.Thread | None = None
         self._ready = threading.Event()
         self._lost: str | None = None
-        self._job: _RunningJob | None = None
+        self._job: PrintJob | None = None  # set by start_job, cleared by this thread
         self._job_lock = threading.Lock()
 
     # ------------------------------------------------------------------ the contract
@@ -146,22 +99,35 @@ class PrinterSession:
         assert self.firmware is not None
         return self.firmware
 
-    def run_job(self, lines: Iterable[str], total_lines: int | None = None,
-                on_event: Callable[[Event], None] | None = None) -> JobOutcome:
-        job = _RunningJob(lines, total_lines, on_event)
+    def start_job(self, lines: Iterable[str], total_lines: int | None = None,
+                  on_event: EventCallback | None = None) -> PrintJob:
+        """Start streaming `lines` (read lazily) and return at once with the job's handle."""
+        job = PrintJob(self, lines, total_lines, on_event)
         with self._job_lock:
             if self._job is not None:
                 raise RuntimeError("a job is already running on this printer")
             if not self.connected:
-                return JobOutcome("connection_lost", 0, self._lost or f"{self.port} is not "
-                                  "connected")
+                job.end(JobOutcome("connection_lost", 0, self._lost or f"{self.port} is not "
+                                   "connected"))
+                return job
             self._job = job
-        self._call(job.start_in(self))
-        job.finished.wait()
-        with self._job_lock:
-            self._job = None
-        assert job.outcome is not None
-        return job.outcome
+        self._call(lambda now: self._start(job, now))
+        return job
+
+    def run_job(self, lines: Iterable[str], total_lines: int | None = None,
+                on_event: EventCallback | None = None) -> JobOutcome:
+        """start_job and wait for the outcome (the caller's thread blocks)."""
+        outcome = self.start_job(lines, total_lines, on_event).wait()
+        assert outcome is not None
+        return outcome
+
+    def steer(self, job: PrintJob, action: Steer) -> None:
+        """A handle's pause/resume/cancel/emergency_stop, for that job only."""
+        if action == "emergency_stop":
+            if self._job is job and not job.done:
+                self.emergency_stop()
+            return
+        self._call(lambda now: self._job is job and getattr(self.protocol, action)())
 
     def pause(self) -> None:
         self._call(lambda now: self.protocol.pause())
@@ -227,9 +193,8 @@ class PrinterSession:
             self._lost = self._lost or "the printer session stopped"
             self._ready.set()  # wake a connect() that is still waiting
             job = self._job
-            if job is not None and not job.finished.is_set():
-                job.end(JobOutcome("connection_lost", job.tracker.lines_confirmed
-                                   if job.tracker else 0, self._lost))
+            if job is not None:
+                self._end(job, JobOutcome("connection_lost", job.lines_confirmed, self._lost))
 
     def _take(self, item) -> None:
         if isinstance(item, LinkClosed):
@@ -265,7 +230,7 @@ class PrinterSession:
         for event in events:
             if isinstance(event, marlin.Confirmed):
                 if job is not None and job.tracker is not None and event.line.origin == "job":
-                    job.confirmed(event.line, self)
+                    job.confirmed(event.line, time.monotonic())
             elif isinstance(event, marlin.Temperatures):
                 self._temperatures(event)
             elif isinstance(event, marlin.Message):
@@ -273,7 +238,7 @@ class PrinterSession:
             elif isinstance(event, marlin.Ready):
                 self._on_ready(event)
             elif isinstance(event, marlin.JobEnded) and job is not None:
-                job.ended(event, self)
+                self._end(job, job.ended(event, time.monotonic()))
 
     def _on_ready(self, ready: marlin.Ready) -> None:
         if "ultimaker2" in ready.firmware_name.lower():
@@ -296,58 +261,21 @@ class PrinterSession:
         self._history.append(reading)
         self._emit(reading)
 
-    def _emit(self, event: Event) -> None:
+    def _start(self, job: PrintJob, now: float) -> None:
+        job.started(now)
+        try:
+            self.protocol.start_job(job.lines)
+        except RuntimeError as exc:  # the printer is halted or still greeting
+            self._end(job, JobOutcome("printer_error", 0, f"cannot start the job: {exc}"))
+
+    def _end(self, job: PrintJob, outcome: JobOutcome) -> None:
+        """The job is over: the session is free again before anyone waiting hears so."""
+        with self._job_lock:
+            if self._job is job:
+                self._job = None
+        job.end(outcome)
+
+    def _emit(self, event: SessionEvent) -> None:
         job = self._job
         if job is not None:
             job.emit(event)
-
-
-class _RunningJob:
-    """What one run_job call waits on; only the session's thread changes it."""
-
-    def __init__(self, lines: Iterable[str], total_lines: int | None,
-                 on_event: Callable[[Event], None] | None) -> None:
-        self.lines = lines
-        self.total_lines = total_lines
-        self.on_event = on_event
-        self.tracker: ProgressTracker | None = None
-        self.finished = threading.Event()
-        self.outcome: JobOutcome | None = None
-        self._progress_at = 0.0
-
-    def start_in(self, session: PrinterSession) -> Callable[[float], None]:
-        def start(now: float) -> None:
-            self.tracker = ProgressTracker(self.total_lines, now)
-            try:
-                session.protocol.start_job(self.lines)
-            except RuntimeError as exc:  # the printer is halted or still greeting
-                self.end(JobOutcome("printer_error", 0, f"cannot start the job: {exc}"))
-        return start
-
-    def confirmed(self, line, session: PrinterSession) -> None:
-        now = time.monotonic()
-        new_layer = self.tracker.confirmed(line)
-        if new_layer or now - self._progress_at >= PROGRESS_INTERVAL_S:
-            self._progress_at = now
-            self.emit(self.tracker.snapshot(now))
-
-    def ended(self, event: marlin.JobEnded, session: PrinterSession) -> None:
-        now = time.monotonic()
-        tracker = self.tracker
-        tracker.lines_confirmed = event.last_confirmed_line
-        self.emit(tracker.snapshot(now))
-        self.end(JobOutcome(event.state, event.last_confirmed_line, event.reason,
-                            elapsed_s=now - tracker.started, resends=event.resends))
-
-    def end(self, outcome: JobOutcome) -> None:
-        self.outcome = outcome
-        self.emit(outcome)
-        self.finished.set()
-
-    def emit(self, event: Event) -> None:
-        if self.on_event is None:
-            return
-        try:
-            self.on_event(event)
-        except Exception:  # a display or store callback failing must not stop the print
-            pass

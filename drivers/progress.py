@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from drivers.flow import SentLine
 from drivers.marlin_parse import command_code, parse_m73
+from drivers.session_events import Progress
 
 _MIN_BASIS_S = 30.0  # estimated seconds done before the pace correction is trusted
 
@@ -69,9 +70,7 @@ class ProgressTracker:
                 left *= elapsed / done_estimate
         return max(0.0, left)
 
-    def snapshot(self, now: float):
-        from drivers.printer import Progress  # the contract's dataclass; printer imports us
-
+    def snapshot(self, now: float) -> Progress:
         return Progress(lines_confirmed=self.lines_confirmed, lines_total=self.total_lines,
                         layer=self.layer, layer_count=self.layer_count,
                         elapsed_s=max(0.0, now - self.started), remaining_s=self.remaining(now))

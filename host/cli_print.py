@@ -12,7 +12,6 @@ says where it stopped; a second Ctrl-C sends M112. The exit code says how the jo
 from __future__ import annotations
 
 import sys
-import threading
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -155,52 +154,36 @@ def _report(outcome, progress) -> None:
 
 
 def _run(session, gcode, display, announce: str):
-    """run_job on a thread of its own; this one draws and catches Ctrl-C.
+    """Start the job and, while the session streams it, draw and catch Ctrl-C here.
 
     `announce` goes out once the Ctrl-C handling is in place, so whoever reads it may cancel.
-
-    It waits on an Event, not on Thread.join: a join that Ctrl-C interrupts can leave the
-    job's thread marked as finished while it still runs (CPython 3.11's _wait_for_tstate_lock).
     """
     from host.job import file_lines
 
-    box = {}
-    finished = threading.Event()
     lines = file_lines(gcode.path)
-
-    def job() -> None:
-        try:
-            box["outcome"] = session.run_job(lines, total_lines=gcode.lines,
-                                             on_event=display.on_event)
-        except BaseException as exc:  # handed to the main thread, which reports it
-            box["error"] = exc
-        finally:
-            lines.close()
-            finished.set()
-
-    worker = threading.Thread(target=job, name="adahost-print", daemon=True)
-    worker.start()
-    interrupts = 0
-    with display:
-        while not finished.is_set():
-            try:
-                if announce:
-                    print(announce, file=sys.stderr, flush=True)
-                    announce = ""
-                finished.wait(_REFRESH_S)
-                display.refresh(session)
-            except KeyboardInterrupt:
-                interrupts += 1
-                if interrupts == 1:
-                    display.note("cancelling: no more lines; heaters and motors off "
-                                 "(Ctrl-C again for an emergency stop)")
-                    session.cancel()
-                else:
-                    display.note("emergency stop (M112)")
-                    session.emergency_stop()
-    if "error" in box:
-        raise box["error"]
-    return box["outcome"]
+    try:
+        job = session.start_job(lines, total_lines=gcode.lines, on_event=display.on_event)
+        interrupts = 0
+        with display:
+            while not job.done:
+                try:
+                    if announce:
+                        print(announce, file=sys.stderr, flush=True)
+                        announce = ""
+                    job.wait(_REFRESH_S)
+                    display.refresh(session)
+                except KeyboardInterrupt:
+                    interrupts += 1
+                    if interrupts == 1:
+                        display.note("cancelling: no more lines; heaters and motors off "
+                                     "(Ctrl-C again for an emergency stop)")
+                        job.cancel()
+                    else:
+                        display.note("emergency stop (M112)")
+                        job.emergency_stop()
+        return job.outcome
+    finally:
+        lines.close()
 
 
 class _Display:
@@ -215,8 +198,11 @@ class _Display:
         self._note = ""
 
     def on_event(self, event) -> None:  # the session's thread: only keep the latest
-        if type(event).__name__ == "Progress":
-            self.progress = event
+        from drivers.session_events import Progress
+
+        match event:
+            case Progress():
+                self.progress = event
 
     def note(self, text: str) -> None:
         self._note = text

@@ -1,6 +1,6 @@
 """Shared pieces of the daemon tests: a fake PrinterSession, a fake slicer, a running server.
 
-The fake session follows the drivers.printer contract (connect, run_job with on_event,
+The fake session follows the drivers.printer contract (connect, start_job with on_event,
 pause/resume/cancel from other threads) and keeps a record of the commands it "executed",
 so the daemon's own logic is tested apart from the real Marlin protocol. Gates (`hold_at`)
 let a test act at a known line instead of sleeping and hoping.
@@ -58,6 +58,13 @@ class FakeSession:
         if self.connect_error:
             raise ConnectionLost(self.connect_error)
         return FirmwareInfo(name="FakeMarlin")
+
+    def start_job(self, lines, total_lines=None, on_event=None) -> threading.Thread:
+        """As PrinterSession.start_job: returns at once; the JobOutcome is the last event."""
+        job = threading.Thread(target=lambda: on_event(self.run_job(lines, total_lines,
+                                                                    on_event)), daemon=True)
+        job.start()
+        return job
 
     def run_job(self, lines, total_lines=None, on_event=None) -> JobOutcome:
         self._cancel.clear()

@@ -15,6 +15,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from drivers.session_events import LogLine, Progress, SessionEvent, TemperatureReading
+
 DB_WRITE_INTERVAL_S = 1.0  # progress rows are rewritten at most this often, between layers
 EVENT_INTERVAL_S = 0.25  # progress events at most this often per printer
 
@@ -63,15 +65,15 @@ class ProgressRecorder:
         self._db_layer: int | None = None
         self._heating = True
 
-    def __call__(self, event: Any) -> None:
-        kind = type(event).__name__
-        if kind == "Progress":
-            self._progress(event)
-        elif kind == "TemperatureReading":
-            self.worker.hub.publish("temperature", printer=self.worker.name,
-                                    **temperature_dict(event))
-        elif kind == "LogLine":
-            self.worker.log.append(f"{event.direction}: {event.text}")
+    def __call__(self, event: SessionEvent) -> None:
+        match event:
+            case Progress():
+                self._progress(event)
+            case TemperatureReading():
+                self.worker.hub.publish("temperature", printer=self.worker.name,
+                                        **temperature_dict(event))
+            case LogLine(direction=direction, text=text):
+                self.worker.log.append(f"{direction}: {text}")
 
     def _progress(self, progress: Any) -> None:
         self.latest = self.worker.live = progress

@@ -43,7 +43,7 @@ class SessionLike(Protocol):
     temperature_history: Any
 
     def connect(self, timeout: float = ...) -> Any: ...
-    def run_job(self, lines: Any, total_lines: int | None = ..., on_event: Any = ...) -> Any: ...
+    def start_job(self, lines: Any, total_lines: int | None = ..., on_event: Any = ...) -> Any: ...
     def pause(self) -> None: ...
     def resume(self) -> None: ...
     def cancel(self) -> None: ...
@@ -324,25 +324,15 @@ class PrinterWorker:
 
     def _stream(self, session: SessionLike, gcode: Path, total: int,
                 tracker: ProgressRecorder) -> Any:
-        """run_job on a thread of its own; its events are recorded here, on the worker's."""
+        """Start the job; its events, queued by the session's thread, are recorded on this one
+        up to the JobOutcome that is always the last."""
+        from drivers.session_events import JobOutcome
+
         events: queue.SimpleQueue = queue.SimpleQueue()
-        ended = object()
-        result: list[Any] = []
-
-        def run() -> None:
-            try:
-                result.append(session.run_job(gcode_lines(gcode), total_lines=total,
-                                              on_event=events.put))
-            except BaseException as exc:  # handed to the worker thread to raise there
-                result.append(exc)
-            events.put(ended)
-
-        threading.Thread(target=run, name=f"stream-{self.name}", daemon=True).start()
-        while (event := events.get()) is not ended:
+        session.start_job(gcode_lines(gcode), total_lines=total, on_event=events.put)
+        while not isinstance(event := events.get(), JobOutcome):
             tracker(event)
-        if isinstance(result[0], BaseException):
-            raise result[0]
-        return result[0]
+        return event
 
     def _slice(self, job: Job) -> Path | None:
         self._cancel_slicing.clear()
