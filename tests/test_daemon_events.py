@@ -45,7 +45,7 @@ def test_event_stream_follows_a_job(tmp_path):
                 elif event["type"] == "progress":
                     assert event["printer"] == "beta"
                     progress.append(event["lines_confirmed"])
-        assert states == ["queued", "heating", "printing", "done"]
+        assert states == ["queued", "heating", "printing", "finishing", "done"]
         assert progress and progress == sorted(progress)
         assert progress[-1] <= job["size"] and all(n >= 1 for n in progress)
     finally:

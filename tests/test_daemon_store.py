@@ -12,10 +12,13 @@ def test_recover_settles_what_a_crash_left(tmp_path):
     src = gcode_file(tmp_path / "a.gcode")
     printing, slicing, queued, done, paused = (
         store.add("alpha", n, src, "gcode", 10) for n in ("p", "s", "q", "d", "z"))
-    store.update(printing.id, state="printing", lines_confirmed=42, lines_total=100)
-    store.update(slicing.id, state="slicing")
-    store.update(done.id, state="done", lines_confirmed=100)
-    store.update(paused.id, state="paused", lines_confirmed=7)
+    store.move(printing.id, "heating")
+    store.move(printing.id, "printing", lines_confirmed=42, lines_total=100)
+    store.move(slicing.id, "slicing")
+    for state in ("heating", "finishing", "done"):
+        store.move(done.id, state, lines_confirmed=100)
+    for state in ("heating", "printing", "pausing", "paused"):
+        store.move(paused.id, state, lines_confirmed=7)
     store.close()  # as if the process died: nobody ran the workers' clean-up
 
     again = JobStore(tmp_path / "jobs.sqlite")
@@ -158,3 +161,36 @@ def test_slicer_estimates_are_read_from_the_header(tmp_path):
     path = tmp_path / "j.gcode"
     path.write_text(";FLAVOR:Marlin\n;TIME:95\nG28\nM190 S60\nM109 S200\nG1 X1\n")
     assert scan_gcode(path) == (6, 5, 95.0)
+
+
+def test_the_store_refuses_a_change_not_in_the_table(tmp_path):
+    import pytest
+
+    from host.daemon.jobstate import TRANSITIONS, IllegalTransition, JobState
+
+    store = JobStore(tmp_path / "jobs.sqlite")
+    job = store.add("alpha", "x", tmp_path / "x.gcode", "gcode", 1)
+    with pytest.raises(IllegalTransition, match="queued -> printing"):
+        store.move(job.id, "printing")  # a job heats (or slices) before it prints
+    assert store.get(job.id).state == "queued"
+    with pytest.raises(ValueError, match="move"):
+        store.update(job.id, state="done")  # the state changes only through the table
+    for to in ("heating", "printing", "cancelling", "cancelled"):
+        store.move(job.id, to)
+    with pytest.raises(IllegalTransition):
+        store.move(job.id, "printing")  # nothing leaves a finished state
+    assert all(not TRANSITIONS[s] for s in (JobState.DONE, JobState.CANCELLED))
+    # every state can be reached (queued again: a slice the daemon's stop interrupted)
+    assert {t for nexts in TRANSITIONS.values() for t in nexts} == set(JobState)
+
+
+def test_a_change_hands_listeners_the_new_row(tmp_path):
+    store = JobStore(tmp_path / "jobs.sqlite")
+    seen = []
+    store.listeners.append(seen.append)
+    job = store.add("alpha", "x", tmp_path / "x.gcode", "gcode", 1)
+    moved = store.move(job.id, "heating", expect="queued", started=5.0)
+    assert moved.state == "heating" and moved.started == 5.0
+    assert [j.state for j in seen] == ["queued", "heating"] and seen[-1] == moved
+    assert store.move(job.id, "printing", expect="queued") is None  # lost a race: no change
+    assert store.get(job.id).state == "heating" and len(seen) == 2

@@ -236,7 +236,7 @@ async def upload(request: Request, response: Response, location: str,
     effective_print = effective_select = False
     if want_select and _operational(w):
         effective_select = True
-        station.selected[w.name] = target
+        station.select(w.name, target)
         if want_print:
             try:
                 await asyncio.to_thread(station.submit, w.name, target, target.name,
@@ -271,13 +271,13 @@ def file_command(request: Request, location: str, path: str, body: FileCommand) 
             raise Conflict(f"printer '{w.name}' is printing")
         if body.print and not _operational(w):
             raise Conflict(f"printer '{w.name}' is not operational")
-        station.selected[w.name] = target
+        station.select(w.name, target)
         if body.print:
             station.submit(w.name, target, target.name, only_if_idle=True)
     elif body.command == "unselect":
-        if station.selected.get(w.name) is None:
+        if station.selected(w.name) is None:
             raise Conflict("no file is selected")
-        station.selected[w.name] = None
+        station.select(w.name, None)
     else:
         raise BadRequest(f"file command '{body.command}' is not supported (select, unselect)")
     return Response(status_code=204)
@@ -290,9 +290,7 @@ def file_delete(request: Request, location: str, path: str) -> Response:
     if station.store.uses_source(target):
         raise Conflict(f"'{path}' belongs to a job that has not finished")
     target.unlink()
-    for name, selected in station.selected.items():
-        if selected == target:
-            station.selected[name] = None
+    station.forget_file(target)
     return Response(status_code=204)
 
 
@@ -337,7 +335,7 @@ async def job_info(request: Request) -> dict:
             "printTime": int(time.time() - job.started) if job.started else None,
             "printTimeLeft": int(left) if left is not None else None,
             "printTimeLeftOrigin": origin if left is not None else None}
-    answer = {"job": {"file": _job_file(request, job, station.selected.get(w.name)),
+    answer = {"job": {"file": _job_file(request, job, station.selected(w.name)),
                       "estimatedPrintTime": job.estimated_s if job else None,
                       "averagePrintTime": None, "lastPrintTime": None,
                       "filament": None, "user": None},
@@ -358,7 +356,7 @@ def job_command(request: Request, body: JobCommand) -> Response:
     station, w = _station(request), _printer(request)
     job = station.active_job(w.name)
     if body.command == "start":
-        selected = station.selected.get(w.name)
+        selected = station.selected(w.name)
         if job is not None or not _operational(w):
             raise Conflict(f"printer '{w.name}' is busy or not operational")
         if selected is None or not selected.is_file():

@@ -17,6 +17,8 @@ from typing import Any
 
 from drivers.session_events import LogLine, Progress, SessionEvent, TemperatureReading
 
+from host.daemon.jobstate import JobState
+
 DB_WRITE_INTERVAL_S = 1.0  # progress rows are rewritten at most this often, between layers
 EVENT_INTERVAL_S = 0.25  # progress events at most this often per printer
 
@@ -63,7 +65,8 @@ class ProgressRecorder:
         self.latest: Any = None
         self._db_at = self._event_at = 0.0
         self._db_layer: int | None = None
-        self._heating = True
+        self.heating = True
+        self._finishing = False
 
     def __call__(self, event: SessionEvent) -> None:
         match event:
@@ -78,11 +81,15 @@ class ProgressRecorder:
     def _progress(self, progress: Any) -> None:
         self.latest = self.worker.live = progress
         now = time.monotonic()
-        if self._heating and progress.lines_confirmed >= self.heat_line:
-            self._heating = False
-            if self.worker.store.claim(self.job_id, "heating", "printing") is not None:
-                self.worker.hub.publish("job", printer=self.worker.name, job=self.job_id,
-                                        state="printing")
+        if self.heating and progress.lines_confirmed >= self.heat_line:
+            self.heating = False
+            self.worker.change(self.job_id, JobState.PRINTING, expect=JobState.HEATING)
+        if not self._finishing and self.total and progress.lines_confirmed >= self.total:
+            # every line acknowledged: the printer is doing the last moves (OctoPrint's
+            # Finishing); the job is done when the session says so
+            self._finishing = True
+            self.worker.change(self.job_id, JobState.FINISHING,
+                               expect=(JobState.HEATING, JobState.PRINTING))
         if now - self._db_at >= DB_WRITE_INTERVAL_S or progress.layer != self._db_layer:
             self._db_at, self._db_layer = now, progress.layer
             self._write(progress.lines_confirmed)

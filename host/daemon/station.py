@@ -1,13 +1,17 @@
 """The print station: the configured printers, their workers, the job store, the event hub.
 
-Both HTTP layers (api_v1, octoprint) go through it for anything that changes a job, so the
-rules (what may be cancelled or deleted, what counts as busy) live in one place; they read
-the store and the workers directly only to list and to report. Printer status comes from the
+Every change of a job goes through `Station.change` (the workers are handed it), so each one
+is checked against jobstate.TRANSITIONS by the store, published once on the hub and logged
+once; the HTTP layers (api_v1, the OctoPrint mounts) go through the Station for anything that
+changes a job or the selected file, so the rules (what may be cancelled or deleted, what
+counts as busy) live in one place; they read the store and the workers directly only to list
+and to report. Printer status comes from the
 workers' memory (kept current by the store's change listener), never from a query, so the
 event loop can answer it directly and dashboards polling it cost the stream nothing.
 """
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from dataclasses import replace
@@ -19,10 +23,13 @@ from host.daemon.errors import BadRequest, Conflict, NotFound
 from host.daemon.events import EventHub
 from host.daemon.recorder import temperature_dict
 from host.daemon.settings import DaemonSettings
+from host.daemon.jobstate import ON_PRINTER, PAUSED_LIKE, RUNNING, JobState
 from host.daemon.store import ACTIVE, FINISHED, Job, JobStore
 from host.daemon.uploads import kind_of
 from host.daemon.worker import PrinterWorker, SessionFactory, Slicer, open_printer_session
 
+log = logging.getLogger("adahost.jobs")
+_STARTED = frozenset({JobState.SLICING, JobState.HEATING})
 
 class Station:
     def __init__(self, settings: DaemonSettings, state_dir: Path,
@@ -40,7 +47,7 @@ class Station:
         self.hub = EventHub(limit=settings.server.max_event_clients)
         self.started_at = time.time()
         self._submit_lock = threading.Lock()
-        self.selected: dict[str, Path | None] = {p.name: None for p in settings.printers}
+        self._selected: dict[str, Path | None] = {p.name: None for p in settings.printers}
         self.workers: dict[str, PrinterWorker] = {}
         for p in settings.printers:
             try:
@@ -50,13 +57,46 @@ class Station:
                 raise ConfigError(f"printer '{p.name}': {exc}") from None
             self.workers[p.name] = PrinterWorker(
                 p, profile, self.store, self.hub, self.gcode_dir,
-                session_factory or open_printer_session, slicer)
-        self.store.listeners.append(self._jobs_changed)
+                session_factory or open_printer_session, slicer, self.change)
+        self.store.listeners.append(self._job_changed)
+        self.store.deleted_listeners.append(self._job_deleted)
 
-    def _jobs_changed(self, printer: str) -> None:
-        worker = self.workers.get(printer)
-        if worker is not None:
-            worker.refresh_status()
+    def _job_changed(self, job: Job) -> None:
+        for worker in self.workers.values():
+            worker.job_changed(job)
+
+    def _job_deleted(self, job: Job) -> None:
+        for worker in self.workers.values():
+            worker.job_deleted(job)
+
+    def change(self, job_id: int, to: JobState | str, expect=None, **fields: Any) -> Job | None:
+        """The one way a job changes state: checked (TRANSITIONS), published and logged.
+
+        None when the job is no longer in `expect` (another thread moved it first)."""
+        job = self.store.move(job_id, to, expect, **fields)
+        if job is None:
+            return None
+        extra = {"reason": job.reason} if "reason" in fields else {}
+        self.hub.publish("job", printer=job.printer, job=job.id, state=str(job.state), **extra)
+        if job.state in _STARTED or job.state in FINISHED or job.state == JobState.CANCELLING:
+            why = f": {job.reason}" if job.reason else ""
+            log.info("printer %s: job %d (%s) %s%s", job.printer, job.id, job.name, job.state,
+                     why)
+        return job
+
+    # ---- the selected file (OctoPrint's "select", what `POST /api/job start` prints) -------
+
+    def selected(self, printer: str) -> Path | None:
+        return self._selected.get(self.worker(printer).name)
+
+    def select(self, printer: str, path: Path | None) -> None:
+        self._selected[self.worker(printer).name] = path
+
+    def forget_file(self, path: Path) -> None:
+        """A deleted upload is no longer selected anywhere."""
+        for name, selected in self._selected.items():
+            if selected == path:
+                self._selected[name] = None
 
     def start(self) -> None:
         for w in self.workers.values():
@@ -161,31 +201,37 @@ class Station:
 
     def cancel(self, job_id: int) -> Job:
         job = self.job(job_id)
-        if job.state == "queued":
-            if self.store.claim(job_id, "queued", "cancelled", finished=time.time(),
-                                reason="cancelled before it started") is not None:
-                self.hub.publish("job", printer=job.printer, job=job_id, state="cancelled")
+        if job.state == JobState.QUEUED:
+            if self.change(job_id, JobState.CANCELLED, expect=JobState.QUEUED,
+                           finished=time.time(), reason="cancelled before it started"):
                 return self.job(job_id)
             job = self.job(job_id)  # the worker took it meanwhile: cancel it there
         if job.state in FINISHED:
             raise Conflict(f"job {job_id} is already {job.state}")
-        if not self.worker(job.printer).cancel(job_id):
+        if job.state == JobState.CANCELLING:
+            return job
+        worker = self.workers.get(job.printer)
+        if worker is None or worker.job_id != job_id:
+            raise Conflict(f"job {job_id} is {job.state} but not on its printer")
+        if job.state in ON_PRINTER:
+            self.change(job_id, JobState.CANCELLING, expect=ON_PRINTER - {JobState.CANCELLING})
+        if not worker.cancel(job_id):
             raise Conflict(f"job {job_id} is {job.state} but not on its printer")
         return self.job(job_id)
 
     def pause(self, job_id: int) -> Job:
         job = self.job(job_id)
-        if job.state == "paused":
+        if job.state in (JobState.PAUSED, JobState.PAUSING):
             return job
-        if job.state not in ("heating", "printing") or not self.worker(job.printer).pause(job_id):
+        if job.state not in RUNNING or not self.worker(job.printer).pause(job_id):
             raise Conflict(f"job {job_id} is {job.state}; only a printing job can pause")
         return self.job(job_id)
 
     def resume(self, job_id: int) -> Job:
         job = self.job(job_id)
-        if job.state in ("printing", "heating"):
+        if job.state in RUNNING:
             return job
-        if job.state != "paused" or not self.worker(job.printer).resume(job_id):
+        if job.state not in PAUSED_LIKE or not self.worker(job.printer).resume(job_id):
             raise Conflict(f"job {job_id} is {job.state}; only a paused job can resume")
         return self.job(job_id)
 

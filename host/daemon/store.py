@@ -17,12 +17,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-State = Literal["queued", "slicing", "heating", "printing", "paused", "done", "failed",
-                "cancelled", "interrupted"]
-STATES: tuple[str, ...] = State.__args__  # type: ignore[attr-defined]
-ACTIVE = frozenset({"slicing", "heating", "printing", "paused"})  # the printer is busy with it
-ON_PRINTER = frozenset({"heating", "printing", "paused"})  # lines have gone to the printer
-FINISHED = frozenset({"done", "failed", "cancelled", "interrupted"})
+from host.daemon.jobstate import (ACTIVE, FINISHED, ON_PRINTER, STATES, TRANSITIONS,
+                                  IllegalTransition, JobState)
+
+__all__ = ["ACTIVE", "FINISHED", "ON_PRINTER", "STATES", "ANY_PRINTER", "Job", "JobState",
+           "JobStore", "IllegalTransition"]
+ANY_PRINTER = "*"  # a job for whichever printer with its profile is free first
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS jobs (
@@ -47,9 +47,17 @@ CREATE TABLE IF NOT EXISTS jobs (
     finished REAL
 );
 CREATE INDEX IF NOT EXISTS jobs_by_printer_state ON jobs (printer, state, id);
+CREATE TABLE IF NOT EXISTS beds (
+    printer TEXT PRIMARY KEY,
+    clear INTEGER NOT NULL,
+    job INTEGER,
+    since REAL NOT NULL
+);
 """
-_UPDATABLE = frozenset({"gcode_path", "state", "lines_total", "lines_confirmed", "layer",
-                        "layer_count", "remaining_s", "estimated_s", "reason", "started", "finished"})
+_COLUMNS_ADDED = {"profile": "TEXT"}  # columns newer than the first schema: added on open
+_UPDATABLE = frozenset({"gcode_path", "lines_total", "lines_confirmed", "layer",
+                        "layer_count", "remaining_s", "estimated_s", "reason", "started",
+                        "finished", "printer"})
 
 
 @dataclass(frozen=True)
@@ -62,7 +70,7 @@ class Job:
     size: int
     options: dict[str, Any] = field(default_factory=dict)  # preset, overrides
     gcode_path: str | None = None
-    state: State = "queued"
+    state: JobState = JobState.QUEUED
     lines_total: int | None = None
     lines_confirmed: int = 0
     layer: int | None = None
@@ -73,6 +81,7 @@ class Job:
     created: float = 0.0
     started: float | None = None
     finished: float | None = None
+    profile: str | None = None  # for ANY_PRINTER jobs: the profile the printer must have
 
     @property
     def progress(self) -> float | None:
@@ -83,54 +92,62 @@ class Job:
 
     def as_dict(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__} | {
-            "progress": self.progress}
+            "state": str(self.state), "progress": self.progress}
 
 
 class JobStore:
     """Thread-safe access to the jobs table (one connection, one lock; writes are tiny).
 
-    `listeners` are called with a printer's name after any change to one of its jobs (from
-    the changing thread, outside the lock): the station keeps its in-memory status from them,
-    so status requests never query the table.
+    `listeners` are called with the new row after any change to a job (from the changing
+    thread, outside the lock): the station keeps its in-memory status from them, so neither
+    status requests nor the writes themselves query the table again. A state change goes
+    through `move`, which applies TRANSITIONS; `update` writes everything but the state.
     """
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.listeners: list[Callable[[str], None]] = []
+        self.listeners: list[Callable[[Job], None]] = []
+        self.deleted_listeners: list[Callable[[Job], None]] = []
         self._lock = threading.Lock()
         self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
         self._db.row_factory = sqlite3.Row
         self._db.execute("PRAGMA journal_mode=WAL")  # readers never wait for the writers
         self._db.execute("PRAGMA synchronous=NORMAL")  # durable across a process crash
         self._db.executescript(_SCHEMA)
+        have = {r["name"] for r in self._db.execute("PRAGMA table_info(jobs)")}
+        for column, kind in _COLUMNS_ADDED.items():
+            if column not in have:
+                self._db.execute(f"ALTER TABLE jobs ADD COLUMN {column} {kind}")
 
     def close(self) -> None:
         with self._lock:
             self._db.close()
 
-    def _changed(self, printer: str) -> None:
+    def _changed(self, job: Job) -> None:
         for listener in self.listeners:
-            listener(printer)
+            listener(job)
 
     def _row(self, row: sqlite3.Row | None) -> Job | None:
         if row is None:
             return None
         data = dict(row)
         data["options"] = json.loads(data["options"])
+        data["state"] = JobState(data["state"])
         return Job(**data)
 
     def add(self, printer: str, name: str, source_path: str | Path, kind: str, size: int,
-            options: dict[str, Any] | None = None) -> Job:
+            options: dict[str, Any] | None = None, profile: str | None = None) -> Job:
         with self._lock:
-            cur = self._db.execute(
+            row = self._db.execute(
                 "INSERT INTO jobs (printer, name, source_path, kind, size, options, state,"
-                " created) VALUES (?, ?, ?, ?, ?, ?, 'queued', ?)",
+                " created, profile) VALUES (?, ?, ?, ?, ?, ?, 'queued', ?, ?) RETURNING *",
                 (printer, name, str(source_path), kind, size, json.dumps(options or {}),
-                 time.time()))
-            job_id = cur.lastrowid
-        self._changed(printer)
-        return self.get(job_id)  # type: ignore[return-value]
+                 time.time(), profile)).fetchone()
+        job = self._row(row)
+        assert job is not None
+        self._changed(job)
+        return job
 
     def get(self, job_id: int) -> Job | None:
         with self._lock:
@@ -146,7 +163,7 @@ class JobStore:
             args.append(printer)
         if states:
             sql += f" AND state IN ({','.join('?' * len(states))})"
-            args.extend(sorted(states))
+            args.extend(sorted(str(s) for s in states))
         sql += " ORDER BY id DESC LIMIT ?"
         args.append(limit)
         with self._lock:
@@ -156,57 +173,87 @@ class JobStore:
         with self._lock:
             return self._db.execute(
                 f"SELECT COUNT(*) FROM jobs WHERE printer = ? AND state IN "
-                f"({','.join('?' * len(states))})", (printer, *sorted(states))).fetchone()[0]
+                f"({','.join('?' * len(states))})",
+                (printer, *sorted(str(s) for s in states))).fetchone()[0]
 
-    def next_queued(self, printer: str) -> Job | None:
+    def next_queued(self, printer: str, profile: str | None = None) -> Job | None:
+        """The oldest job queued on this printer, or for any printer with `profile`."""
         with self._lock:
             return self._row(self._db.execute(
-                "SELECT * FROM jobs WHERE printer = ? AND state = 'queued' ORDER BY id LIMIT 1",
-                (printer,)).fetchone())
+                "SELECT * FROM jobs WHERE state = 'queued' AND (printer = ? OR (printer = ?"
+                " AND profile = ?)) ORDER BY id LIMIT 1",
+                (printer, ANY_PRINTER, profile)).fetchone())
 
     def update(self, job_id: int, **fields: Any) -> Job:
+        """Write a job's fields other than its state (progress, paths, totals)."""
+        unknown = set(fields) - _UPDATABLE
+        if unknown:
+            raise ValueError(f"not updatable: {', '.join(sorted(unknown))}"
+                             + (" (a state changes through move())" if "state" in unknown
+                                else ""))
+        with self._lock:
+            if fields:
+                cols = ", ".join(f"{k} = ?" for k in fields)
+                row = self._db.execute(f"UPDATE jobs SET {cols} WHERE id = ? RETURNING *",
+                                       (*fields.values(), job_id)).fetchone()
+            else:
+                row = self._db.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        job = self._row(row)
+        if job is None:
+            raise KeyError(job_id)
+        self._changed(job)
+        return job
+
+    def move(self, job_id: int, to: JobState | str, expect: Any = None,
+             **fields: Any) -> Job | None:
+        """Change a job's state as TRANSITIONS allows, with other fields in the same write.
+
+        `expect` (a state or a set of them) is what the caller believes the job is in: when
+        the job has moved on meanwhile (a cancel racing the worker that takes the job) the
+        change is not made and None is returned. A change TRANSITIONS does not allow raises
+        IllegalTransition. Returns the new row.
+        """
+        to = JobState(to)
         unknown = set(fields) - _UPDATABLE
         if unknown:
             raise ValueError(f"not updatable: {', '.join(sorted(unknown))}")
-        if "state" in fields and fields["state"] not in STATES:
-            raise ValueError(f"unknown job state {fields['state']!r}")
-        if fields:
-            cols = ", ".join(f"{k} = ?" for k in fields)
-            with self._lock:
-                self._db.execute(f"UPDATE jobs SET {cols} WHERE id = ?",
-                                 (*fields.values(), job_id))
-        job = self.get(job_id)
-        if job is None:
-            raise KeyError(job_id)
-        self._changed(job.printer)
+        if expect is not None:
+            expected = {JobState(expect)} if isinstance(expect, str) else {
+                JobState(e) for e in expect}
+        else:
+            expected = None
+        fields = {"state": str(to), **fields}
+        cols = ", ".join(f"{k} = ?" for k in fields)
+        with self._lock:
+            row = self._db.execute("SELECT state FROM jobs WHERE id = ?", (job_id,)).fetchone()
+            if row is None:
+                return None
+            current = JobState(row["state"])
+            if expected is not None and current not in expected:
+                return None
+            if to not in TRANSITIONS[current]:
+                raise IllegalTransition(job_id, current, to)
+            row = self._db.execute(
+                f"UPDATE jobs SET {cols} WHERE id = ? AND state = ? RETURNING *",
+                (*fields.values(), job_id, str(current))).fetchone()
+        job = self._row(row)
+        if job is not None:
+            self._changed(job)
         return job
 
     def claim(self, job_id: int, from_state: str, to_state: str, **fields: Any) -> Job | None:
-        """Move a job from one state to another only if it is still in `from_state`.
-
-        The API and a worker may race (a cancel arriving as the worker picks the job up); the
-        one whose UPDATE matches wins, the other gets None.
-        """
-        fields = {"state": to_state, **fields}
-        cols = ", ".join(f"{k} = ?" for k in fields)
-        with self._lock:
-            cur = self._db.execute(f"UPDATE jobs SET {cols} WHERE id = ? AND state = ?",
-                                   (*fields.values(), job_id, from_state))
-            changed = cur.rowcount == 1
-        if not changed:
-            return None
-        job = self.get(job_id)
-        if job is not None:
-            self._changed(job.printer)
-        return job
+        """move() from exactly `from_state`: None when the job is no longer in it."""
+        return self.move(job_id, to_state, expect=from_state, **fields)
 
     def delete(self, job_id: int) -> bool:
-        job = self.get(job_id)
         with self._lock:
-            deleted = self._db.execute("DELETE FROM jobs WHERE id = ?", (job_id,)).rowcount == 1
-        if deleted and job is not None:
-            self._changed(job.printer)
-        return deleted
+            row = self._db.execute("DELETE FROM jobs WHERE id = ? RETURNING *",
+                                   (job_id,)).fetchone()
+        job = self._row(row)
+        if job is not None:
+            for listener in self.deleted_listeners:
+                listener(job)
+        return job is not None
 
     def uses_source(self, source_path: str | Path) -> bool:
         """True when an unfinished job will still read this uploaded file."""
@@ -217,18 +264,36 @@ class JobStore:
                 (str(source_path),)).fetchone()
         return row is not None
 
+    # ---- the bed: what a farm must know before it starts the next job ---------------------
+
+    def bed_clear(self, printer: str) -> bool:
+        """True unless a job ended on this printer and nobody has cleared the bed since."""
+        with self._lock:
+            row = self._db.execute("SELECT clear FROM beds WHERE printer = ?",
+                                   (printer,)).fetchone()
+        return True if row is None else bool(row["clear"])
+
+    def set_bed(self, printer: str, clear: bool, job: int | None = None) -> None:
+        with self._lock:
+            self._db.execute(
+                "INSERT INTO beds (printer, clear, job, since) VALUES (?, ?, ?, ?) ON CONFLICT"
+                " (printer) DO UPDATE SET clear = excluded.clear, job = excluded.job,"
+                " since = excluded.since", (printer, int(clear), job, time.time()))
+
     def recover(self) -> list[Job]:
-        """Start-up: settle the jobs a previous run left unfinished. Returns those interrupted."""
+        """Start-up: settle the jobs a previous run left unfinished. Returns those interrupted.
+
+        Every state a job can be in on the printer may end as interrupted, and slicing may go
+        back to queued (TRANSITIONS), so this is the table's own rule applied in bulk."""
         now = time.time()
+        on_printer = sorted(str(s) for s in ON_PRINTER)
         with self._lock:
             self._db.execute("UPDATE jobs SET state = 'queued', reason = '' "
                              "WHERE state = 'slicing'")
             rows = self._db.execute(
-                "SELECT id FROM jobs WHERE state IN ('heating', 'printing', 'paused')").fetchall()
-            for row in rows:
-                self._db.execute(
-                    "UPDATE jobs SET state = 'interrupted', finished = ?, reason = "
-                    "'the daemon stopped while this job was on the printer; confirmed up to "
-                    "line ' || lines_confirmed || ' (not restarted: check the part)' "
-                    "WHERE id = ?", (now, row["id"]))
-        return [j for j in (self.get(r["id"]) for r in rows) if j is not None]
+                f"UPDATE jobs SET state = 'interrupted', finished = ?, reason = "
+                "'the daemon stopped while this job was on the printer; confirmed up to "
+                "line ' || lines_confirmed || ' (not restarted: check the part)' "
+                f"WHERE state IN ({','.join('?' * len(on_printer))}) RETURNING *",
+                (now, *on_printer)).fetchall()
+        return sorted((j for j in map(self._row, rows) if j is not None), key=lambda j: j.id)

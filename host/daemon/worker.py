@@ -29,7 +29,8 @@ from host.config import PrinterProfile
 from host.daemon.events import EventHub
 from host.daemon.recorder import ProgressRecorder, gcode_lines, scan_gcode
 from host.daemon.settings import PrinterSettings
-from host.daemon.store import ACTIVE, Job, JobStore
+from host.daemon.jobstate import ACTIVE, FINISHED, ON_PRINTER, JobState
+from host.daemon.store import ANY_PRINTER, Job, JobStore
 
 LinkState = Literal["offline", "connecting", "idle", "busy", "error", "closed"]
 HEAT_COMMANDS = ("M109", "M190")  # lines that block while heating: the job is "heating" until
@@ -68,6 +69,7 @@ class SliceFailed(Exception):
 
 
 Slicer = Callable[[SliceRequest, threading.Event], None]
+JobChange = Callable[..., Job | None]  # Station.change: (job_id, to, expect=None, **fields)
 
 
 def open_printer_session(printer: PrinterSettings, profile: PrinterProfile) -> SessionLike:
@@ -82,7 +84,7 @@ def open_printer_session(printer: PrinterSettings, profile: PrinterProfile) -> S
 class PrinterWorker:
     def __init__(self, settings: PrinterSettings, profile: PrinterProfile, store: JobStore,
                  hub: EventHub, gcode_dir: Path, session_factory: SessionFactory,
-                 slicer: Slicer):
+                 slicer: Slicer, change: JobChange):
         self.settings = settings
         self.profile = profile
         self.store = store
@@ -90,6 +92,7 @@ class PrinterWorker:
         self.gcode_dir = gcode_dir
         self._session_factory = session_factory
         self._slicer = slicer
+        self.change = change
         self.session: SessionLike | None = None
         self.link: LinkState = "offline"
         self.error = ""
@@ -98,13 +101,15 @@ class PrinterWorker:
         self.live: Any = None  # the running job's latest Progress (the row lags by a second)
         self.log: deque[str] = deque(maxlen=200)
         self.status: tuple[Job | None, int] = (None, 0)  # (active job row, jobs queued)
-        self._status_lock = threading.Lock()  # orders refreshes: the last query is the last set
+        self._status_lock = threading.Lock()  # orders changes from the writing threads
+        self._queued_ids: set[int] = set()
         self._lock = threading.Lock()  # guards session / job_id against the API threads
         self._wake = threading.Event()
         self._stopping = threading.Event()
         self._cancel_slicing = threading.Event()
         self._reconnect_requested = threading.Event()
         self._disconnect_requested = threading.Event()
+        self._tracker: ProgressRecorder | None = None
         self._thread = threading.Thread(target=self._run, name=f"printer-{settings.name}",
                                         daemon=True)
         self.refresh_status()
@@ -116,10 +121,38 @@ class PrinterWorker:
     # ---- what status requests read (memory only) -----------------------------------------
 
     def refresh_status(self) -> None:
-        """Re-read this printer's active job and queue length; the store calls it on change."""
+        """Read this printer's active job and queue from the table (once, at start)."""
         with self._status_lock:
             active = self.store.list(self.name, ACTIVE, limit=1)
-            self.status = (active[0] if active else None, self.store.count(self.name, {"queued"}))
+            queued = self.store.list(None, {JobState.QUEUED}, limit=1_000_000)
+            self._queued_ids = {j.id for j in queued if self._queues(j)}
+            self.status = (active[0] if active else None, len(self._queued_ids))
+
+    def _queues(self, job: Job) -> bool:
+        """The job waits in this printer's queue (its own, or any printer with its profile)."""
+        return job.state == JobState.QUEUED and (
+            job.printer == self.name or (job.printer == ANY_PRINTER
+                                         and job.profile == self.profile.id))
+
+    def job_changed(self, job: Job) -> None:
+        """The store's listener: keep the status current from the new row, without a query."""
+        with self._status_lock:
+            active, _ = self.status
+            if self._queues(job):
+                self._queued_ids.add(job.id)
+            else:
+                self._queued_ids.discard(job.id)
+            if job.printer == self.name and job.state in ACTIVE:
+                active = job
+            elif active is not None and active.id == job.id:
+                active = None
+            self.status = (active, len(self._queued_ids))
+
+    def job_deleted(self, job: Job) -> None:
+        with self._status_lock:
+            self._queued_ids.discard(job.id)
+            active, _ = self.status
+            self.status = (active, len(self._queued_ids))
 
     @property
     def active_job(self) -> Job | None:
@@ -177,7 +210,7 @@ class PrinterWorker:
                 return False
             session = self.session
         job = self.store.get(job_id)
-        if job is not None and job.state == "slicing":
+        if job is not None and job.state == JobState.SLICING:
             self._cancel_slicing.set()
         elif session is not None:
             session.cancel()
@@ -192,16 +225,23 @@ class PrinterWorker:
     def _pause_or_resume(self, job_id: int, pause: bool) -> bool:
         with self._lock:
             session = self.session if self.job_id == job_id else None
+            tracker = self._tracker
         if session is None:
             return False
-        frm, to = ("printing", "paused") if pause else ("paused", "printing")
-        job = self.store.get(job_id)
-        if pause and job is not None and job.state == "heating":
-            frm = "heating"
-        if self.store.claim(job_id, frm, to) is None:
-            return False
-        session.pause() if pause else session.resume()
-        self.hub.publish("job", printer=self.name, job=job_id, state=to)
+        if pause:
+            if self.change(job_id, JobState.PAUSING, expect=(
+                    JobState.HEATING, JobState.PRINTING, JobState.RESUMING)) is None:
+                return False
+            session.pause()
+            self.change(job_id, JobState.PAUSED, expect=JobState.PAUSING)
+        else:
+            if self.change(job_id, JobState.RESUMING,
+                           expect=(JobState.PAUSED, JobState.PAUSING)) is None:
+                return False
+            session.resume()
+            heating = tracker is not None and tracker.heating
+            self.change(job_id, JobState.HEATING if heating else JobState.PRINTING,
+                        expect=JobState.RESUMING)
         return True
 
     def send_commands(self, commands: list[str]) -> bool:
@@ -238,10 +278,11 @@ class PrinterWorker:
             try:
                 self._run_job(job)
             except Exception as exc:  # a bug must not take the other printers down
-                self._finish(job.id, "failed", f"internal error: {type(exc).__name__}: {exc}")
+                self._finish(job.id, JobState.FAILED,
+                             f"internal error: {type(exc).__name__}: {exc}")
             finally:
                 with self._lock:
-                    self.job_id, self.live = None, None
+                    self.job_id, self.live, self._tracker = None, None, None
                 if self.link == "busy":
                     self.link = "idle"
         self._disconnect("offline", "")
@@ -289,19 +330,20 @@ class PrinterWorker:
             self._disconnect("offline", f"{port} stopped answering; reconnecting")
 
     def _take_next(self) -> Job | None:
-        job = self.store.next_queued(self.name)
+        job = self.store.next_queued(self.name, self.profile.id)
         if job is None:
             return None
-        first = "slicing" if job.kind == "stl" else "heating"
+        first = JobState.SLICING if job.kind == "stl" else JobState.HEATING
         with self._lock:  # a disconnect request is either before this job or refused
             if self._disconnect_requested.is_set():
                 return None
-            claimed = self.store.claim(job.id, "queued", first, started=time.time())
+            # printer= in the same write: of two workers taking an any-printer job, one wins
+            claimed = self.change(job.id, first, expect=JobState.QUEUED, started=time.time(),
+                                  printer=self.name)
             if claimed is None:
-                return None  # cancelled or deleted between the two statements
+                return None  # cancelled, deleted or taken between the two statements
             self.job_id = claimed.id
         self.link = "busy"
-        self.hub.publish("job", printer=self.name, job=claimed.id, state=first)
         return claimed
 
     def _run_job(self, job: Job) -> None:
@@ -310,12 +352,14 @@ class PrinterWorker:
             gcode = self._slice(job)
             if gcode is None:
                 return
-            if self.store.claim(job.id, "slicing", "heating", gcode_path=str(gcode)) is None:
+            if self.change(job.id, JobState.HEATING, expect=JobState.SLICING,
+                           gcode_path=str(gcode)) is None:
                 return
-            self.hub.publish("job", printer=self.name, job=job.id, state="heating")
         total, heat_line, estimate = scan_gcode(gcode)
         self.store.update(job.id, lines_total=total, estimated_s=estimate)
         tracker = ProgressRecorder(self, job.id, total, heat_line)
+        with self._lock:
+            self._tracker = tracker
         session = self.session
         assert session is not None
         outcome = self._stream(session, gcode, total, tracker)
@@ -345,34 +389,43 @@ class PrinterWorker:
             self._slicer(request, self._cancel_slicing)
         except SliceFailed as exc:
             if self._stopping.is_set():  # nothing reached the printer: slice again next start
-                self.store.claim(job.id, "slicing", "queued", started=None)
+                self.change(job.id, JobState.QUEUED, expect=JobState.SLICING, started=None)
             elif self._cancel_slicing.is_set():
-                self._finish(job.id, "cancelled", "cancelled while slicing")
+                self._finish(job.id, JobState.CANCELLED, "cancelled while slicing")
             else:
-                self._finish(job.id, "failed", f"slicing failed: {exc}")
+                self._finish(job.id, JobState.FAILED, f"slicing failed: {exc}")
             return None
         return out
 
     def _record_outcome(self, job_id: int, outcome: Any) -> None:
         line = outcome.last_confirmed_line
         if outcome.state == "done":
-            self._finish(job_id, "done", "")
+            # each job passes through finishing, so every watcher sees it end as OctoPrint's do
+            self.change(job_id, JobState.FINISHING, expect=ON_PRINTER - {
+                JobState.FINISHING, JobState.CANCELLING})
+            self._finish(job_id, JobState.DONE, "")
         elif outcome.state == "cancelled" and self._stopping.is_set():
-            self._finish(job_id, "interrupted",
+            self._finish(job_id, JobState.INTERRUPTED,
                          f"the daemon was stopped; confirmed up to line {line}")
         elif outcome.state == "cancelled":
-            self._finish(job_id, "cancelled", f"cancelled at line {line}")
+            self._finish(job_id, JobState.CANCELLED, f"cancelled at line {line}")
         elif outcome.state == "printer_error":
-            self._finish(job_id, "failed", f"{outcome.reason} (at line {line})")
+            self._finish(job_id, JobState.FAILED, f"{outcome.reason} (at line {line})")
             self._disconnect("error", outcome.reason or "the printer reported an error")
         else:  # connection_lost, reset: the printer no longer holds the job's state
-            self._finish(job_id, "interrupted",
+            self._finish(job_id, JobState.INTERRUPTED,
                          f"{outcome.reason or outcome.state}; confirmed up to line {line}")
             self._disconnect("offline", outcome.reason or outcome.state)
 
-    def _finish(self, job_id: int, state: str, reason: str) -> None:
-        self.store.update(job_id, state=state, reason=reason, finished=time.time())
-        self.hub.publish("job", printer=self.name, job=job_id, state=state, reason=reason)
+    def _finish(self, job_id: int, state: JobState, reason: str) -> None:
+        job = self.store.get(job_id)
+        if job is None or job.state in FINISHED:
+            return  # deleted, or already ended (an internal error after the outcome)
+        if state == JobState.CANCELLED and job.state in (
+                ON_PRINTER - {JobState.CANCELLING}):
+            # cancelled by the session on its own (stop, a cancel that raced the API)
+            self.change(job_id, JobState.CANCELLING)
+        self.change(job_id, state, reason=reason, finished=time.time())
 
 
 def _close_quietly(session: SessionLike) -> None:
