@@ -5,7 +5,7 @@ emits events; it never reads, writes, sleeps or starts a thread. `drivers.printe
 over a serial link, the tests run it against scripted and simulated firmware.
 
     proto = MarlinProtocol(command_buffer=4, rx_buffer=128)
-    proto.connect(now)                      # M110 N0 and M115, as numbered lines
+    proto.connect(now)                      # M110 N0, then (once ok) M115, numbered
     proto.start_job(lines)                  # any iterable of G-code lines, read lazily
     proto.receive_line("ok", now); data = proto.bytes_to_send(now); proto.poll(now)
     for event in proto.events(): ...        # Ready, Confirmed, Temperatures, Message, JobEnded
@@ -84,7 +84,7 @@ class MarlinProtocol(Sending, Deadlines):
     # ------------------------------------------------------------------ commands from the host
 
     def connect(self, now: float) -> None:
-        """Start (or restart) the handshake: `N0 M110 N0` then M115."""
+        """Start (or restart) the handshake: `N0 M110 N0`, alone, then M115 once it is ok."""
         self._reset_numbering()
         self._host_queue = deque(q for q in self._host_queue if q[1] == "user")
         self._host_queue.extendleft([("M115", "handshake"), ("M110 N0", "handshake")])

@@ -41,6 +41,13 @@ class Sending:
         return data
 
     def _may_send(self, sent: SentLine) -> bool:
+        if sent.number > 0 and self._confirmed < 0:
+            # M110 N0 (always line 0) is not yet acknowledged. Marlin reads ahead into its
+            # queue and checks each line's N as it reads, but M110 sets the last line number
+            # only when it EXECUTES (queue.cpp, M110.cpp): a line read behind it would be
+            # numbered against the old count and asked for again for ever. OctoPrint and
+            # Printrun wait for this ok too.
+            return False
         if sent.origin != "probe":
             if self.window.fits(len(sent.wire)):
                 return True

@@ -2,7 +2,8 @@
 
 Only what the host protocol depends on: a receive buffer of N bytes that drops what does not
 fit, a command queue of BUFSIZE, the line-number check before the checksum check, the
-`Error:` / `Resend:` / `ok` triple with the receive buffer flushed, M110, M105's `ok T:`.
+`Error:` / `Resend:` / `ok` triple with the receive buffer flushed, M110 (its N counts when the
+line is read and again when M110 executes, as in Marlin), M105's `ok T:`.
 Every step is explicit (deliver bytes, parse a line, execute a command) so a test or
 hypothesis decides the interleaving; nothing here knows about time.
 
@@ -161,6 +162,12 @@ class FirmwareModel:
             return False
         command = self.queue.popleft()
         self.executed.append(command)
+        if command.startswith("M110"):
+            # M110.cpp: the line counter is set when M110 RUNS, after lines read behind it
+            # were checked (and counted) against the old one: queue.cpp's read-ahead race
+            param = re.search(r"N(-?\d+)", command)
+            if param:
+                self.last_n = int(param.group(1))
         if command.startswith("M115"):
             self.replies.append("FIRMWARE_NAME:Marlin 2.1.2 (model) EXTRUDER_COUNT:1")
         if command.startswith("M105"):

@@ -40,7 +40,9 @@ def test_handshake_reads_firmware_and_turns_on_autoreport():
     proto = MarlinProtocol()
     proto.connect(0.0)
     proto.bytes_to_send(0.0)
-    for line in ["ok", "FIRMWARE_NAME:Marlin 2.1.2 (Github) EXTRUDER_COUNT:1",
+    proto.receive_line("ok", 0.1)
+    assert numbered(proto.bytes_to_send(0.1)) == [(1, "M115")]
+    for line in ["FIRMWARE_NAME:Marlin 2.1.2 (Github) EXTRUDER_COUNT:1",
                  "Cap:AUTOREPORT_TEMP:1", "Cap:EMERGENCY_PARSER:1", "ok"]:
         proto.receive_line(line, 0.1)
     ready = [e for e in proto.events() if isinstance(e, Ready)]
@@ -56,7 +58,43 @@ def test_handshake_is_repeated_while_the_board_boots():
     deadline = proto.next_deadline()
     assert deadline is not None and deadline <= 2.0
     proto.poll(deadline)
-    assert numbered(proto.bytes_to_send(deadline)) == [(0, "M110 N0"), (1, "M115")]
+    assert numbered(proto.bytes_to_send(deadline)) == [(0, "M110 N0")]
+
+
+def test_m110_goes_alone_and_nothing_follows_until_its_ok():
+    """Marlin reads ahead into its queue and checks each line's N as it is read, but M110 sets
+    the counter when it executes: a line read behind it is counted twice, and every later line
+    is asked for again for ever (the handshake race real Marlin shows over native USB)."""
+    proto = MarlinProtocol(poll_interval=1e9, flow="conservative")
+    proto.connect(0.0)
+    proto.send_command("M105")
+    assert numbered(proto.bytes_to_send(0.0)) == [(0, "M110 N0")]
+    assert proto.bytes_to_send(0.5) is None  # however long the ok takes
+    proto.receive_line("ok", 0.6)
+    assert numbered(proto.bytes_to_send(0.6)) == [(1, "M115"), (2, "M105")]
+
+
+def test_the_handshake_survives_a_firmware_that_reads_ahead_before_m110_runs():
+    proto = MarlinProtocol(poll_interval=1e9, flow="conservative")
+    firmware = FirmwareModel()
+    firmware.last_n = 57  # what a previous session left
+    proto.connect(0.0)
+    for _ in range(10):  # every byte read and parsed before anything executes: the race
+        data = proto.bytes_to_send(0.0)
+        if data:
+            firmware.write(data)
+        firmware.deliver(len(firmware.wire))
+        while firmware.parse():
+            pass
+        while firmware.execute():
+            pass
+        while firmware.replies:
+            proto.receive_line(firmware.replies.popleft(), 0.0)
+    assert proto.state == "idle"
+    proto.start_job(JOB)
+    firmware.run_until_idle(proto, 1.0)
+    assert not any(r.startswith("Resend") for r in firmware.executed)
+    assert firmware.job_commands() == JOB_COMMANDS
 
 
 def test_a_job_arrives_exactly_once_in_order_with_comments_stripped():
@@ -453,7 +491,7 @@ def test_a_reset_mid_job_stops_and_never_carries_on():
     end = ended(proto)
     assert end.state == "reset" and "restarted" in end.reason
     # it greets the rebooted firmware again, and sends no job line
-    assert numbered(proto.bytes_to_send(1.2)) == [(0, "M110 N0"), (1, "M115")]
+    assert numbered(proto.bytes_to_send(1.2)) == [(0, "M110 N0")]
 
 
 def test_emergency_stop_goes_out_ahead_of_everything():

@@ -23,6 +23,9 @@ Query options (also `adahost simulate --option name=value` / `--fault name=value
     speedup=1          sim seconds per real second (motion, heating, link); 100 makes tests fast
     boot_ms=1000       sim time from reset to the `start` banner
     reset_on_open=1    opening the port (DTR) resets the board, as on Arduino-style boards
+    usb_packet=0       >0: native USB (CDC): a host write arrives in packets of this many bytes,
+                       each whole, so the firmware reads several lines ahead at once (64 is USB
+                       full speed); this exposes hosts that send behind an unacknowledged M110
   faults (all off by default; probabilities per line unless said; seeded)
     seed=0             seed of every fault's random stream (replay a failing run)
     noise=p            per byte to the printer: one bit flipped (a checksum fails)

@@ -4,6 +4,10 @@ Inbound bytes leave the host at a sim time, wait `latency`, then cross the UART 
 10/baud s (8N1). The board keeps them in an RX ring of `rx_buffer` bytes (one slot stays free, as
 in MarlinSerial); a byte that arrives while the ring is full is lost, as on a real board.
 Outbound lines are serialised the same way and reach the host `latency` after their last byte.
+
+`usb_packet` > 0 models a board with native USB (CDC, as most 32-bit boards and the Linux build
+behind a pty): a host write arrives in packets of that many bytes, each one whole, so the
+firmware finds several lines in its ring at once and reads them ahead into its queue.
 """
 from __future__ import annotations
 
@@ -20,8 +24,10 @@ class _Segment:
 
 
 class InboundLink:
-    def __init__(self, baud: int, latency: float, rx_buffer: int, eol: bytes = b"\r\n"):
+    def __init__(self, baud: int, latency: float, rx_buffer: int, eol: bytes = b"\r\n",
+                 usb_packet: int = 0):
         self.byte_time = 10.0 / baud
+        self.usb_packet = usb_packet
         self.latency = latency
         self.capacity = max(1, rx_buffer - 1)
         self.eol = eol
@@ -38,7 +44,15 @@ class InboundLink:
         start = max(at + self.latency, self.uart_free)
         self.segments.append(_Segment(start, bytes(data)))
         self.uart_free = start + len(data) * self.byte_time
-        return [start + (i + 1) * self.byte_time for i in range(len(data))]
+        return [start + self._whole(i + 1, len(data)) * self.byte_time
+                for i in range(len(data))]
+
+    def _whole(self, count: int, size: int) -> int:
+        """Bytes of a segment delivered once `count` have crossed: whole USB packets only."""
+        packet = self.usb_packet
+        if packet <= 0 or count >= size or count % packet == 0:
+            return count
+        return min(size, (count // packet + 1) * packet)
 
     def deliver(self, now: float) -> None:
         """Move every byte that has arrived by `now` into the ring, dropping what does not fit."""
@@ -50,6 +64,8 @@ class InboundLink:
             slack = 1e-6 + 8.0 * math.ulp(max(abs(now), abs(seg.start))) / self.byte_time
             arrived = min(len(seg.data), int(math.floor((now - seg.start) / self.byte_time
                                                         + slack)))
+            if self.usb_packet > 0 and arrived < len(seg.data):
+                arrived -= arrived % self.usb_packet  # a packet still crossing is not here
             if arrived > seg.pos:
                 chunk = seg.data[seg.pos:arrived]
                 room = self.capacity - len(self.ring)
@@ -95,7 +111,7 @@ class InboundLink:
                 if i >= 0 and (best < 0 or i < best):
                     best = i
             if best >= 0:
-                return seg.start + (best + 1) * self.byte_time
+                return seg.start + self._whole(best + 1, len(seg.data)) * self.byte_time
         return math.inf
 
     def pending(self) -> bool:

@@ -8,7 +8,7 @@ from drivers.sim.profiles import ProfileError, load_printer_spec
 from drivers.sim.simulator import Simulator
 
 LINK_OPTIONS = ("latency_ms", "baud", "rx_buffer", "command_buffer", "advanced_ok", "speedup",
-                "boot_ms", "reset_on_open")
+                "boot_ms", "reset_on_open", "usb_packet")
 
 
 class SimOptionError(ValueError):
@@ -26,6 +26,7 @@ class SimOptions:
     speedup: float = 1.0
     boot_ms: float = 1000.0
     reset_on_open: bool = True
+    usb_packet: int = 0
     faults: FaultConfig = field(default_factory=FaultConfig)
 
     @classmethod
@@ -37,9 +38,9 @@ class SimOptions:
                 fault_opts[name] = text
                 continue
             try:
-                if name in ("baud", "rx_buffer", "command_buffer"):
+                if name in ("baud", "rx_buffer", "command_buffer", "usb_packet"):
                     value = int(text)
-                    if value <= 0:
+                    if value < 0 or (value == 0 and name != "usb_packet"):
                         raise ValueError
                 elif name in ("advanced_ok", "reset_on_open"):
                     value = text.strip().lower() in ("1", "true", "yes", "on")
@@ -67,4 +68,4 @@ class SimOptions:
         return Simulator(self.printer, latency=self.latency_ms / 1000.0, baud=self.baud,
                          rx_buffer=self.rx_buffer, command_buffer=self.command_buffer,
                          advanced_ok=self.advanced_ok, faults=self.faults,
-                         boot_time=self.boot_ms / 1000.0)
+                         boot_time=self.boot_ms / 1000.0, usb_packet=self.usb_packet)

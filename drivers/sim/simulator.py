@@ -53,7 +53,8 @@ class Simulator:
     def __init__(self, printer: str | PrinterSpec = "generic_marlin", *, latency: float = 0.0,
                  baud: int | None = None, rx_buffer: int | None = None,
                  command_buffer: int | None = None, advanced_ok: bool | None = None,
-                 faults: FaultConfig | None = None, boot_time: float = BOOT_TIME):
+                 faults: FaultConfig | None = None, boot_time: float = BOOT_TIME,
+                 usb_packet: int = 0):
         spec = load_printer_spec(printer) if isinstance(printer, str) else printer
         spec = with_buffers(spec, command_buffer or spec.serial.command_buffer, advanced_ok)
         serial = replace(spec.serial, baud=baud or spec.serial.baud,
@@ -63,7 +64,8 @@ class Simulator:
         self.now = 0.0
         self.boot_time = boot_time
         self.inbound = InboundLink(serial.baud, latency, serial.rx_buffer,
-                                   eol=b"\r\n:" if fw.colon_ends_line else b"\r\n")
+                                   eol=b"\r\n:" if fw.colon_ends_line else b"\r\n",
+                                   usb_packet=usb_packet)
         self.outbound = OutboundLink(serial.baud, latency)
         self.faults = Faults(faults)
         self.record = Record()
