@@ -7,7 +7,7 @@ this is what the schedule adds to a slicing), best of 3, and again on the same m
 per-mesh table cached); that cost as a share of slicing the part with uniform layers through
 the whole pipeline (the paper's Table 3: +2 %); the whole pipeline's time with that schedule
 (more layers cost more walls and infill, not only the schedule) and the estimated print time;
-the staircase error (slicer.staircase: volume between the part and its layer prisms) by the
+the staircase error (slicer.report.staircase: volume between the part and its layer prisms) by the
 "facets" method and the "exact" reference, their ratio, and each against uniform.
 Times are CPU seconds of this process (the machine is shared; wall time would count others).
 Usage: .venv/bin/python bench/bench_schedule.py [--no-slice] [--no-exact] [--samples N] [STL ...]
@@ -27,7 +27,7 @@ from slicer.intersect import facet_table  # noqa: E402
 from slicer.mesh import load_stl, orient, place_on_bed  # noqa: E402
 from slicer.schedule import build_schedule  # noqa: E402
 from slicer.settings import SliceSettings  # noqa: E402
-from slicer.staircase import staircase_error  # noqa: E402
+from slicer.report.staircase import staircase_error  # noqa: E402
 
 MODELS = ROOT.parent / "shared" / "models"
 STRATEGIES = ("uniform", "paper", "cusp", "combined")

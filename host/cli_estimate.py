@@ -3,7 +3,7 @@
 estimate: layers, print time (the motion model of slicer.estimate), filament, and the paper's
 costs, uniform and adaptive side by side (its Tables 5 and 8 for your part); a .gcode gets one
 column. inspect: the predicted staircase and feature-height errors of both schedules
-(slicer.accuracy). preview: PNGs of chosen layers' toolpaths and the layer thickness plot.
+(slicer.report.accuracy). preview: PNGs of chosen layers' toolpaths and the layer thickness plot.
 """
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ def _thickness_text(layers) -> str:
 
 def _column(layers: int, thickness: str, seconds: float, filament, settings,
             extra: dict[str, Any] | None = None) -> dict[str, Any]:
-    from slicer.cost import part_cost
+    from slicer.report.cost import part_cost
 
     cost = part_cost(seconds, filament.grams, settings)
     column = {"layers": layers, "layer_height_mm": thickness, "print_time_s": seconds,
@@ -108,7 +108,7 @@ def estimate(part: Annotated[Path, typer.Argument(help="An STL to slice, or a G-
 
 
 def _stl_columns(part: Path, machine, uniform, adaptive_settings) -> dict[str, dict[str, Any]]:
-    from slicer.cost import filament_from_length
+    from slicer.report.cost import filament_from_length
     from slicer.mesh import load_stl
     from slicer.pipeline import slice_mesh
 
@@ -124,7 +124,7 @@ def _stl_columns(part: Path, machine, uniform, adaptive_settings) -> dict[str, d
 
 
 def _gcode_column(part: Path, machine, settings) -> dict[str, Any]:
-    from slicer.cost import filament_used
+    from slicer.report.cost import filament_used
     from slicer.estimate import plan_moves
     from slicer.gcode_reader import read_moves
 
@@ -151,11 +151,11 @@ def inspect(part: Annotated[Path, typer.Argument(help="The STL to judge.")],
             plot: Annotated[Optional[Path], typer.Option(
                 "--plot", help="Write the accuracy plot to this PNG.")] = None,
             exact: Annotated[bool, typer.Option(
-                "--exact", help="Also measure the staircase volume by slicer.staircase's exact "
+                "--exact", help="Also measure the staircase volume by slicer.report.staircase's exact "
                 "method (symmetric differences of the sections, ~20x slower) as a check.")] = False,
             as_json: JsonOpt = False) -> None:
     """Predicted dimensional accuracy of the uniform and adaptive schedules, before printing."""
-    from slicer.accuracy import compare
+    from slicer.report.accuracy import compare
     from slicer.mesh import load_stl, orient, place_on_bed
     from slicer.schedule import build_schedule
 
@@ -168,12 +168,12 @@ def inspect(part: Annotated[Path, typer.Argument(help="The STL to judge.")],
     reports = compare(mesh, schedules)
     sections = None
     if exact:
-        from slicer.staircase import staircase_error
+        from slicer.report.staircase import staircase_error
 
         sections = {label: staircase_error(mesh, layers, method="exact").total
                     for label, layers in schedules.items()}
     if plot is not None:
-        from slicer.preview import plot_accuracy
+        from slicer.report.preview import plot_accuracy
 
         plot_accuracy(reports, plot, title=f"{part.name}: predicted staircase and feature errors")
     if as_json:
@@ -236,7 +236,7 @@ def preview(part: Annotated[Path, typer.Argument(help="An STL to slice, or a G-c
     """PNG previews: chosen layers' walls, skin, infill and travel; the layer thickness plot."""
     from host.cli import fail
     from host.slice_options import resolve_settings
-    from slicer.preview import pick_layers, plot_toolpaths
+    from slicer.report.preview import pick_layers, plot_toolpaths
 
     printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
                                          strategy, region, set_)
@@ -270,12 +270,12 @@ def preview(part: Annotated[Path, typer.Argument(help="An STL to slice, or a G-c
 
 
 def _thickness_figure(mesh, settings, path: Path, title: str) -> None:
-    """The paper's Figure 10 (slicer.layer_plot): uniform beside adaptive with the silhouette."""
+    """The paper's Figure 10 (slicer.report.layer_plot): uniform beside adaptive with the silhouette."""
     import numpy as np
 
     from host.config import apply_overrides
-    from slicer.intersect import section_areas
-    from slicer.layer_plot import save_figure_10
+    from slicer.contours import section_areas
+    from slicer.report.layer_plot import save_figure_10
     from slicer.schedule import build_schedule
 
     uniform = build_schedule(mesh, apply_overrides(settings, adaptive=False))

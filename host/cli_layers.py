@@ -88,7 +88,7 @@ def _plot(path: Path, mesh, plan, uniform_layers, name: str) -> Path:
     import numpy as np
 
     from slicer.contours import section_areas
-    from slicer.layer_plot import save_figure_10
+    from slicer.report.layer_plot import save_figure_10
 
     top = plan.layers[-1].top
     z = np.linspace(0.0, top, 600)

@@ -22,8 +22,9 @@ import numpy as np
 import shapely
 from shapely.geometry import MultiPolygon, Polygon
 
+from slicer.area_probe import area_probe
 from slicer.errors import SliceError
-from slicer.intersect import (PlaneSpans, Segments, horizontal_face_heights, section_areas,
+from slicer.intersect import (PlaneSpans, Segments, horizontal_face_heights,
                               segments, sorted_heights)
 from slicer.mesh import Mesh
 
@@ -50,6 +51,16 @@ class Loops:
     def point_loop(self) -> np.ndarray:
         """(N,) loop index of each point."""
         return np.repeat(np.arange(self.count), np.diff(self.offsets))
+
+
+def section_areas(mesh: Mesh, zs: np.ndarray) -> np.ndarray:
+    """The paper's S_i at every height: the shoelace sum of the oriented crossing segments.
+
+    Each facet's share of the sum is piecewise quadratic in z; slicer.area_probe tabulates the
+    sums once per mesh, so a height costs a lookup, not a pass over the facets. Equals the area
+    of slice_sections' polygons for a closed mesh whose shells do not overlap each other.
+    """
+    return area_probe(mesh).areas(zs)
 
 
 def successor(seg: Segments, n_edges: int) -> np.ndarray:

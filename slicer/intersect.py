@@ -145,18 +145,6 @@ def _crossing(below: np.ndarray, above: np.ndarray, z_below: np.ndarray, z_above
     return below * (1.0 - t) + above * t
 
 
-def section_areas(mesh: Mesh, zs: np.ndarray) -> np.ndarray:
-    """The paper's S_i at every height: the shoelace sum of the oriented crossing segments.
-
-    Each facet's share of the sum is piecewise quadratic in z; slicer.area_probe tabulates the
-    sums once per mesh, so a height costs a lookup, not a pass over the facets. Equals the area
-    of slice_sections' polygons for a closed mesh whose shells do not overlap each other.
-    """
-    from slicer.area_probe import area_probe  # it builds on this module's facet table
-
-    return area_probe(mesh).areas(zs)
-
-
 def horizontal_face_heights(mesh: Mesh, tol: float = 1e-6) -> np.ndarray:
     """Sorted heights of facets lying in a horizontal plane (Table 2, case 10), one per plane;
     heights closer than `tol` count as one."""

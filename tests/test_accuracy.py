@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from slicer.accuracy import compare, default_bin_edges, predict_accuracy
+from slicer.report.accuracy import compare, default_bin_edges, predict_accuracy
 from slicer.layers import Layer
 from slicer.mesh import mesh_from_triangles, mesh_from_trimesh
-from slicer.staircase import area_below
+from slicer.report.staircase import area_below
 
 
 def uniform(z0: float, z1: float, t: float) -> list[Layer]:

@@ -153,7 +153,7 @@ def test_option_values_that_cannot_mean_a_print(monkeypatch, capsys, tmp_path, a
 def test_layers_plot_path_refused_before_any_work(monkeypatch, capsys, tmp_path, plot, code,
                                                   says):
     plot, says = (s.replace("{tmp}", str(tmp_path)) for s in (plot, says))
-    monkeypatch.setattr("slicer.schedule.plan_schedule", lambda *a, **k: pytest.fail("planned"))
+    monkeypatch.setattr("slicer.schedule.build.plan_schedule", lambda *a, **k: pytest.fail("planned"))
     got, stdout, stderr = run(monkeypatch, capsys, "layers", EXAMPLE_STL, "--plot", plot)
     assert says in assert_one_error_line(got, stdout, stderr, code)
     assert list(tmp_path.iterdir()) == []

@@ -123,7 +123,7 @@ def test_bad_input_is_one_line_and_exit_1(args, message, tmp_path):
 
 
 def test_inspect_exact_adds_the_section_volume_and_it_agrees(app, sphere_stl):
-    pytest.importorskip("slicer.staircase", reason="slicer.staircase (issue 3) not there yet")
+    pytest.importorskip("slicer.report.staircase", reason="slicer.report.staircase (issue 3) not there yet")
     data = json.loads(run(app, "inspect", sphere_stl, "--exact", "--json"))
     for report in data["reports"]:
         # two independent measures of one volume: facets' mean gap vs sections' differences

@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from slicer import moves as M
-from slicer.cost import filament_from_length, filament_used, machine_cost_per_hour, part_cost
+from slicer.report.cost import filament_from_length, filament_used, machine_cost_per_hour, part_cost
 from slicer.settings import SliceSettings
 
 

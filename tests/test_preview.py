@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from slicer import moves as M
-from slicer.accuracy import predict_accuracy
+from slicer.report.accuracy import predict_accuracy
 from slicer.layers import Layer
-from slicer.preview import layer_segments, pick_layers, plot_accuracy, plot_toolpaths
+from slicer.report.preview import layer_segments, pick_layers, plot_accuracy, plot_toolpaths
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

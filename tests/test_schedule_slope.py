@@ -1,9 +1,9 @@
-"""slicer.layer_probe.SlopeProfile against a brute-force scan of the facets."""
+"""slicer.schedule.probe.SlopeProfile against a brute-force scan of the facets."""
 import numpy as np
 import pytest
 import trimesh
 
-from slicer.layer_probe import SlopeProfile
+from slicer.schedule.probe import SlopeProfile
 
 
 def brute(tri, normals, lo, hi, box=None):

@@ -1,4 +1,4 @@
-"""slicer.staircase: the volume between the part and its stack of layer prisms."""
+"""slicer.report.staircase: the volume between the part and its stack of layer prisms."""
 import numpy as np
 import pytest
 import trimesh
@@ -8,7 +8,7 @@ from schedule_checks import placed, reference_areas
 from slicer.mesh import load_stl
 from slicer.schedule import build_schedule, uniform_schedule
 from slicer.settings import SliceSettings
-from slicer.staircase import staircase_error
+from slicer.report.staircase import staircase_error
 
 
 def cone(radius=10.0, height=20.0):

@@ -24,7 +24,7 @@ from collections.abc import Callable
 import numpy as np
 
 from slicer.area_probe import distinct
-from slicer.features import FLAT_TOL, facet_z_range, mesh_z_range
+from slicer.schedule.features import FLAT_TOL, facet_z_range, mesh_z_range
 
 Box = tuple[float, float, float, float]
 AreaFn = Callable[[object, np.ndarray], np.ndarray]

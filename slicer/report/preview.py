@@ -1,6 +1,6 @@
 """PNG previews with matplotlib (Agg, no display): chosen layers' toolpaths from the move array
 and the predicted accuracy of `adahost inspect`. The layer thickness figure (the paper's Figure
-10) is slicer.layer_plot's.
+10) is slicer.report.layer_plot's.
 
 Toolpaths are drawn as one LineCollection per kind, so a layer of 100k moves is one draw call
 per colour, not one per move.

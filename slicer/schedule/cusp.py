@@ -5,7 +5,7 @@ largest whose classic cusp height (thickness x |n_z|) stays under the allowed `m
 steepest facet it may cross: t = max_cusp / max|n_z|, clamped to [Th_min, Th_max]. Walking up
 from each portion's bottom, the slope is looked up over (z, z + Th_max) (PrusaSlicer's
 look-ahead), so the thickness found is safe for the whole layer it makes; one step per layer,
-a range-maximum query each (slicer.layer_probe.SlopeProfile).
+a range-maximum query each (slicer.schedule.probe.SlopeProfile).
 
 Ends of portions: the last layer must end on the portion's top (a feature). When one more step
 would leave less than Th_min, the rest r is made one layer if r fits the allowed thickness, two
@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from slicer.adaptive import SLACK, SLOPE_EPS, TOL, Portion
-from slicer.layer_probe import Probes
+from slicer.schedule.adaptive import SLACK, SLOPE_EPS, TOL, Portion
+from slicer.schedule.probe import Probes
 from slicer.layers import Layer
 
 

@@ -13,7 +13,7 @@ material added where the part is not plus material missing where it is. Two meth
   height) and (t/4)|n_z| on average. So a layer's volume is t|n_z|/4 times the facet area
   inside it, summed over facets; each facet's area is split between the layers it crosses
   exactly (a triangle's area below z is piecewise quadratic in z). A horizontal face (a
-  feature, slicer.features) comes out at the layer boundary nearest to it and adds its area
+  feature, slicer.schedule.features) comes out at the layer boundary nearest to it and adds its area
   times that height error. First order in t (it takes the surface as plane over a layer):
   within 2 % of "exact" on 3DBenchy and a sphere, 1-6 % on the other shared models, and
   ~20x cheaper (0.14 s against 2.6 s on 3DBenchy); the one `adahost inspect` uses.
@@ -27,7 +27,7 @@ material added where the part is not plus material missing where it is. Two meth
 
 The report gives the per-layer volumes, the total, the total per mm of height and relative to
 the part's volume, the worst Z bands (1 mm by default), and with "facets" the cusp heights and
-each feature's height error, for `adahost inspect` (slicer.accuracy) and the bench.
+each feature's height error, for `adahost inspect` (slicer.report.accuracy) and the bench.
 """
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ from typing import Literal
 
 import numpy as np
 
-from slicer.features import FLAT_TOL, feature_heights
+from slicer.schedule.features import FLAT_TOL, feature_heights
 from slicer.layers import Layer
 
 Method = Literal["facets", "exact"]

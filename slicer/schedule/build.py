@@ -3,12 +3,12 @@
 `build_schedule` is the entry point the pipeline calls. With `settings.adaptive` False it gives
 the conventional uniform schedule; otherwise the strategy named by `settings.strategy`:
 
-- "paper": the area-deviation + cusp-range method of the paper (slicer/adaptive.py);
-- "cusp": thickness from the allowed cusp height and the local facet slope (slicer/cusp.py);
+- "paper": the area-deviation + cusp-range method of the paper (slicer/schedule/adaptive.py);
+- "cusp": thickness from the allowed cusp height and the local facet slope (slicer/schedule/cusp.py);
 - "combined": the thinner of both at every height.
 
 Every adaptive strategy fills the same portions: the part's Z range cut at its feature heights
-(horizontal faces, slicer.features) and at tolerance-region limits (slicer.tolerance), so flat
+(horizontal faces, slicer.schedule.features) and at tolerance-region limits (slicer.schedule.tolerance), so flat
 faces come out at their true height and the last layer ends exactly at the top of the part.
 
 First layer, adaptive: with `first_layer_height` set, the first layer is exactly that thick,
@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from slicer.errors import SliceError
-from slicer.features import Merge
+from slicer.schedule.features import Merge
 from slicer.layers import Layer
 from slicer.settings import SliceSettings
 
@@ -106,11 +106,11 @@ def plan_schedule(mesh, settings: SliceSettings, section_areas=None) -> Schedule
     if not settings.adaptive or settings.strategy == "uniform":
         return SchedulePlan(uniform_schedule(z1 - z0, settings, bottom=z0), "uniform",
                             np.array([z0, z1]))
-    from slicer.adaptive import Portion, paper_layers
-    from slicer.cusp import cusp_layers
-    from slicer.features import feature_heights, portion_boundaries
-    from slicer.layer_probe import Probes
-    from slicer.tolerance import limits_for, region_heights, strictest_th_min
+    from slicer.schedule.adaptive import Portion, paper_layers
+    from slicer.schedule.cusp import cusp_layers
+    from slicer.schedule.features import feature_heights, portion_boundaries
+    from slicer.schedule.probe import Probes
+    from slicer.schedule.tolerance import limits_for, region_heights, strictest_th_min
 
     first_top = None
     if settings.first_layer_height is not None:

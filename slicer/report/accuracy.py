@@ -1,7 +1,7 @@
 """The predicted dimensional accuracy of a layer schedule, before any plastic is spent.
 
 The staircase on sloped surfaces and the height error of horizontal features, per layer, come
-from slicer.staircase (the "facets" method: from the mesh and the schedule alone, see there).
+from slicer.report.staircase (the "facets" method: from the mesh and the schedule alone, see there).
 This module gathers them into fixed Z bins, so a uniform and an adaptive schedule can be
 compared bin by bin and their worst ranges named, for `adahost inspect` and its plot.
 """
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from slicer.layers import Layer
-from slicer.staircase import FeatureError, staircase_error
+from slicer.report.staircase import FeatureError, staircase_error
 
 __all__ = ["AccuracyReport", "FeatureError", "ZRange", "compare", "default_bin_edges",
            "predict_accuracy"]

@@ -37,9 +37,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from slicer.layer_probe import Probes
+from slicer.schedule.probe import Probes
 from slicer.layers import Layer
-from slicer.tolerance import Limits
+from slicer.schedule.tolerance import Limits
 
 AREA_EPS = 1e-4  # mm inside a layer where its bottom and top sections are taken
 SLOPE_EPS = 1e-6  # mm: facets touching a layer's boundary only do not cross it
