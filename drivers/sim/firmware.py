@@ -19,7 +19,8 @@ from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import replace
 
-from drivers.sim import commands, heaters
+import drivers.sim.commands as commands
+import drivers.sim.heaters as heaters
 from drivers.sim.lineproto import Accepted, LineError, LineReader, check_line
 from drivers.sim.planner import Planner
 from drivers.sim.profiles import PrinterSpec
