@@ -1,4 +1,4 @@
-"""`adahost serve` runs the print-station daemon; `status`, `jobs`, `submit`, `cancel` talk to
+"""`adahost serve` runs the print-station daemon; `status`, `jobs`, `submit`, `cancel`, `clear` talk to
 a running one over its HTTP API (stdlib urllib: no client library needed on the Pi).
 
 The client finds the daemon from --url / $ADAHOST_URL, else the endpoint file the daemon writes
@@ -193,9 +193,17 @@ def cancel(job_id: int = typer.Argument(..., help="The job's number (see `adahos
         print(f"job {job['id']}: cancelling (was {job['state']})")
 
 
+def clear(printer: str = typer.Argument(..., help="The printer whose bed is now empty."),
+          url: str = Url, api_key: str = ApiKey, state_dir: Path = StateDir) -> None:
+    """Say the part is off a printer's bed, so its next queued job may start."""
+    answer = _Client(url, api_key, state_dir).call("POST", f"/api/v1/printers/{printer}/clear")
+    print(f"{answer['printer']}: bed cleared; the next queued job may start")
+
+
 def register(app: typer.Typer) -> None:
     app.command("serve")(serve)
     app.command("status")(status)
     app.command("jobs")(jobs)
     app.command("submit")(submit)
     app.command("cancel")(cancel)
+    app.command("clear")(clear)

@@ -52,17 +52,28 @@ def test_upload_prints_gcode_exactly_once_in_order(daemon, printers, tmp_path):
     assert printers.latest("beta").executed == []
 
 
-def test_upload_while_busy_is_409_and_nothing_is_queued(daemon, printers, tmp_path):
+def test_upload_and_print_to_a_busy_printer_is_queued_and_waits_for_the_bed(daemon, printers,
+                                                                           tmp_path):
     printers.latest("alpha").hold_at = 3
     first = prusaslicer_upload(daemon.client, gcode_file(tmp_path / "one.gcode"))
-    assert first.status_code == 201
+    assert first.status_code == 201 and first.json()["effectivePrint"] is True
     wait_until(printers.latest("alpha").held.is_set, what="first job on the printer")
-    second = prusaslicer_upload(daemon.client, gcode_file(tmp_path / "two.gcode", moves=5))
-    assert second.status_code == 409 and "busy" in second.json()["error"]
-    assert [j.name for j in daemon.station.store.list("alpha")] == ["one.gcode"]
+    two = gcode_file(tmp_path / "two.gcode", moves=5)
+    second = prusaslicer_upload(daemon.client, two)
+    assert second.status_code == 201, second.text
+    body = second.json()
+    assert body["queued"] is True and body["effectivePrint"] is False
+    assert daemon.job(body["job"])["state"] == "queued"
     state = daemon.client.get("/api/job").json()
     assert state["state"] == "Printing" and state["job"]["file"]["name"] == "one.gcode"
     printers.latest("alpha").release.set()
+    daemon.wait_job(first.json()["job"], "done")
+    # the part is on the bed: the queued job waits until someone clears it
+    wait_until(lambda: not daemon.station.workers["alpha"].bed_clear, what="bed not clear")
+    assert daemon.job(body["job"])["state"] == "queued"
+    assert daemon.client.post("/api/printer/bed/clear").json()["bedClear"] is True
+    assert daemon.wait_job(body["job"], "done")["state"] == "done"
+    assert printers.latest("alpha").executed[-len(commands_of(two)):] == commands_of(two)
 
 
 def test_oversized_upload_is_413(daemon, tmp_path):

@@ -105,6 +105,9 @@ def test_port_lost_mid_job_interrupts_it_and_the_worker_reconnects(tmp_path):
         wait_until(lambda: len(printers.sessions["alpha"]) >= 2, what="a reconnect")
         second = d.client.post("/api/v1/jobs", params={"filename": part.name},
                                content=part.read_bytes()).json()
+        # half a part is on the bed: nothing starts until someone clears it
+        assert d.job(second["id"])["state"] == "queued"
+        assert d.client.post("/api/v1/printers/alpha/clear").status_code == 200
         assert d.wait_job(second["id"], "done")["state"] == "done"
         assert printers.latest("alpha").executed == commands_of(part)
     finally:

@@ -4,8 +4,10 @@
     GET    /printers/{name}?history=N  one printer with its last N temperature readings
     POST   /printers/{name}/commands   {"commands": ["M105", ...]} sent between job lines
     POST   /printers/{name}/reconnect  leave the error state / retry a port now
+    POST   /printers/{name}/clear      the bed is clear: the next queued job may start
     GET    /jobs?printer=&state=&limit=
     POST   /jobs?printer=&filename=&preset=&set=k=v   body: the STL or G-code itself
+                                       (printer=any&profile=P: the first free printer with P)
     GET    /jobs/{id}
     POST   /jobs/{id}/cancel | pause | resume
     DELETE /jobs/{id}
@@ -75,6 +77,15 @@ def reconnect(request: Request, name: str) -> dict:
     return {"printer": worker.name, "state": worker.link}
 
 
+@router.post("/printers/{name}/clear")
+def clear(request: Request, name: str) -> dict:
+    """The part is off the bed: the printer may start its next queued job."""
+    station = station_of(request)
+    worker = station.worker(name)
+    station.clear_bed(worker.name)
+    return {"printer": worker.name, "bed_clear": True}
+
+
 @router.get("/jobs")
 def jobs(request: Request, printer: str | None = None, state: str | None = None,
          limit: Annotated[int, Query(ge=1, le=1000)] = 100) -> list[dict]:
@@ -91,9 +102,11 @@ def jobs(request: Request, printer: str | None = None, state: str | None = None,
 async def submit(request: Request, response: Response,
                  filename: Annotated[str, Query(min_length=1, max_length=255)],
                  printer: str | None = None, preset: str | None = None,
+                 profile: str | None = None,
                  overrides: Annotated[list[str] | None, Query(alias="set")] = None) -> dict:
     station = station_of(request)
-    worker = station.worker(printer)
+    anywhere = printer in ("*", "any")  # the first free printer with the profile
+    worker = None if anywhere else station.worker(printer)
     kind_of(filename)  # 415 before a byte is stored
     target = unique_path(upload_path(station.upload_dir, filename))
     try:
@@ -105,8 +118,8 @@ async def submit(request: Request, response: Response,
         target.unlink(missing_ok=True)
         raise BadRequest("the request body (the file) is empty")
     try:
-        job = await asyncio.to_thread(station.submit, worker.name, target, target.name,
-                                      preset, overrides)
+        job = await asyncio.to_thread(station.submit, "*" if worker is None else worker.name,
+                                      target, target.name, preset, overrides, False, profile)
     except Exception:
         target.unlink(missing_ok=True)
         raise

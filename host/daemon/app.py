@@ -16,7 +16,7 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException
 
 from host.daemon import api_v1, octoprint
-from host.daemon.auth import require_key
+from host.daemon.auth import presented_key, require_key
 from host.daemon.errors import StationError
 from host.daemon.station import Station
 
@@ -70,13 +70,21 @@ def create_app(station: Station, api_key: str, max_upload_bytes: int) -> FastAPI
     app = FastAPI(title="adahost", version=octoprint.ADAHOST_VERSION, docs_url=None,
                   redoc_url=None, openapi_url=None, dependencies=[Depends(require_key(api_key))])
     app.state.station = station
+    from host.daemon.octoprint_auth import Sessions
+    from host.daemon.octoprint_push import PushHub
+    from host.daemon.octoprint_socket import PushSockets
+
+    app.state.sessions = Sessions()
+    app.state.push = PushHub(station, app.state.sessions, station.settings.server.max_push_clients)
 
     @app.exception_handler(StationError)
     async def _station_error(request: Request, exc: StationError) -> JSONResponse:
+        _log_refusal(request, exc.status, str(exc))
         return _error(exc.status, str(exc))
 
     @app.exception_handler(HTTPException)
     async def _http_error(request: Request, exc: HTTPException) -> JSONResponse:
+        _log_refusal(request, exc.status_code, str(exc.detail))
         return JSONResponse({"error": str(exc.detail)}, status_code=exc.status_code,
                             headers=getattr(exc, "headers", None))
 
@@ -90,6 +98,7 @@ def create_app(station: Station, api_key: str, max_upload_bytes: int) -> FastAPI
         return _error(500, f"internal error: {type(exc).__name__}")
 
     app.add_middleware(BodyLimit, limit=max_upload_bytes)
+    app.add_middleware(PushSockets, push=app.state.push)
     app.include_router(api_v1.router, prefix="/api/v1")
     app.include_router(octoprint.router, prefix="/api")
     app.include_router(octoprint.downloads)
@@ -97,3 +106,13 @@ def create_app(station: Station, api_key: str, max_upload_bytes: int) -> FastAPI
     app.include_router(octoprint.router, prefix="/printers/{printer}/api")
     app.include_router(octoprint.downloads, prefix="/printers/{printer}")
     return app
+
+
+def _log_refusal(request: Request, status: int, message: str) -> None:
+    """One journald line per refused request (a 404 for an unknown path is not worth one)."""
+    if status == 404 and "no " not in message:
+        return
+    who = "with a key" if presented_key(request) else "without a key"
+    client = request.client.host if request.client else "?"
+    log.info("refused %s %s from %s (%s): %d %s", request.method, request.url.path, client,
+             who, status, message)

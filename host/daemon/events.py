@@ -33,10 +33,15 @@ class EventHub:
         self.limit = limit
         self._lock = threading.Lock()
         self._subscribers: set[tuple[asyncio.AbstractEventLoop, asyncio.Queue]] = set()
+        # plain callbacks, called on the publishing thread (they must not block): the push
+        # socket and MQTT take every event this way, outside the SSE clients' limit
+        self.publish_to: list[Callable[[dict[str, Any]], None]] = []
 
     def publish(self, kind: str, **data: Any) -> None:
         """Send an event to every subscriber; safe from any thread, never blocks."""
         event = {"type": kind, "time": time.time(), **data}
+        for callback in self.publish_to:
+            callback(event)
         with self._lock:
             subscribers = list(self._subscribers)
         for loop, queue in subscribers:

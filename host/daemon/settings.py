@@ -29,6 +29,8 @@ class ServerSettings(_Strict):
     port: int = Field(DEFAULT_HTTP_PORT, ge=0, le=65535)
     max_upload_mb: float = Field(256.0, gt=0)
     max_event_clients: int = Field(16, ge=1)  # open /api/v1/events streams; more get 503
+    max_push_clients: int = Field(64, ge=1)  # open OctoPrint push sockets; more are closed
+    owner: str | None = None  # the user name OctoPrint clients see; None: the system user
     state_dir: Path | None = None  # None: --state-dir, $STATE_DIRECTORY, ~/.local/state/adahost
 
     @property
@@ -45,6 +47,9 @@ class PrinterSettings(_Strict):
     preset: str = "paper"  # slicing preset for STL jobs that do not name one
     connect_timeout_s: float = Field(10.0, gt=0)
     reconnect_interval_s: float = Field(5.0, gt=0)
+    # after a job ends the next one waits until someone says the bed is clear (API, CLI
+    # `adahost clear`); a cancelled, failed or interrupted job always waits
+    require_bed_clear: bool = True
 
     @field_validator("name")
     @classmethod

@@ -24,7 +24,7 @@ from host.daemon.events import EventHub
 from host.daemon.recorder import temperature_dict
 from host.daemon.settings import DaemonSettings
 from host.daemon.jobstate import ON_PRINTER, PAUSED_LIKE, RUNNING, JobState
-from host.daemon.store import ACTIVE, FINISHED, Job, JobStore
+from host.daemon.store import ACTIVE, ANY_PRINTER, FINISHED, Job, JobStore
 from host.daemon.uploads import kind_of
 from host.daemon.worker import PrinterWorker, SessionFactory, Slicer, open_printer_session
 
@@ -46,6 +46,7 @@ class Station:
         self.interrupted_at_start = self.store.recover()
         self.hub = EventHub(limit=settings.server.max_event_clients)
         self.started_at = time.time()
+        self.owner = settings.server.owner or _system_user()
         self._submit_lock = threading.Lock()
         self._selected: dict[str, Path | None] = {p.name: None for p in settings.printers}
         self.workers: dict[str, PrinterWorker] = {}
@@ -60,6 +61,10 @@ class Station:
                 session_factory or open_printer_session, slicer, self.change)
         self.store.listeners.append(self._job_changed)
         self.store.deleted_listeners.append(self._job_deleted)
+        for job in self.interrupted_at_start:  # a half-done part is still on that bed
+            self.store.set_bed(job.printer, False, job.id)
+        for w in self.workers.values():
+            w.bed_clear = self.store.bed_clear(w.name)
 
     def _job_changed(self, job: Job) -> None:
         for worker in self.workers.values():
@@ -109,6 +114,17 @@ class Station:
 
     # ---- printers -------------------------------------------------------------------------
 
+    def clear_bed(self, name: str) -> bool:
+        """Someone took the part off: the printer may start its next job. False if it was."""
+        w = self.worker(name)
+        was = w.bed_clear
+        self.store.set_bed(w.name, True)
+        w.bed_clear = True
+        self.hub.publish("bed", printer=w.name, clear=True)
+        log.info("printer %s: bed cleared", w.name)
+        w.wake()
+        return not was
+
     def worker(self, name: str | None) -> PrinterWorker:
         name = name or self.settings.default_printer
         try:
@@ -121,7 +137,7 @@ class Station:
         """From memory: safe to call on the event loop."""
         return self.worker(printer).active_job
 
-    def _live(self, job: Job) -> Job:
+    def live(self, job: Job) -> Job:
         """The job with its running worker's latest progress, fresher than the stored row."""
         worker = self.workers.get(job.printer)
         live = worker.live if worker is not None and worker.job_id == job.id else None
@@ -168,12 +184,17 @@ class Station:
     # ---- jobs -----------------------------------------------------------------------------
 
     def submit(self, printer: str | None, source: Path, name: str, preset: str | None = None,
-               overrides: list[str] | None = None, only_if_idle: bool = False) -> Job:
+               overrides: list[str] | None = None, only_if_idle: bool = False,
+               profile: str | None = None) -> Job:
         """Queue an uploaded file (already inside the upload folder) on a printer.
 
         `only_if_idle` is OctoPrint's rule (one job at a time, 409 otherwise); adahost's own
-        API queues behind whatever is running.
+        API queues behind whatever is running. `printer` ANY_PRINTER ("*" or "any") queues the
+        job for the first free printer whose profile is `profile` (default: the first
+        printer's); it slices with that printer's preset unless one is given.
         """
+        if printer in (ANY_PRINTER, "any"):
+            return self._submit_any(source, name, preset, overrides, profile)
         w = self.worker(printer)
         kind = kind_of(name)
         options: dict[str, Any] = {}
@@ -188,16 +209,42 @@ class Station:
         with self._submit_lock:  # two uploads racing for an idle printer: one wins
             if only_if_idle and self.is_busy(w.name):
                 raise Conflict(f"printer '{w.name}' is busy with another job")
+            if only_if_idle and not w.bed_clear:
+                raise Conflict(f"printer '{w.name}' waits for its bed to be cleared")
             job = self.store.add(w.name, name, source, kind, source.stat().st_size, options)
         self.hub.publish("job", printer=w.name, job=job.id, state="queued")
         w.wake()
+        return job
+
+    def _submit_any(self, source: Path, name: str, preset: str | None,
+                    overrides: list[str] | None, profile: str | None) -> Job:
+        fits = [w for w in self.workers.values()
+                if w.profile.id == (profile or next(iter(self.workers.values())).profile.id)]
+        if not fits:
+            raise BadRequest(f"no printer has profile '{profile}' (known: "
+                             f"{', '.join(sorted({w.profile.id for w in self.workers.values()}))})")
+        kind = kind_of(name)
+        options: dict[str, Any] = {}
+        if kind == "stl":
+            try:
+                apply_overrides(load_preset(preset or fits[0].settings.preset), overrides or [])
+            except ConfigError as exc:
+                raise BadRequest(str(exc)) from None
+            options = {"preset": preset, "overrides": list(overrides or [])}
+        elif preset or overrides:
+            raise BadRequest("preset and overrides apply to STL jobs; this is G-code")
+        job = self.store.add(ANY_PRINTER, name, source, kind, source.stat().st_size, options,
+                             profile=fits[0].profile.id)
+        self.hub.publish("job", printer=ANY_PRINTER, job=job.id, state="queued")
+        for w in fits:
+            w.wake()
         return job
 
     def job(self, job_id: int) -> Job:
         job = self.store.get(job_id)
         if job is None:
             raise NotFound(f"no job {job_id}")
-        return self._live(job)
+        return self.live(job)
 
     def cancel(self, job_id: int) -> Job:
         job = self.job(job_id)
@@ -242,3 +289,12 @@ class Station:
         self.store.delete(job_id)
         if job.gcode_path and job.kind == "stl":
             Path(job.gcode_path).unlink(missing_ok=True)
+
+
+def _system_user() -> str:
+    import getpass
+
+    try:
+        return getpass.getuser()
+    except (KeyError, OSError):  # no passwd entry (some containers)
+        return "owner"

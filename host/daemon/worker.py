@@ -110,6 +110,8 @@ class PrinterWorker:
         self._reconnect_requested = threading.Event()
         self._disconnect_requested = threading.Event()
         self._tracker: ProgressRecorder | None = None
+        self.bed_clear = True  # the Station sets it from the store before the start
+        self.offsets = {"tool0": 0.0, "bed": 0.0}  # OctoPrint's temperature offsets
         self._thread = threading.Thread(target=self._run, name=f"printer-{settings.name}",
                                         daemon=True)
         self.refresh_status()
@@ -270,7 +272,7 @@ class PrinterWorker:
                 if not self._connect():
                     self._wait(self.settings.reconnect_interval_s)
                 continue
-            job = self._take_next()
+            job = self._take_next() if self.bed_clear else None
             if job is None:
                 self._wait(IDLE_CHECK_S)
                 self._check_link()
@@ -421,6 +423,12 @@ class PrinterWorker:
         job = self.store.get(job_id)
         if job is None or job.state in FINISHED:
             return  # deleted, or already ended (an internal error after the outcome)
+        if job.state in ON_PRINTER and (state != JobState.DONE
+                                        or self.settings.require_bed_clear):
+            # the part (or half of it) is on the bed: no job starts until someone clears it
+            self.store.set_bed(self.name, False, job_id)
+            self.bed_clear = False
+            self.hub.publish("bed", printer=self.name, clear=False)
         if state == JobState.CANCELLED and job.state in (
                 ON_PRINTER - {JobState.CANCELLING}):
             # cancelled by the session on its own (stop, a cancel that raced the API)

@@ -1,0 +1,87 @@
+"""A queue a farm can trust: jobs for any free printer, the bed-cleared gate, cancels that
+never start the next job, and the CLI's `adahost clear`."""
+from __future__ import annotations
+
+from daemon_helpers import daemon, printers  # noqa: F401  (fixtures)
+from daemon_helpers import (FakePrinters, RunningDaemon, commands_of, gcode_file,
+                            two_printer_settings, wait_until)
+from typer.testing import CliRunner
+
+from host.cli import _register_commands, app
+
+_register_commands()
+
+
+def _submit(daemon, part, **params):
+    response = daemon.client.post("/api/v1/jobs", params={"filename": part.name, **params},
+                                  content=part.read_bytes())
+    assert response.status_code == 201, response.text
+    return response.json()
+
+
+def test_any_printer_picks_the_free_one(daemon, printers, tmp_path):
+    alpha = printers.latest("alpha")
+    alpha.hold_at = 3
+    busy = _submit(daemon, gcode_file(tmp_path / "busy.gcode"), printer="alpha")
+    wait_until(alpha.held.is_set, what="alpha busy")
+    part = gcode_file(tmp_path / "any.gcode", moves=7)
+    anywhere = _submit(daemon, part, printer="any", profile="generic_marlin")
+    done = daemon.wait_job(anywhere["id"], "done")
+    assert done["printer"] == "beta"  # alpha was busy
+    assert printers.latest("beta").executed == commands_of(part)
+    alpha.release.set()
+    daemon.wait_job(busy["id"], "done")
+    unknown = daemon.client.post("/api/v1/jobs", params={"filename": "x.gcode", "printer": "any",
+                                                         "profile": "no_such_profile"},
+                                 content=part.read_bytes())
+    assert unknown.status_code == 400 and "no_such_profile" in unknown.json()["error"]
+
+
+def test_next_job_waits_for_bed_cleared_and_the_cli_clears_it(daemon, printers, tmp_path):
+    first = _submit(daemon, gcode_file(tmp_path / "one.gcode"), printer="alpha")
+    second = _submit(daemon, gcode_file(tmp_path / "two.gcode", moves=4), printer="alpha")
+    daemon.wait_job(first["id"], "done")
+    status = daemon.client.get("/api/v1/printers/alpha").json()
+    assert status["queued"] == 1 and daemon.job(second["id"])["state"] == "queued"
+    assert daemon.client.get("/api/printer").json()["state"]["flags"]["ready"] is False
+    state = ["--url", daemon.url, "--api-key", daemon.key]
+    cleared = CliRunner().invoke(app, ["clear", "alpha", *state])
+    assert cleared.exit_code == 0 and "bed cleared" in cleared.output
+    assert daemon.wait_job(second["id"], "done")["state"] == "done"
+    unknown = CliRunner().invoke(app, ["clear", "gamma", *state])
+    assert unknown.exit_code != 0 and "gamma" in unknown.output
+
+
+def test_a_cancel_never_starts_the_next_job(tmp_path):
+    printers = FakePrinters()
+    settings = two_printer_settings(require_bed_clear=False)  # even with the gate off
+    d = RunningDaemon(settings, tmp_path / "s", session_factory=printers)
+    try:
+        wait_until(lambda: d.station.workers["alpha"].link == "idle", what="alpha connected")
+        session = printers.latest("alpha")
+        session.hold_at = 4
+        first = _submit(d, gcode_file(tmp_path / "one.gcode"), printer="alpha")
+        second = _submit(d, gcode_file(tmp_path / "two.gcode", moves=4), printer="alpha")
+        wait_until(session.held.is_set, what="the first job on alpha")
+        assert d.client.post(f"/api/v1/jobs/{first['id']}/cancel").status_code == 200
+        assert d.wait_job(first["id"], "cancelled")["state"] == "cancelled"
+        wait_until(lambda: not d.station.workers["alpha"].bed_clear, what="bed marked")
+        assert d.job(second["id"])["state"] == "queued"
+        assert d.client.get("/api/v1/printers/alpha").json()["state"] == "idle"
+        d.client.post("/api/v1/printers/alpha/clear").raise_for_status()
+        assert d.wait_job(second["id"], "done")["state"] == "done"
+    finally:
+        d.close()
+
+
+def test_a_done_job_with_the_gate_off_lets_the_next_start(tmp_path):
+    printers = FakePrinters()
+    d = RunningDaemon(two_printer_settings(require_bed_clear=False), tmp_path / "s",
+                      session_factory=printers)
+    try:
+        first = _submit(d, gcode_file(tmp_path / "one.gcode"), printer="alpha")
+        second = _submit(d, gcode_file(tmp_path / "two.gcode", moves=4), printer="alpha")
+        assert d.wait_job(second["id"], "done")["state"] == "done"
+        assert d.job(first["id"])["state"] == "done"
+    finally:
+        d.close()
