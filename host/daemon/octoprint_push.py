@@ -20,19 +20,17 @@ import asyncio
 import json
 import random
 import re
+import time
 from typing import Any
 
-from host.daemon.jobstate import ACTIVE, FINISHED, ON_PRINTER, JobState
+from host.daemon.jobstate import ACTIVE, FINISHED, JobState
 from host.daemon.octoprint_state import (OCTOPRINT_VERSION, STATE_IDS, job_file, job_of,
-                                         progress_of, state_of, temps_entry)
+                                         print_events, progress_of, state_of, temps_entry)
 from host.daemon.station import Station
 from host.daemon.store import Job
 
 TICK_S = 0.5
 QUEUE_LIMIT = 200  # frames a slow client may fall behind before its oldest are dropped
-_EVENTS = {JobState.PAUSED: "PrintPaused", JobState.CANCELLING: "PrintCancelling",
-           JobState.CANCELLED: "PrintCancelled", JobState.DONE: "PrintDone",
-           JobState.FAILED: "PrintFailed", JobState.INTERRUPTED: "PrintFailed"}
 
 
 def _dumps(message: dict[str, Any]) -> str:
@@ -208,21 +206,8 @@ class PushHub:
                                                                  use_row=True)}))
         w = self.station.worker(job.printer)
         self._state_changed(job.printer, state_of(w, job if job.state in ACTIVE else None))
-        info = job_file(self.station, job, None)
-        file = {"name": info["name"], "path": info["path"], "origin": "local",
-                "size": info["size"], "owner": self.station.owner,
-                "user": self.station.owner}
-        elapsed = {"time": (job.finished or _now()) - job.started} if job.started else {}
-        if job.state == JobState.HEATING and before in (None, JobState.QUEUED,
-                                                        JobState.SLICING):
-            self._event(job.printer, "PrintStarted", file)
-        elif job.state in (JobState.PRINTING, JobState.HEATING) and before == JobState.RESUMING:
-            self._event(job.printer, "PrintResumed", file)
-        elif job.state in _EVENTS and (job.state != JobState.CANCELLED
-                                       or before in ON_PRINTER):
-            extra = {"reason": job.reason} if job.state in (JobState.FAILED,
-                                                            JobState.INTERRUPTED) else {}
-            self._event(job.printer, _EVENTS[job.state], file | elapsed | extra)
+        for kind, payload in print_events(self.station, before, job):
+            self._event(job.printer, kind, payload)
 
     def _hub_event(self, event: dict[str, Any]) -> None:
         printer = event.get("printer")
@@ -259,8 +244,6 @@ class PushHub:
 
 
 def _now() -> float:
-    import time
-
     return time.time()
 
 

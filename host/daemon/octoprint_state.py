@@ -14,7 +14,7 @@ from typing import Any
 
 from fastapi import Request
 
-from host.daemon.jobstate import JobState
+from host.daemon.jobstate import ON_PRINTER, JobState
 from host.daemon.recorder import temperature_dict
 from host.daemon.station import Station
 from host.daemon.store import Job
@@ -137,3 +137,29 @@ def temps_entry(reading: Any) -> dict[str, Any]:
     if r["bed"] is not None:
         entry["bed"] = tempdata(r, "bed")
     return entry
+
+
+_ENDS = {JobState.PAUSED: "PrintPaused", JobState.CANCELLING: "PrintCancelling",
+         JobState.CANCELLED: "PrintCancelled", JobState.DONE: "PrintDone",
+         JobState.FAILED: "PrintFailed", JobState.INTERRUPTED: "PrintFailed"}
+
+
+def print_events(station: Station, before: JobState | None,
+                 job: Job) -> list[tuple[str, dict[str, Any]]]:
+    """OctoPrint's print events (name, payload) for a job's change from `before` (None:
+    unknown) to its present state: PrintStarted, PrintPaused, PrintResumed, PrintCancelling,
+    PrintCancelled, PrintDone, PrintFailed (the push socket and MQTT both send them)."""
+    info = job_file(station, job, None)
+    file = {"name": info["name"], "path": info["path"], "origin": "local",
+            "size": info["size"], "owner": station.owner, "user": station.owner}
+    if job.state == JobState.HEATING and before in (None, JobState.QUEUED, JobState.SLICING):
+        return [("PrintStarted", file)]
+    if job.state in (JobState.PRINTING, JobState.HEATING) and before == JobState.RESUMING:
+        return [("PrintResumed", file)]
+    if job.state not in _ENDS or (job.state == JobState.CANCELLED and before is not None
+                                  and before not in ON_PRINTER):
+        return []  # a queued job cancelled never started printing
+    elapsed = {"time": (job.finished or time.time()) - job.started} if job.started else {}
+    extra = {"reason": job.reason} if job.state in (JobState.FAILED,
+                                                    JobState.INTERRUPTED) else {}
+    return [(_ENDS[job.state], file | elapsed | extra)]

@@ -38,6 +38,21 @@ class ServerSettings(_Strict):
         return int(self.max_upload_mb * 1024 * 1024)
 
 
+class MqttSettings(_Strict):
+    """[mqtt]: publish to a broker in the layout of OctoPrint's MQTT plugin (see daemon.mqtt)."""
+
+    host: str = "127.0.0.1"
+    port: int = Field(1883, ge=1, le=65535)
+    username: str | None = None
+    password: str | None = None
+    client_id: str | None = None
+    base_topic: str = "octoPrint/{printer}/"  # "{printer}": each printer its own tree
+    discovery: bool = True  # Home Assistant discovery messages
+    discovery_prefix: str = "homeassistant"
+    keepalive_s: int = Field(60, ge=5)
+    reconnect_max_s: int = Field(60, ge=1)  # back-off ceiling while the broker is away
+
+
 class PrinterSettings(_Strict):
     """One printer the daemon owns."""
 
@@ -62,6 +77,7 @@ class PrinterSettings(_Strict):
 
 class DaemonSettings(_Strict):
     server: ServerSettings = ServerSettings()
+    mqtt: MqttSettings | None = None  # no [mqtt] section: no broker
     printers: tuple[PrinterSettings, ...] = Field(
         default_factory=lambda: (PrinterSettings(name="sim", port=DEFAULT_SIM_PORT),))
 

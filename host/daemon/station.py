@@ -47,6 +47,7 @@ class Station:
         self.hub = EventHub(limit=settings.server.max_event_clients)
         self.started_at = time.time()
         self.owner = settings.server.owner or _system_user()
+        self.mqtt: Any = None
         self._submit_lock = threading.Lock()
         self._selected: dict[str, Path | None] = {p.name: None for p in settings.printers}
         self.workers: dict[str, PrinterWorker] = {}
@@ -104,12 +105,19 @@ class Station:
                 self._selected[name] = None
 
     def start(self) -> None:
+        if self.settings.mqtt is not None:
+            from host.daemon.mqtt import MqttPublisher
+
+            self.mqtt = MqttPublisher(self, self.settings.mqtt)
+            self.mqtt.start()
         for w in self.workers.values():
             w.start()
 
     def stop(self) -> None:
         for w in self.workers.values():
             w.stop()
+        if self.mqtt is not None:  # after the workers: their last events go out first
+            self.mqtt.stop()
         self.store.close()
 
     # ---- printers -------------------------------------------------------------------------
