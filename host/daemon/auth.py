@@ -1,11 +1,13 @@
 """The API key: generated on first start, kept 0600 in the state directory.
 
 Accepted as `X-Api-Key` (OctoPrint and the slicers), `Authorization: Bearer` and `?apikey=`.
-A missing key is 401, a wrong one 403, as OctoPrint clients expect.
+A missing key is 401, a wrong one 403, as OctoPrint clients expect. Clients in one of
+`server.trusted_networks` (none by default) need no key.
 """
 from __future__ import annotations
 
 import hmac
+import ipaddress
 import os
 import secrets
 from pathlib import Path
@@ -45,11 +47,28 @@ def presented_key(request: Request) -> str | None:
     return request.query_params.get("apikey") or None
 
 
-def require_key(expected: str):
-    """A FastAPI dependency that lets only requests carrying `expected` through."""
+def is_trusted(host: str | None, networks) -> bool:
+    """True when the client address `host` lies in one of `networks`."""
+    if not networks or not host:
+        return False
+    try:
+        address = ipaddress.ip_address(host)
+    except ValueError:  # a unix socket or test client name, not an address
+        return False
+    if getattr(address, "ipv4_mapped", None) is not None:
+        address = address.ipv4_mapped  # ::ffff:127.0.0.1 on a dual-stack socket
+    return any(address.version == net.version and address in net for net in networks)
+
+
+def require_key(expected: str, trusted_networks=()):
+    """A FastAPI dependency that lets only requests carrying `expected` through (or coming
+    from a trusted network)."""
     expected_bytes = expected.encode()
+    networks = tuple(trusted_networks)
 
     async def check(request: Request) -> None:  # async: no threadpool hop per request
+        if networks and is_trusted(request.client.host if request.client else None, networks):
+            return
         given = presented_key(request)
         if given is None:
             raise HTTPException(401, "an API key is needed (X-Api-Key header, "

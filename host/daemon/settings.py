@@ -11,7 +11,8 @@ import re
 import tomllib
 from pathlib import Path
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (BaseModel, ConfigDict, Field, IPvAnyNetwork, ValidationError, field_validator,
+                      model_validator)
 
 from host.config import ConfigError, describe_validation
 
@@ -32,6 +33,9 @@ class ServerSettings(_Strict):
     max_push_clients: int = Field(64, ge=1)  # open OctoPrint push sockets; more are closed
     owner: str | None = None  # the user name OctoPrint clients see; None: the system user
     state_dir: Path | None = None  # None: --state-dir, $STATE_DIRECTORY, ~/.local/state/adahost
+    # clients here need no API key (e.g. "127.0.0.0/8" for a kiosk browser on the Pi); none by
+    # default, since a LAN is rarely as private as its owner thinks
+    trusted_networks: tuple[IPvAnyNetwork, ...] = ()
 
     @property
     def max_upload_bytes(self) -> int:
