@@ -11,6 +11,7 @@ This is the one object the CLI (`adahost print`) and the daemon both use to run 
     session.send_command("M105")              # queued between job lines (OctoPrint's /command)
     session.temperatures                      # latest TemperatureReading or None
     session.temperature_history               # list of the last few hundred readings
+    session.on_log = callback                 # optional: every LogLine, job or not (a terminal)
     session.close()
 
 `on_event` is called from the session's thread with one of the dataclasses of
@@ -67,6 +68,9 @@ class PrinterSession:
         self._lost: str | None = None
         self._job: PrintJob | None = None  # set by start_job, cleared by this thread
         self._job_lock = threading.Lock()
+        # the firmware's replies to send_command() arrive between jobs too, when no run_job
+        # callback listens; a terminal sets this (called on the session's thread: be quick)
+        self.on_log: Callable[[LogLine], None] | None = None
 
     # ------------------------------------------------------------------ the contract
 
@@ -279,3 +283,9 @@ class PrinterSession:
         job = self._job
         if job is not None:
             job.emit(event)
+        on_log = self.on_log
+        if on_log is not None and isinstance(event, LogLine):
+            try:
+                on_log(event)
+            except Exception:  # a terminal failing must not stop the printer
+                pass
