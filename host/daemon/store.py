@@ -54,10 +54,11 @@ CREATE TABLE IF NOT EXISTS beds (
     since REAL NOT NULL
 );
 """
-_COLUMNS_ADDED = {"profile": "TEXT"}  # columns newer than the first schema: added on open
+_COLUMNS_ADDED = {"profile": "TEXT", "rank": "REAL"}  # columns newer than the first schema: added on open
 _UPDATABLE = frozenset({"gcode_path", "lines_total", "lines_confirmed", "layer",
                         "layer_count", "remaining_s", "estimated_s", "reason", "started",
                         "finished", "printer"})
+QUEUE_ORDER = "COALESCE(rank, id), id"  # a reordered queue keeps its keys; new jobs go last
 
 
 @dataclass(frozen=True)
@@ -82,6 +83,7 @@ class Job:
     started: float | None = None
     finished: float | None = None
     profile: str | None = None  # for ANY_PRINTER jobs: the profile the printer must have
+    rank: float | None = None  # place in its printer's queue when reordered (else its id)
 
     @property
     def progress(self) -> float | None:
@@ -181,7 +183,7 @@ class JobStore:
         with self._lock:
             return self._row(self._db.execute(
                 "SELECT * FROM jobs WHERE state = 'queued' AND (printer = ? OR (printer = ?"
-                " AND profile = ?)) ORDER BY id LIMIT 1",
+                " AND profile = ?)) ORDER BY " + QUEUE_ORDER + " LIMIT 1",
                 (printer, ANY_PRINTER, profile)).fetchone())
 
     def update(self, job_id: int, **fields: Any) -> Job:
@@ -244,6 +246,42 @@ class JobStore:
     def claim(self, job_id: int, from_state: str, to_state: str, **fields: Any) -> Job | None:
         """move() from exactly `from_state`: None when the job is no longer in it."""
         return self.move(job_id, to_state, expect=from_state, **fields)
+
+    def queue(self, printer: str) -> list[Job]:
+        """A printer's own queued jobs in the order they will print."""
+        with self._lock:
+            return [self._row(r) for r in self._db.execute(
+                f"SELECT * FROM jobs WHERE printer = ? AND state = 'queued' ORDER BY "
+                f"{QUEUE_ORDER}", (printer,)).fetchall()]
+
+    def reorder(self, printer: str, job_ids: list[int]) -> bool:
+        """Give the printer's queued jobs the order `job_ids` (every one of them, once) by
+        handing out their existing sort keys, so later submissions still queue last. False
+        when the queue changed meanwhile (a job started or was added)."""
+        with self._lock:
+            rows = self._db.execute(
+                "SELECT id, COALESCE(rank, id) AS key FROM jobs WHERE printer = ? AND "
+                f"state = 'queued' ORDER BY {QUEUE_ORDER}", (printer,)).fetchall()
+            if sorted(r["id"] for r in rows) != sorted(job_ids):
+                return False
+            changed = [self._db.execute("UPDATE jobs SET rank = ? WHERE id = ? RETURNING *",
+                                        (r["key"], job_id)).fetchone()
+                       for job_id, r in zip(job_ids, rows)]
+        for row in changed:
+            self._changed(self._row(row))
+        return True
+
+    def reassign(self, job_id: int, printer: str) -> Job | None:
+        """Put a queued job in another printer's queue (in submission order there); None when
+        it is no longer queued."""
+        with self._lock:
+            row = self._db.execute(
+                "UPDATE jobs SET printer = ?, rank = NULL WHERE id = ? AND state = 'queued' "
+                "RETURNING *", (printer, job_id)).fetchone()
+        job = self._row(row)
+        if job is not None:
+            self._changed(job)
+        return job
 
     def delete(self, job_id: int) -> bool:
         with self._lock:
