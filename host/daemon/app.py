@@ -15,7 +15,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException
 
-from host.daemon import api_v1, octoprint
+from host.daemon import api_control, api_ui, api_v1, dashboard, octoprint
 from host.daemon.auth import presented_key, require_key
 from host.daemon.errors import StationError
 from host.daemon.station import Station
@@ -67,8 +67,10 @@ class BodyLimit:
 
 
 def create_app(station: Station, api_key: str, max_upload_bytes: int) -> FastAPI:
+    trusted = station.settings.server.trusted_networks
     app = FastAPI(title="adahost", version=octoprint.ADAHOST_VERSION, docs_url=None,
-                  redoc_url=None, openapi_url=None, dependencies=[Depends(require_key(api_key))])
+                  redoc_url=None, openapi_url=None,
+                  dependencies=[Depends(require_key(api_key, trusted))])
     app.state.station = station
     from host.daemon.octoprint_auth import Sessions
     from host.daemon.octoprint_push import PushHub
@@ -100,11 +102,14 @@ def create_app(station: Station, api_key: str, max_upload_bytes: int) -> FastAPI
     app.add_middleware(BodyLimit, limit=max_upload_bytes)
     app.add_middleware(PushSockets, push=app.state.push)
     app.include_router(api_v1.router, prefix="/api/v1")
+    app.include_router(api_ui.router, prefix="/api/v1")
+    app.include_router(api_control.router, prefix="/api/v1")
     app.include_router(octoprint.router, prefix="/api")
     app.include_router(octoprint.downloads)
     # one OctoPrint instance per printer, for slicers set up with one host per printer
     app.include_router(octoprint.router, prefix="/printers/{printer}/api")
     app.include_router(octoprint.downloads, prefix="/printers/{printer}")
+    dashboard.install(app, api_key, trusted)  # the browser page at /
     return app
 
 

@@ -25,6 +25,7 @@ from host.daemon.recorder import temperature_dict
 from host.daemon.settings import DaemonSettings
 from host.daemon.jobstate import ON_PRINTER, PAUSED_LIKE, RUNNING, JobState
 from host.daemon.store import ACTIVE, ANY_PRINTER, FINISHED, Job, JobStore
+from host.daemon.temperature_log import TemperatureLog
 from host.daemon.uploads import kind_of
 from host.daemon.worker import PrinterWorker, SessionFactory, Slicer, open_printer_session
 
@@ -66,6 +67,7 @@ class Station:
             self.store.set_bed(job.printer, False, job.id)
         for w in self.workers.values():
             w.bed_clear = self.store.bed_clear(w.name)
+        self.temperature_log = TemperatureLog(self.workers, self.hub)
 
     def _job_changed(self, job: Job) -> None:
         for worker in self.workers.values():
@@ -112,8 +114,10 @@ class Station:
             self.mqtt.start()
         for w in self.workers.values():
             w.start()
+        self.temperature_log.start()
 
     def stop(self) -> None:
+        self.temperature_log.stop()
         for w in self.workers.values():
             w.stop()
         if self.mqtt is not None:  # after the workers: their last events go out first
@@ -289,6 +293,27 @@ class Station:
         if job.state not in PAUSED_LIKE or not self.worker(job.printer).resume(job_id):
             raise Conflict(f"job {job_id} is {job.state}; only a paused job can resume")
         return self.job(job_id)
+
+    def reorder(self, printer: str, job_ids: list[int]) -> list[Job]:
+        """Set the order of a printer's queue; 409 when it changed under the caller."""
+        w = self.worker(printer)
+        if not self.store.reorder(w.name, job_ids):
+            raise Conflict(f"the queue of '{w.name}' changed; reload it and try again")
+        return self.store.queue(w.name)
+
+    def reassign(self, job_id: int, printer: str) -> Job:
+        """Hand a queued job to another printer (sliced there with that printer's profile)."""
+        job = self.job(job_id)
+        target = self.worker(printer)
+        if job.state != "queued":
+            raise Conflict(f"job {job_id} is {job.state}; only a queued job can move")
+        moved = self.store.reassign(job_id, target.name)
+        if moved is None:
+            raise Conflict(f"job {job_id} has just left the queue")
+        self.hub.publish("job", printer=target.name, job=job_id, state="queued",
+                         moved_from=job.printer)
+        target.wake()
+        return moved
 
     def delete(self, job_id: int) -> None:
         job = self.job(job_id)
