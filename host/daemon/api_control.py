@@ -55,7 +55,7 @@ def gcode_for(control: Control) -> list[str]:
     if a == "fan":
         if control.speed is None:
             raise BadRequest("fan needs speed (0-100 %)")
-        return [f"M106 S{round(control.speed * 2.55)}"] if control.speed > 0 else ["M107"]
+        return [f"M106 S{int(control.speed * 255 / 100 + 0.5)}"] if control.speed > 0 else ["M107"]
     if a == "home":
         return ["G28 " + " ".join(sorted(set(control.axes.upper())))]
     if a == "jog":

@@ -1,7 +1,7 @@
 // One card per printer: state, temperatures, chart, the job in progress and its buttons.
 import { api } from "./api.js";
 import { TempChart } from "./chart.js";
-import { $, clock, duration, temp } from "./util.js";
+import { $, clock, duration, ON_PRINTER, PAUSED, RUNNING, temp } from "./util.js";
 
 export class PrinterCard {
   constructor(name, app) {
@@ -86,13 +86,12 @@ export class PrinterCard {
       job && layer !== null && layer !== undefined ? `layer ${layer + 1}${layers ? ` of ${layers}` : ""}` : "";
     const now = Date.now() / 1000;
     $(".elapsed", this.node).textContent = job?.started ? `elapsed ${duration(now - job.started)}` : "";
-    const onPrinter = job && ["heating", "printing", "paused"].includes(job.state);
+    const onPrinter = job && ON_PRINTER.has(job.state);
     $(".remaining", this.node).textContent = onPrinter && remaining != null ? `${duration(remaining)} left` : "";
     $(".finish", this.node).textContent = onPrinter && remaining != null ? `done at ${clock(now + remaining)}` : "";
-    const running = job && ["heating", "printing"].includes(job.state);
-    $(".pause", this.node).hidden = !running;
-    $(".resume", this.node).hidden = !(job && job.state === "paused");
-    $("[data-testid=cancel-job]", this.node).hidden = !job;
+    $(".pause", this.node).hidden = !(job && RUNNING.has(job.state));
+    $(".resume", this.node).hidden = !(job && PAUSED.has(job.state));
+    $("[data-testid=cancel-job]", this.node).hidden = !job || job.state === "cancelling";
     $(".reconnect", this.node).hidden = !["error", "offline", "closed"].includes(s.state);
   }
 }

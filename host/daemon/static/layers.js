@@ -1,7 +1,7 @@
 // The layer view: one layer's toolpaths of the selected printer's job on a 2D canvas, with a
 // slider over the layers that follows the print until the user moves it.
 import { api } from "./api.js";
-import { $ } from "./util.js";
+import { $, ON_PRINTER } from "./util.js";
 
 const COLOURS = [null, "#d9480f", "#f59f00", "#2f9e44", "#1971c2", "#868e96"];
 
@@ -23,7 +23,7 @@ export class LayerView {
 
   // called whenever the selected printer's job or its progress changes
   async followJob(job) {
-    const ready = job && ["heating", "printing", "paused"].includes(job.state);
+    const ready = job && ON_PRINTER.has(job.state);
     if (!ready) {
       if (!job || job.id !== this.jobId) this.clear(job ? `job ${job.state}` : "no job running");
       return;

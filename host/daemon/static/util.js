@@ -40,8 +40,11 @@ export function temp(actual, target) {
   return target ? `${a} / ${Math.round(target)}` : a;
 }
 
-export const ACTIVE = new Set(["slicing", "heating", "printing", "paused"]);
-export const FINISHED = ["done", "failed", "cancelled", "interrupted"];
+// the station's job states (host/daemon/jobstate.py)
+export const ON_PRINTER = new Set(["heating", "printing", "pausing", "paused", "resuming",
+                                   "finishing", "cancelling"]);
+export const RUNNING = new Set(["heating", "printing", "resuming"]);
+export const PAUSED = new Set(["pausing", "paused"]);
 
 export function debounce(fn, ms) {
   let timer = null;
