@@ -168,7 +168,17 @@ def queued(daemon, printer, tmp_path, n):
     return ids
 
 
-def test_queue_reorder_and_move_to_another_printer(daemon, printers, tmp_path):
+@pytest.fixture
+def no_bed_gate(tmp_path, printers):
+    """A daemon whose printers start the next job without waiting for "bed clear"."""
+    d = RunningDaemon(two_printer_settings(require_bed_clear=False), tmp_path / "state",
+                      session_factory=printers)
+    yield d
+    d.close()
+
+
+def test_queue_reorder_and_move_to_another_printer(no_bed_gate, printers, tmp_path):
+    daemon = no_bed_gate
     alpha = printers.latest("alpha")
     alpha.hold_at = 3  # the first job holds the printer; the rest wait in its queue
     first, *waiting = queued(daemon, "alpha", tmp_path, 4)
@@ -207,6 +217,9 @@ def test_history_and_print_again(daemon, printers, tmp_path):
     assert entry["filament_m"] == 1.25 and entry["duration_s"] >= 0
     again = daemon.client.post(f"/api/v1/jobs/{job['id']}/again")
     assert again.status_code == 201 and again.json()["name"] == "part.gcode"
+    status = daemon.client.get("/api/v1/printers/beta").json()
+    assert status["bed_clear"] is False  # the part is still on the bed: it waits
+    assert daemon.client.post("/api/v1/printers/beta/clear").status_code == 200
     daemon.wait_job(again.json()["id"], "done")
     assert printers.latest("beta").executed.count("G28") == 2
 

@@ -199,6 +199,11 @@ def test_an_uploaded_stl_is_estimated_then_prints_to_done(browser, station, tmp_
                 "the STL job done in the history", timeout=180)
     assert " m" in done[0]["text"]  # the filament it used
     assert in_card(browser, "alpha", "printer-state").text.lower() == "idle"
+    clear = wait(browser, lambda b: (button := card(b, "alpha").find_element(
+        By.CSS_SELECTOR, "button.clear-bed")).is_displayed() and button, "the bed-clear button")
+    click(browser, clear)
+    wait(browser, lambda b: station.station.workers["alpha"].bed_clear, "alpha's bed cleared")
+    wait(browser, lambda b: not clear.is_displayed(), "the bed-clear button gone")
 
 
 def layered_gcode(path: Path, layers: int, moves_per_layer: int) -> Path:

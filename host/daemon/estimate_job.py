@@ -47,7 +47,7 @@ def _estimate(source: Path, kind: str, profile_name: str, preset_name: str, plot
     if kind == "gcode":
         return {"kind": kind, "estimate": _gcode_column(source, profile.machine, settings),
                 "plot": None}
-    from slicer.cost import filament_from_length
+    from slicer.report.cost import filament_from_length
     from slicer.pipeline import slice_file
 
     result = slice_file(source, settings, profile.machine)

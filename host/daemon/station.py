@@ -180,7 +180,7 @@ class Station:
             "state": self.printer_state(w.name), "link": w.link, "error": w.error,
             "firmware": getattr(w.firmware, "name", None),
             "job": job.as_dict() if job else None,
-            "queued": w.queued,
+            "queued": w.queued, "bed_clear": w.bed_clear,
             "temperature": temperature_dict(latest) if latest else None,
             "history": [temperature_dict(r) for r in readings[-history:]] if history else [],
         }

@@ -20,6 +20,7 @@ export class PrinterCard {
     on(".reconnect", () => this.act(() => api(`/api/v1/printers/${name}/reconnect`, { method: "POST" })));
     on("[data-testid=emergency-stop]", () => app.emergencyStop([name]));
     on(".select", () => app.select(name));
+    on(".clear-bed", () => this.act(() => api(`/api/v1/printers/${name}/clear`, { method: "POST" })));
   }
 
   get job() { return this.status ? this.status.job : null; }
@@ -78,7 +79,11 @@ export class PrinterCard {
     const fraction = total ? Math.min(1, lines / total) : null;
     const layer = p.layer ?? job?.layer, layers = p.layer_count ?? job?.layer_count;
     const remaining = p.remaining_s ?? job?.remaining_s;
-    $(".jobname", this.node).textContent = job ? `#${job.id} ${job.name}` : (s.queued ? `${s.queued} queued` : "no job");
+    const waiting = !job && s.bed_clear === false;
+    $(".jobname", this.node).textContent = job ? `#${job.id} ${job.name}`
+      : waiting ? `take the part off the bed${s.queued ? `: ${s.queued} queued` : ""}`
+      : s.queued ? `${s.queued} queued` : "no job";
+    $(".clear-bed", this.node).hidden = !waiting;
     $(".fill", this.node).style.width = fraction === null ? "0" : `${(fraction * 100).toFixed(1)}%`;
     $("[data-testid=job-progress]", this.node).textContent =
       job ? (fraction === null ? job.state : `${Math.floor(fraction * 100)} %`) : "–";

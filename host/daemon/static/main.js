@@ -173,6 +173,7 @@ class App {
     });
     on("job", () => this.refreshSoon());
     on("printer", () => this.refreshSoon());
+    on("bed", () => this.refreshSoon());
     on("terminal", (e) => this.controls.add(e.printer, e));
   }
 
