@@ -16,7 +16,8 @@ if os.environ.get("CI"):
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE_STL = ROOT / "examples" / "bracket.stl"
-SHARED_MODELS = ROOT.parent / "shared" / "models"
+# ADAHOST_SHARED_MODELS points a worktree or a clone elsewhere at the shared models.
+SHARED_MODELS = Path(os.environ.get("ADAHOST_SHARED_MODELS", ROOT.parent / "shared" / "models"))
 SHARED_STLS = sorted(SHARED_MODELS.glob("*.stl")) if SHARED_MODELS.is_dir() else []
 
 

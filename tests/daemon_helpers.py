@@ -3,7 +3,10 @@
 The fake session follows the drivers.printer contract (connect, start_job with on_event,
 pause/resume/cancel from other threads) and keeps a record of the commands it "executed",
 so the daemon's own logic is tested apart from the real Marlin protocol. Gates (`hold_at`)
-let a test act at a known line instead of sleeping and hoping.
+let a test act at a known line instead of sleeping and hoping: `wait_at_gate` returns once the
+fake printer stands at the gate AND the daemon has recorded every event up to it, so what a
+test asks next is answered from a known state. A gate opens only when the test releases it or
+the job is cancelled; one nobody opens fails the job loudly (never lets it run on).
 """
 from __future__ import annotations
 
@@ -21,7 +24,8 @@ from host.daemon.server import DaemonServer
 from host.daemon.settings import DaemonSettings, PrinterSettings, ServerSettings
 from host.daemon.worker import SliceFailed, SliceRequest
 
-WAIT_S = 20.0
+WAIT_S = 60.0  # bounds every wait on the daemon; reached only when a test fails (or hangs)
+GATE_LIMIT_S = 600.0  # a gate nobody opens ends its job as an error instead of hanging the suite
 
 
 def wait_until(predicate: Callable[[], object], timeout: float = WAIT_S, what: str = "") -> object:
@@ -45,6 +49,7 @@ class FakeSession:
         self.hold_at: int | None = None  # line after which run_job blocks until released
         self.held = threading.Event()
         self.release = threading.Event()
+        self.gate_expired = False  # a test forgot to open its gate; the job ended as an error
         self.fault_at: tuple[int, str, str] | None = None  # (line, outcome state, reason)
         self.waiting_paused = threading.Event()
         self._running = threading.Event()
@@ -85,7 +90,9 @@ class FakeSession:
             on_event(Progress(n, total_lines, layer, None, 0.0, None))
             if n == self.hold_at:
                 self.held.set()
-                self.release.wait(WAIT_S)
+                if not self.release.wait(GATE_LIMIT_S):
+                    self.gate_expired = True
+                    return JobOutcome("printer_error", n, "the test's gate was never opened")
             if self.fault_at and n == self.fault_at[0]:
                 return JobOutcome(self.fault_at[1], n, self.fault_at[2])  # type: ignore[arg-type]
         return JobOutcome("done", n)
@@ -172,6 +179,22 @@ class RunningDaemon:
         return wait_until(lambda: (j := self.job(job_id))["state"] in states and j,
                           what=f"job {job_id} to reach {states}")
 
+    def wait_at_gate(self, printer: str, session: "FakeSession", state: str = "printing") -> dict:
+        """The job on `printer` once its fake session is held at `hold_at` and the daemon has
+        recorded it there: the job's state is `state` and its confirmed line is the gate's."""
+        wait_until(session.held.is_set, what=f"{printer} to reach line {session.hold_at}")
+        worker = self.station.workers[printer]
+
+        def recorded():
+            job_id = worker.job_id
+            if job_id is None:
+                return None
+            job = self.job(job_id)
+            return job["state"] == state and job["lines_confirmed"] == session.hold_at and job
+
+        return wait_until(recorded, what=f"the daemon to record {printer}'s job {state} at line "
+                                         f"{session.hold_at}")
+
     def close(self) -> None:
         self.client.close()
         self.server.stop()
@@ -221,3 +244,10 @@ def daemon(tmp_path, printers):
                what="both printers connected")
     yield d
     d.close()
+    assert_gates_opened(printers)
+
+
+def assert_gates_opened(printers: FakePrinters) -> None:
+    expired = [name for name, sessions in printers.sessions.items()
+               if any(s.gate_expired for s in sessions)]
+    assert not expired, f"a gate on {expired} was never opened"

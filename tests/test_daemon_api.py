@@ -57,7 +57,7 @@ def test_upload_and_print_to_a_busy_printer_is_queued_and_waits_for_the_bed(daem
     printers.latest("alpha").hold_at = 3
     first = prusaslicer_upload(daemon.client, gcode_file(tmp_path / "one.gcode"))
     assert first.status_code == 201 and first.json()["effectivePrint"] is True
-    wait_until(printers.latest("alpha").held.is_set, what="first job on the printer")
+    daemon.wait_at_gate("alpha", printers.latest("alpha"), "heating")  # M109 is line 4
     two = gcode_file(tmp_path / "two.gcode", moves=5)
     second = prusaslicer_upload(daemon.client, two)
     assert second.status_code == 201, second.text
@@ -136,7 +136,7 @@ def test_cancel_mid_print(daemon, printers, tmp_path):
     part = gcode_file(tmp_path / "long.gcode", moves=200)
     job = daemon.client.post("/api/v1/jobs", params={"filename": part.name, "printer": "alpha"},
                              content=part.read_bytes()).json()
-    wait_until(session.held.is_set, what="the job to reach line 10")
+    daemon.wait_at_gate("alpha", session)
     assert daemon.client.post(f"/api/v1/jobs/{job['id']}/cancel").status_code == 200
     final = daemon.wait_job(job["id"], "cancelled", "done")
     assert final["state"] == "cancelled" and final["lines_confirmed"] == 10
@@ -151,7 +151,7 @@ def test_pause_and_resume_mid_print_through_octoprint(daemon, printers, tmp_path
     session.hold_at = 12
     part = gcode_file(tmp_path / "p.gcode", moves=60)
     assert prusaslicer_upload(daemon.client, part).status_code == 201
-    wait_until(session.held.is_set, what="line 12")
+    daemon.wait_at_gate("alpha", session)
     pause = daemon.client.post("/api/job", json={"command": "pause", "action": "pause"})
     assert pause.status_code == 204
     assert daemon.client.get("/api/job").json()["state"] == "Paused"
@@ -173,7 +173,7 @@ def test_two_printers_stream_independently(daemon, printers, tmp_path):
     part_a = gcode_file(tmp_path / "a.gcode", moves=30)
     part_b = gcode_file(tmp_path / "b.gcode", moves=45)
     assert prusaslicer_upload(daemon.client, part_a).status_code == 201
-    wait_until(a.held.is_set, what="alpha on line 5")
+    daemon.wait_at_gate("alpha", a)
     assert prusaslicer_upload(daemon.client, part_b, prefix="/printers/beta").status_code == 201
     job_b = daemon.station.store.list("beta")[0]
     assert daemon.wait_job(job_b.id, "done")["state"] == "done"  # while alpha is held
@@ -242,7 +242,7 @@ def test_delete_refuses_an_active_job_and_removes_a_finished_one(daemon, printer
     part = gcode_file(tmp_path / "d.gcode")
     job = daemon.client.post("/api/v1/jobs", params={"filename": part.name, "printer": "beta"},
                              content=part.read_bytes()).json()
-    wait_until(session.held.is_set, what="the job on beta")
+    daemon.wait_at_gate("beta", session)
     assert daemon.client.delete(f"/api/v1/jobs/{job['id']}").status_code == 409
     assert daemon.client.post(f"/api/v1/jobs/{job['id']}/pause").json()["state"] == "paused"
     assert daemon.client.post(f"/api/v1/jobs/{job['id']}/resume").json()["state"] == "printing"

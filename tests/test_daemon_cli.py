@@ -5,7 +5,8 @@ import subprocess
 import sys
 
 import pytest
-from daemon_helpers import FakePrinters, RunningDaemon, gcode_file, two_printer_settings, wait_until
+from daemon_helpers import (FakePrinters, RunningDaemon, assert_gates_opened, gcode_file,
+                            two_printer_settings)
 from typer.testing import CliRunner
 
 from host import exitcodes
@@ -85,6 +86,7 @@ def daemon(tmp_path):
     yield d
     d.printers.latest("alpha").release.set()
     d.close()
+    assert_gates_opened(printers)
 
 
 def test_client_commands_against_a_running_daemon(daemon, tmp_path):
@@ -93,7 +95,7 @@ def test_client_commands_against_a_running_daemon(daemon, tmp_path):
     submitted = runner.invoke(app, ["submit", str(part), "--printer", "alpha", *state])
     assert submitted.exit_code == 0, submitted.output
     assert "job 1 queued on alpha: from-cli.gcode" in submitted.output
-    wait_until(daemon.printers.latest("alpha").held.is_set, what="the job on alpha")
+    daemon.wait_at_gate("alpha", daemon.printers.latest("alpha"))
 
     status = runner.invoke(app, ["status", *state])
     assert status.exit_code == 0

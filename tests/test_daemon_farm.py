@@ -23,7 +23,7 @@ def test_any_printer_picks_the_free_one(daemon, printers, tmp_path):
     alpha = printers.latest("alpha")
     alpha.hold_at = 3
     busy = _submit(daemon, gcode_file(tmp_path / "busy.gcode"), printer="alpha")
-    wait_until(alpha.held.is_set, what="alpha busy")
+    daemon.wait_at_gate("alpha", alpha, "heating")  # M109 is line 4
     part = gcode_file(tmp_path / "any.gcode", moves=7)
     anywhere = _submit(daemon, part, printer="any", profile="generic_marlin")
     done = daemon.wait_job(anywhere["id"], "done")
@@ -62,7 +62,7 @@ def test_a_cancel_never_starts_the_next_job(tmp_path):
         session.hold_at = 4
         first = _submit(d, gcode_file(tmp_path / "one.gcode"), printer="alpha")
         second = _submit(d, gcode_file(tmp_path / "two.gcode", moves=4), printer="alpha")
-        wait_until(session.held.is_set, what="the first job on alpha")
+        d.wait_at_gate("alpha", session)
         assert d.client.post(f"/api/v1/jobs/{first['id']}/cancel").status_code == 200
         assert d.wait_job(first["id"], "cancelled")["state"] == "cancelled"
         wait_until(lambda: not d.station.workers["alpha"].bed_clear, what="bed marked")

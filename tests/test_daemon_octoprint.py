@@ -29,7 +29,7 @@ def test_disconnect_is_refused_while_a_job_runs(daemon, printers, tmp_path):
     part = gcode_file(tmp_path / "busy.gcode")
     job = daemon.client.post("/api/v1/jobs", params={"filename": part.name},
                              content=part.read_bytes()).json()
-    wait_until(session.held.is_set, what="the job on alpha")
+    daemon.wait_at_gate("alpha", session)
     refused = daemon.client.post("/api/connection", json={"command": "disconnect"})
     assert refused.status_code == 409 and "cancel" in refused.json()["error"]
     session.release.set()
@@ -71,7 +71,7 @@ def test_recovered_line_never_runs_ahead_of_the_printer(daemon, printers, tmp_pa
     session.hold_at = layer_line + 3
     job = daemon.client.post("/api/v1/jobs", params={"filename": path.name},
                              content=path.read_bytes()).json()
-    wait_until(session.held.is_set, what="the job past its layer change")
+    daemon.wait_at_gate("alpha", session)
     stored = lambda: daemon.station.store.get(job["id"]).lines_confirmed  # noqa: E731
     wait_until(lambda: stored() >= layer_line, what="the layer change persisted")
     # a second process opening the record, as a restarted daemon would after a crash

@@ -71,7 +71,7 @@ def test_a_job_on_the_printer_when_the_daemon_stops_is_interrupted_not_restarted
     part = gcode_file(tmp_path / "long.gcode", moves=100)
     job = first.client.post("/api/v1/jobs", params={"filename": part.name},
                             content=part.read_bytes()).json()
-    wait_until(printers.latest("alpha").held.is_set, what="line 6")
+    first.wait_at_gate("alpha", printers.latest("alpha"))
     first.close()  # stops the job safely (the session is cancelled)
 
     again = FakePrinters()
