@@ -139,7 +139,7 @@ def _gcode_column(part: Path, machine, settings) -> dict[str, Any]:
                  else f"{steps[0]:.3g}" if steps else "-")
     extra = {"dwell": _hms(meta.dwell_s), "heat_waits": meta.heat_waits,
              "header_time": _hms(meta.header_time_s) if meta.header_time_s else "-",
-             "moves": int(len(moves)), "arcs_as_lines": meta.arcs}
+             "moves": int(len(moves)), "arcs": meta.arcs}
     return _column(layers, thickness, seconds, filament, settings, extra)
 
 

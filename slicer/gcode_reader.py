@@ -9,7 +9,7 @@ costs the final array (56 bytes a move), not a Python object per number.
 Also read: `;LAYER:n` (Cura, adahost) or `;LAYER_CHANGE` (PrusaSlicer) for the layer field,
 `;TYPE:` for the kind of extrusion, `;TIME:` and `M73 P R` for what the file claims, and the
 commands that empty the planner (G4 dwell, G28, M400, M109/M190 waits) as `stops`, with the
-dwell seconds added up. Arcs (G2/G3) are read as straight lines to their end point and counted.
+dwell seconds added up. Arcs (G2/G3) become the chords Marlin cuts them into (slicer/arcs.py).
 """
 from __future__ import annotations
 
@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from slicer import moves as mv
+from slicer.arcs import arc_centre_offset, arc_fractions
 from slicer.errors import SliceError
 
 CHUNK_ROWS = 1 << 16
@@ -51,7 +52,7 @@ class GcodeMeta:
     dwell_s: float = 0.0  # G4 P/S, added to the time estimate
     heat_waits: int = 0  # M109/M190/M116: their duration is the heater's, not modelled
     homings: int = 0  # G28: read as a travel to 0 on the homed axes
-    arcs: int = 0  # G2/G3 read as straight lines
+    arcs: int = 0  # G2/G3 lines, each read as the chords Marlin plans for it
     header_time_s: float | None = None  # ;TIME: of the file's slicer
     m73: list[tuple[int, float, float | None]] = field(default_factory=list)  # row, %, min left
 
@@ -156,6 +157,7 @@ def read_moves(source: str | os.PathLike | Iterable[str]) -> tuple[np.ndarray, G
             if cmd in ("G1", "G0", "G2", "G3", "G01", "G00"):
                 target = list(pos)
                 e_new = None
+                arc = {}
                 for w in words[1:]:
                     letter = w[0].upper()
                     if letter in "XYZ":
@@ -167,9 +169,29 @@ def read_moves(source: str | os.PathLike | Iterable[str]) -> tuple[np.ndarray, G
                         e_new = v if rel_e else v - e_logical
                     elif letter == "F":
                         feed = float(w[1:]) * scale / 60.0
+                    elif letter in "IJR":
+                        arc[letter] = float(w[1:]) * scale
+                de = 0.0 if e_new is None else e_new
                 if cmd in ("G2", "G3"):
                     meta.arcs += 1
-                de = 0.0 if e_new is None else e_new
+                    centre = arc_centre_offset((pos[0], pos[1]), (target[0], target[1]),
+                                               arc.get("I"), arc.get("J"), arc.get("R"),
+                                               clockwise=cmd == "G2")
+                    if centre is None:
+                        continue  # Marlin answers "Error:G2/G3 bad parameters" and skips it
+                    chords, done = arc_fractions((pos[0], pos[1]), (target[0], target[1]),
+                                                 centre, cmd == "G2", target[2] - pos[2])
+                    kind = kind_print if de > 0 else mv.TRAVEL
+                    z0, e0 = pos[2], e_total
+                    for (cx, cy), t in zip(chords.tolist(), done.tolist()):
+                        rows.add(cx, cy, z0 + (target[2] - z0) * t, e0 + de * t, feed, kind,
+                                 layer, number, stop_pending)
+                        stop_pending = False
+                    if len(chords):
+                        e_logical += de
+                        e_total += de
+                        pos = target
+                    continue
                 moved = target != pos
                 if not moved and de == 0.0:
                     continue  # a feed-rate-only line

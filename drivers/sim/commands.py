@@ -9,6 +9,7 @@ import re
 from collections.abc import Iterator
 from typing import TYPE_CHECKING
 
+from drivers.sim.arcs import arc_targets
 from drivers.sim.planner import trapezoid_time
 
 if TYPE_CHECKING:
@@ -62,7 +63,8 @@ def _nothing(f, p, entry):
 
 
 # -- motion ------------------------------------------------------------------------------------
-def g_move(f: "Firmware", p: dict, entry: "Executed"):
+def g_move(f: "Firmware", p: dict, entry: "Executed", clockwise: bool | None = None):
+    """G0/G1, and G2/G3 (`clockwise` set) as the chords plan_arc cuts them into."""
     if f.stopped:
         entry.end = f.now
         return not f.fw.ok_moves_on_receive
@@ -75,13 +77,24 @@ def g_move(f: "Firmware", p: dict, entry: "Executed"):
             continue
         relative = f.relative or (axis == "E" and f.e_relative)
         target[i] = f.position[i] + v if relative else v
-    delta = tuple(t - c for t, c in zip(target, f.position))
-    yield from f.wait_planner_slot()
-    queued = f.planner.add_move(delta, f.feedrate * f.feed_pct / 100.0, f.now, entry)
-    f.position = target
+    chords = [target] if clockwise is None else arc_targets(f.position, target, p, clockwise)
+    queued = False
+    for chord in chords:
+        delta = tuple(t - c for t, c in zip(chord, f.position))
+        yield from f.wait_planner_slot()
+        queued |= f.planner.add_move(delta, f.feedrate * f.feed_pct / 100.0, f.now, entry)
+        f.position = chord
     if not queued:
         entry.start = entry.end = f.now
     return not f.fw.ok_moves_on_receive
+
+
+def g_arc_cw(f: "Firmware", p: dict, entry: "Executed"):
+    return g_move(f, p, entry, clockwise=True)
+
+
+def g_arc_ccw(f: "Firmware", p: dict, entry: "Executed"):
+    return g_move(f, p, entry, clockwise=False)
 
 
 def g_dwell(f: "Firmware", p: dict, entry):
@@ -377,7 +390,7 @@ def m_feed_pct(f: "Firmware", p: dict, entry):
 
 
 HANDLERS = {
-    "G0": g_move, "G1": g_move, "G2": g_move, "G3": g_move, "G4": g_dwell, "G20": _nothing,
+    "G0": g_move, "G1": g_move, "G2": g_arc_cw, "G3": g_arc_ccw, "G4": g_dwell, "G20": _nothing,
     "G21": _nothing, "G28": g_home, "G29": g_probe_grid, "G90": g_absolute, "G91": g_relative,
     "G92": g_set_position,
     "M17": _nothing, "M18": m_synchronize, "M84": m_synchronize, "M73": _nothing,
