@@ -17,9 +17,9 @@ from typing import Annotated, Optional
 
 import typer
 
-from host.slice_options import (DEFAULT_PRESET, AdaptiveOpt, AxisOpt, LayerHeightOpt,
-                                PresetOpt, PrintProfileOpt, RegionOpt, RotateOpt, SetOpt,
-                                StrategyOpt)
+from host.slice_options import (DEFAULT_PRESET, AdaptiveOpt, AxisOpt, JobsOpt,
+                                LayerHeightOpt, PresetOpt, PrintProfileOpt, RegionOpt,
+                                RotateOpt, SetOpt, StrategyOpt)
 
 _REFRESH_S = 0.25
 
@@ -46,6 +46,7 @@ def print_command(
     strategy: StrategyOpt = None,
     region: RegionOpt = None,
     set_: SetOpt = None,
+    jobs: JobsOpt = None,
     gcode_out: Annotated[Optional[Path], typer.Option(
         "--gcode-out", "-o", help="Keep the sliced G-code here (default: a temporary file).",
         show_default=False)] = None,
@@ -95,7 +96,7 @@ def print_command(
         stage = SliceStage()
         try:
             gcode = sliced_gcode(part, settings, printer.machine, keep=gcode_out,
-                                 progress=stage)
+                                 progress=stage, jobs=jobs)
         except KeyboardInterrupt:
             raise interrupted_while_slicing(part, stage.name, "nothing was sent to the "
                                             "printer") from None

@@ -14,7 +14,7 @@ from typing import Annotated, Optional
 import typer
 
 from host.slice_options import (DEFAULT_PRESET, DEFAULT_PROFILE, AdaptiveOpt, AxisOpt,
-                                LayerHeightOpt, PresetOpt, ProfileOpt, RegionOpt, RotateOpt,
+                                JobsOpt, LayerHeightOpt, PresetOpt, ProfileOpt, RegionOpt, RotateOpt,
                                 SetOpt, StrategyOpt, resolve_settings)
 
 # the share of the bar the G-code text takes after the slicing stages
@@ -43,6 +43,7 @@ def slice_command(
     set_: SetOpt = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object for scripts "
                                           "instead of the table.")] = False,
+    jobs: JobsOpt = None,
 ) -> None:
     from host.files import check_output, check_part, write_gcode_file
     from host.job import interrupted_while_slicing
@@ -56,7 +57,7 @@ def slice_command(
     bar = _StageBar(enabled=not as_json and sys.stderr.isatty())
     try:
         with bar:
-            result = slice_file(stl, settings, printer.machine, progress=bar.stage)
+            result = slice_file(stl, settings, printer.machine, progress=bar.stage, jobs=jobs)
             lines = write_gcode_file(result, out, progress=bar.writing)
     except KeyboardInterrupt:
         raise interrupted_while_slicing(stl, bar.stage_name, "no G-code was written"

@@ -71,12 +71,12 @@ def interrupted_while_slicing(stl: Path, stage: str, after: str) -> "BaseExcepti
 
 
 def sliced_gcode(stl: Path, settings, machine, keep: Path | None = None,
-                 progress=None) -> GcodeFile:
+                 progress=None, jobs: int | None = None) -> GcodeFile:
     """Slice `stl` into `keep` (or a temporary file next to the system's temp files)."""
     from host.files import write_gcode_file
     from slicer.pipeline import slice_file
 
-    result = slice_file(stl, settings, machine, progress=progress)
+    result = slice_file(stl, settings, machine, progress=progress, jobs=jobs)
     if keep is not None:
         out, temporary = keep, False
     else:

@@ -48,6 +48,10 @@ SetOpt = Annotated[Optional[list[str]], typer.Option(
     "--set", metavar="KEY=VALUE", show_default=False,
     help="Any slice setting as key=value (e.g. infill_density=0.2); repeatable.")]
 
+JobsOpt = Annotated[Optional[int], typer.Option(
+    "--jobs", "-j", min=1, metavar="N", show_default=False,
+    help="Slicing threads (default: the cores; the G-code is the same for any count).")]
+
 DEFAULT_PROFILE = "generic_marlin"
 DEFAULT_PRESET = "paper"
 ADAPTIVE_STRATEGIES = ("paper", "cusp", "combined")

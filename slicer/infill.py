@@ -18,6 +18,7 @@ import numpy as np
 import shapely
 
 from slicer.settings import SliceSettings
+from slicer.workers import elementwise
 
 
 def layer_angle(index: int, settings: SliceSettings) -> float:
@@ -54,7 +55,7 @@ def raster(regions: Sequence, angles: Sequence[float], spacing: float,
         return out
     present = np.unique(line_layer)
     grids = shapely.multilinestrings(lines, indices=np.searchsorted(present, line_layer))
-    clipped = shapely.intersection(grids, geoms[present])
+    clipped = elementwise(shapely.intersection, grids, geoms[present])
 
     parts, part_grid = shapely.get_parts(clipped, return_index=True)
     is_line = (shapely.get_type_id(parts) == 1) & ~shapely.is_empty(parts)  # not touch points
@@ -72,8 +73,8 @@ def raster(regions: Sequence, angles: Sequence[float], spacing: float,
     # a grid line that happens to run along the region's edge is clipped to that edge: it is
     # no fill, and its midpoint is the only one not strictly inside
     mid = 0.5 * (seg[:, 0] + seg[:, 1])
-    shapely.prepare(geoms)
-    keep &= shapely.contains_xy(geoms[layer], mid[:, 0], mid[:, 1])
+    elementwise(shapely.prepare, geoms)
+    keep &= elementwise(shapely.contains_xy, geoms[layer], mid[:, 0], mid[:, 1])
     seg, layer = seg[keep], layer[keep]
     seg, layer = _zigzag(seg, layer, along, normal, spacing)
     bounds = np.searchsorted(layer, np.arange(n + 1))

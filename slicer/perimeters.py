@@ -29,6 +29,7 @@ import shapely
 from slicer.moves import WALL_INNER, WALL_OUTER
 from slicer.paths import Loop
 from slicer.settings import SliceSettings
+from slicer.workers import elementwise
 
 # Loops are simplified to this (mm): far below what a 0.4 mm line can show, and it drops the
 # collinear points of finely tessellated curves that would only bloat the G-code.
@@ -60,7 +61,8 @@ def wall_count(settings: SliceSettings) -> int:
 
 def offset_regions(geoms: np.ndarray, distance: float) -> np.ndarray:
     """Offset an array of (multi)polygons; negative distances shrink, vectorised over the array."""
-    return shapely.buffer(geoms, distance, join_style="mitre", mitre_limit=MITRE_LIMIT)
+    return elementwise(shapely.buffer, geoms, distance, join_style="mitre",
+                       mitre_limit=MITRE_LIMIT)
 
 
 def simplify_regions(geoms: np.ndarray, tolerance: float) -> np.ndarray:
@@ -69,8 +71,8 @@ def simplify_regions(geoms: np.ndarray, tolerance: float) -> np.ndarray:
     The plain algorithm (GEOS repairs its polygon output) is over ten times faster than the
     topology-preserving one; the few results that still come out invalid are redone with it.
     """
-    fast = shapely.simplify(geoms, tolerance, preserve_topology=False)
-    bad = ~shapely.is_valid(fast)
+    fast = elementwise(shapely.simplify, geoms, tolerance, preserve_topology=False)
+    bad = ~elementwise(shapely.is_valid, fast)
     if bad.any():
         fast[bad] = shapely.simplify(geoms[bad], tolerance, preserve_topology=True)
     return fast
@@ -124,8 +126,9 @@ def _gaps(dropped, islands: np.ndarray, island_layer: np.ndarray, n_layers: int,
         return gaps
     island = np.concatenate([i for _, i in dropped])
     layer = island_layer[island]
-    strips = shapely.intersection(shapely.buffer(pieces, 0.5 * line_width, quad_segs=4),
-                                  islands[island])
+    strips = elementwise(shapely.intersection,
+                         elementwise(shapely.buffer, pieces, 0.5 * line_width, quad_segs=4),
+                         islands[island])
     order = np.argsort(layer, kind="stable")
     layer, strips = layer[order], strips[order]
     bounds = np.flatnonzero(np.r_[True, layer[1:] != layer[:-1], True])

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from slicer import workers
 from slicer.contours import slice_sections
 from slicer.errors import SliceError
 from slicer.estimate import move_times
@@ -84,20 +85,23 @@ class _Stages:
 
 
 def slice_file(path: str | Path, settings: SliceSettings, machine: MachineSpec,
-               progress: Progress | None = None) -> SliceResult:
-    """Read an STL and slice it (MeshError naming the file when it is broken)."""
+               progress: Progress | None = None, jobs: int | None = None) -> SliceResult:
+    """Read an STL and slice it (MeshError naming the file when it is broken), with `jobs`
+    worker threads (None: the cores; the G-code is the same for any count)."""
     timings: dict[str, float] = {}
     stages = _Stages(progress, timings)
-    mesh = stages.run("load", load_stl, path)
-    return _slice(mesh, settings, machine, stages, source=Path(path).name)
+    with workers.using(jobs):
+        mesh = stages.run("load", load_stl, path)
+        return _slice(mesh, settings, machine, stages, source=Path(path).name)
 
 
 def slice_mesh(mesh: Mesh, settings: SliceSettings, machine: MachineSpec,
-               progress: Progress | None = None) -> SliceResult:
+               progress: Progress | None = None, jobs: int | None = None) -> SliceResult:
     """Slice an already loaded mesh (in its own coordinates; it is oriented and placed here)."""
     stages = _Stages(progress, {})
     stages.done = STAGE_WEIGHTS["load"]
-    return _slice(mesh, settings, machine, stages, source=None)
+    with workers.using(jobs):
+        return _slice(mesh, settings, machine, stages, source=None)
 
 
 def _slice(mesh: Mesh, settings: SliceSettings, machine: MachineSpec, stages: _Stages,

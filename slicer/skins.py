@@ -21,6 +21,7 @@ import numpy as np
 import shapely
 
 from slicer.layers import Layer
+from slicer.workers import elementwise
 
 # Heights closer than this are the same height: a band ending within it of a layer boundary
 # does not reach the next layer.
@@ -87,22 +88,24 @@ def drop_narrow(regions: np.ndarray, min_width: float, grow: float = 0.0) -> np.
     """The regions without their parts narrower than `min_width` (a morphological opening),
     then grown by `grow`. The opening rounds corners inward only and is clipped back inside."""
     r = 0.5 * min_width
-    opened = shapely.buffer(shapely.buffer(regions, -r, join_style="mitre", mitre_limit=2.0),
-                            r + grow, join_style="mitre", mitre_limit=2.0)
-    return opened if grow > 0 else shapely.intersection(opened, regions)
+    opened = elementwise(shapely.buffer,
+                         elementwise(shapely.buffer, regions, -r, join_style="mitre",
+                                     mitre_limit=2.0),
+                         r + grow, join_style="mitre", mitre_limit=2.0)
+    return opened if grow > 0 else elementwise(shapely.intersection, opened, regions)
 
 
 def intersect_regions(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a & b elementwise; where one covers the other (prismatic parts: neighbouring layers
     alike) the answer is the smaller one, found without an overlay."""
-    shapely.prepare(a)
+    elementwise(shapely.prepare, a)
     out = np.empty(len(a), dtype=object)
-    b_inside = shapely.covers(a, b)
+    b_inside = elementwise(shapely.covers, a, b)
     out[b_inside] = b[b_inside]
     rest = ~b_inside
-    shapely.prepare(b[rest])
+    elementwise(shapely.prepare, b[rest])
     a_inside = np.zeros(len(a), dtype=bool)
-    a_inside[rest] = shapely.covers(b[rest], a[rest])
+    a_inside[rest] = elementwise(shapely.covers, b[rest], a[rest])
     out[a_inside] = a[a_inside]
     rest &= ~a_inside
     out[rest] = _overlay(shapely.intersection, a[rest], b[rest])
@@ -113,8 +116,8 @@ def subtract_regions(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a - b elementwise, with nothing left where b covers a (no overlay for those)."""
     out = np.empty(len(a), dtype=object)
     out[:] = shapely.MultiPolygon()
-    shapely.prepare(b)
-    rest = ~shapely.covers(b, a)
+    elementwise(shapely.prepare, b)
+    rest = ~elementwise(shapely.covers, b, a)
     out[rest] = _overlay(shapely.difference, a[rest], b[rest])
     return out
 
@@ -123,7 +126,7 @@ def _overlay(op, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """op(a, b) vectorised; should GEOS's floating overlay give up on a nearly coincident pair
     (it very rarely does), that pair is redone on a 1 nm grid, which always succeeds."""
     try:
-        return op(a, b)
+        return elementwise(op, a, b)
     except shapely.errors.GEOSException:
         out = np.empty(len(a), dtype=object)
         for i, (x, y) in enumerate(zip(a, b)):

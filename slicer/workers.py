@@ -1,0 +1,82 @@
+"""Both cores for the slicer: elementwise geometry calls split across threads.
+
+Shapely 2's vectorised functions release the GIL while GEOS works, and the region stages are
+made of such calls over arrays holding every layer's geometry at once (offsets, overlays, covers
+tests, simplification). Cutting those arrays into one contiguous chunk per worker and joining the
+results gives the same geometries in the same order as one call, so the G-code is byte for byte
+the single-worker run's, and no worker holds a copy of anything (threads share the arrays).
+
+`using(jobs)` sets the worker count for the slicing done inside it (the CLI's `--jobs`, default:
+the cores); `elementwise(fn, *args)` runs one such call.
+"""
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
+from contextvars import ContextVar
+
+import numpy as np
+
+# below this many elements a chunk costs more in hand-over than GEOS saves
+MIN_CHUNK = 32
+
+_jobs: ContextVar[int] = ContextVar("slicer_jobs", default=1)
+_pool: ThreadPoolExecutor | None = None
+_pool_size = 0
+
+
+def default_jobs() -> int:
+    """The cores this process may run on."""
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except AttributeError:  # not on Linux
+        return max(os.cpu_count() or 1, 1)
+
+
+@contextmanager
+def using(jobs: int | None) -> Iterator[int]:
+    """Slice with `jobs` workers inside the block (None: the cores; 1: no threads)."""
+    n = default_jobs() if jobs is None else int(jobs)
+    if n < 1:
+        raise ValueError(f"jobs must be at least 1, not {jobs}")
+    token = _jobs.set(n)
+    try:
+        yield n
+    finally:
+        _jobs.reset(token)
+
+
+def current_jobs() -> int:
+    return _jobs.get()
+
+
+def _executor(workers: int) -> ThreadPoolExecutor:
+    global _pool, _pool_size
+    if _pool is None or _pool_size < workers:
+        if _pool is not None:
+            _pool.shutdown(wait=False)
+        _pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="slicer")
+        _pool_size = workers
+    return _pool
+
+
+def elementwise(fn: Callable[..., np.ndarray], *args, **kwargs) -> np.ndarray:
+    """fn(*args, **kwargs) for an elementwise function of the first argument's length; array
+    arguments of that length are cut into per-worker chunks, everything else is passed whole."""
+    n = len(args[0])
+    chunks = min(current_jobs(), n // MIN_CHUNK)
+    if chunks <= 1:
+        return fn(*args, **kwargs)
+    cuts = np.linspace(0, n, chunks + 1).astype(np.int64)
+
+    def part(lo: int, hi: int) -> np.ndarray:
+        return fn(*(a[lo:hi] if isinstance(a, np.ndarray) and a.ndim and len(a) == n else a
+                    for a in args), **kwargs)
+
+    pool = _executor(chunks - 1)
+    pending = [pool.submit(part, int(lo), int(hi)) for lo, hi in zip(cuts[1:-1], cuts[2:])]
+    first = part(0, int(cuts[1]))  # this thread does a share too
+    rest = [f.result() for f in pending]
+    return None if first is None else np.concatenate([first, *rest])  # None: shapely.prepare

@@ -1,0 +1,72 @@
+"""Slicing on every core: the same G-code from any number of workers, and the work really split."""
+from __future__ import annotations
+
+import hashlib
+import threading
+
+import numpy as np
+import pytest
+import shapely
+import trimesh
+
+from host.config import load_preset, load_printer
+from slicer import workers
+from slicer.mesh import mesh_from_trimesh
+from slicer.pipeline import slice_file, slice_mesh
+
+
+def digest(result) -> str:
+    return hashlib.sha256("".join(result.gcode_blocks()).encode()).hexdigest()
+
+
+def test_elementwise_splits_the_array_across_threads_and_keeps_the_order():
+    geoms = shapely.points(np.arange(300.0), np.zeros(300))
+    calls: list[tuple[int, int]] = []
+
+    def buffer(g, d):
+        calls.append((threading.get_ident(), len(g)))
+        return shapely.buffer(g, d)
+
+    with workers.using(3):
+        out = workers.elementwise(buffer, geoms, 0.5)
+    assert sorted(n for _, n in calls) == [100, 100, 100]  # three chunks ...
+    # ... one on this thread, the others on the pool's
+    assert threading.get_ident() in {t for t, _ in calls} and len({t for t, _ in calls}) >= 2
+    assert np.array_equal(shapely.centroid(out), shapely.centroid(shapely.buffer(geoms, 0.5)))
+
+
+def test_one_job_or_a_small_array_stays_on_the_calling_thread():
+    seen: set[int] = set()
+
+    def is_valid(g):
+        seen.add(threading.get_ident())
+        return shapely.is_valid(g)
+
+    with workers.using(1):
+        workers.elementwise(is_valid, shapely.points(np.arange(500.0), np.zeros(500)))
+    with workers.using(4):
+        workers.elementwise(is_valid, shapely.points(np.arange(10.0), np.zeros(10)))
+    assert seen == {threading.get_ident()}
+
+
+def test_jobs_must_be_positive():
+    with pytest.raises(ValueError):
+        with workers.using(0):
+            pass
+
+
+@pytest.mark.parametrize("preset", ["uniform", "paper"])
+def test_the_example_part_slices_to_the_same_bytes_on_one_and_two_workers(example_stl, preset):
+    machine = load_printer("generic_marlin").machine
+    one = slice_file(example_stl, load_preset(preset), machine, jobs=1)
+    two = slice_file(example_stl, load_preset(preset), machine, jobs=2)
+    assert len(one.layers) > 2 * workers.MIN_CHUNK  # enough layers for the split to happen
+    assert digest(one) == digest(two)
+
+
+def test_a_sphere_slices_to_the_same_bytes_on_one_and_three_workers():
+    mesh = mesh_from_trimesh(trimesh.creation.icosphere(subdivisions=4, radius=12.0), "sphere")
+    machine = load_printer("generic_marlin").machine
+    settings = load_preset("paper")
+    assert digest(slice_mesh(mesh, settings, machine, jobs=1)) == \
+        digest(slice_mesh(mesh, settings, machine, jobs=3))
