@@ -203,6 +203,7 @@ class MarlinProtocol(Sending, Deadlines):
         info = parse_firmware_info(line)
         if info is not None:
             self.firmware_info = info
+            self._m115_answered = True
             return
         unknown = parse_unknown_command(line)
         if unknown is not None and self.window.find(lambda sent: sent.command == unknown) is None:
@@ -246,6 +247,14 @@ class MarlinProtocol(Sending, Deadlines):
             # the fence's, the job would end before its last line ran. (Were it the fence's
             # answer garbled, the fence is settled at the timeout and sent again.)
             self._emit(Message("a plain ok came for the closing M105: not its answer", "warning"))
+            return
+        if (self.state == "connecting" and oldest is not None and oldest.origin == "handshake"
+                and oldest.command == "M115" and not self._m115_answered):
+            # An ok before M115's answer is not M115's: the firmware was still running an
+            # earlier session's commands, and one of their oks was taken for M110's. M110 may
+            # then have run after M115 was read, setting back the count M115 was checked
+            # against (real Marlin, issue 17): once M115 is answered, the handshake is redone.
+            self._handshake_doubtful = True
             return
         sent = self.window.retire_oldest()
         if sent is None:
@@ -318,6 +327,11 @@ class MarlinProtocol(Sending, Deadlines):
         if sent.origin == "job" and job is not None:
             job.last_confirmed = sent.source_index
         elif sent.origin == "handshake" and sent.command == "M115" and self.state == "connecting":
+            if self._handshake_doubtful:
+                self._emit(Message("the printer was still busy with earlier commands when the "
+                                   "handshake began: numbering lines again", "warning"))
+                self.connect(self._last_progress)
+                return
             self.state = "printing" if job is not None else "idle"
             self._emit(Ready(self.firmware_info.get("FIRMWARE_NAME", ""),
                              dict(self.capabilities), dict(self.firmware_info)))
@@ -367,6 +381,8 @@ class MarlinProtocol(Sending, Deadlines):
         self._cursor = self._next_number
 
     def _reset_numbering(self) -> None:
+        self._m115_answered = False  # its FIRMWARE_NAME line came, in this handshake
+        self._handshake_doubtful = False  # an ok came that was no handshake line's
         self._next_number = 0
         self._cursor = 0
         self._confirmed = -1

@@ -74,6 +74,29 @@ def test_m110_goes_alone_and_nothing_follows_until_its_ok():
     assert numbered(proto.bytes_to_send(0.6)) == [(1, "M115"), (2, "M105")]
 
 
+def test_an_ok_left_from_an_earlier_session_makes_the_handshake_start_again():
+    # reopened while the firmware still ran a dwell: its ok was taken for M110's, so M115 may
+    # have been read before M110 ran (and set the count back): M115's answer proves nothing
+    proto = MarlinProtocol(poll_interval=1e9, flow="conservative")
+    proto.connect(0.0)
+    assert numbered(proto.bytes_to_send(0.0)) == [(0, "M110 N0")]
+    proto.receive_line("ok", 0.1)  # the dwell's
+    assert numbered(proto.bytes_to_send(0.1)) == [(1, "M115")]
+    proto.receive_line("ok", 0.1)  # M110's, before M115's answer: not M115's
+    assert proto.state == "connecting" and proto.bytes_to_send(0.1) is None
+    proto.receive_line("FIRMWARE_NAME:Marlin bugfix-2.1.x EXTRUDER_COUNT:1", 0.2)
+    proto.receive_line("ok", 0.2)
+    assert proto.state == "connecting"
+    assert numbered(proto.bytes_to_send(0.2)) == [(0, "M110 N0")]  # hello again
+    proto.receive_line("ok", 0.3)
+    assert numbered(proto.bytes_to_send(0.3)) == [(1, "M115")]
+    proto.receive_line("FIRMWARE_NAME:Marlin bugfix-2.1.x EXTRUDER_COUNT:1", 0.3)
+    proto.receive_line("ok", 0.3)
+    assert proto.state == "idle"
+    assert [e.firmware_name for e in proto.events() if isinstance(e, Ready)] == [
+        "Marlin bugfix-2.1.x"]
+
+
 def test_the_handshake_survives_a_firmware_that_reads_ahead_before_m110_runs():
     proto = MarlinProtocol(poll_interval=1e9, flow="conservative")
     firmware = FirmwareModel()
