@@ -34,12 +34,24 @@ class SerialSpec(BaseModel):
     flow: Optional[Literal["conservative", "queue", "ring"]] = None
 
 
+class GcodeScripts(BaseModel):
+    """[scripts]: what the daemon sends on cancel, pause and resume (like OctoPrint's GCODE
+    scripts); None is the safe default of host/daemon/scripts.py. Lines may use {lift_z},
+    {park_x}, {park_y} and, on resume, {x}, {y}, {z} (where the pause found the head)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    cancel_gcode: Optional[list[str]] = None
+    pause_gcode: Optional[list[str]] = None
+    resume_gcode: Optional[list[str]] = None
+
+
 class PrinterProfile(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
     id: str
     name: str
     machine: MachineSpec
     serial: SerialSpec
+    scripts: GcodeScripts = GcodeScripts()
 
 
 def _resolve(kind: str, name_or_path: str | Path) -> Path:

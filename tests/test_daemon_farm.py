@@ -85,3 +85,58 @@ def test_a_done_job_with_the_gate_off_lets_the_next_start(tmp_path):
         assert d.job(first["id"])["state"] == "done"
     finally:
         d.close()
+
+
+def test_pause_resume_and_cancel_send_the_profile_scripts(daemon, printers, tmp_path):
+    from host.daemon.scripts import HeadPosition, render
+
+    session = printers.latest("alpha")
+    session.hold_at = 12
+    job = _submit(daemon, gcode_file(tmp_path / "p.gcode", moves=60), printer="alpha")
+    wait_until(session.held.is_set, what="the job at line 12")
+    assert daemon.client.post("/api/job", json={"command": "pause",
+                                                "action": "pause"}).status_code == 204
+    assert daemon.wait_job(job["id"], "paused")["state"] == "paused"
+    paused = list(session.commands)
+    assert "G1 E-2 F2400" in paused and not any(c.startswith("M104 S0") for c in paused)
+    lift = next(c for c in paused if c.startswith("G1 Z"))
+    # the lift is absolute, 5 mm over the highest Z sent, inside the volume
+    machine = daemon.station.workers["alpha"].profile.machine
+    assert 0 < float(lift.split()[1][1:]) <= machine.max_z
+    assert daemon.client.post("/api/job", json={"command": "pause",
+                                                "action": "resume"}).status_code == 204
+    resumed = session.commands[len(paused):]
+    # back over the part where the pause found it (the fake runs every line it is sent)
+    last_xy = next(c for c in reversed(session.executed[:12]) if c.startswith("G1 X"))
+    x, y = last_xy.split()[1:3]
+    assert f"G1 {x} {y} F6000" in resumed and "G1 E2 F2400" in resumed
+    session.hold_at = None
+    assert daemon.client.post(f"/api/v1/jobs/{job['id']}/cancel").status_code == 200
+    assert daemon.wait_job(job["id"], "cancelled")["state"] == "cancelled"
+    cancel = session.commands[len(paused) + len(resumed):]
+    assert cancel[:2] == ["M104 S0", "M140 S0"] and "M84" in cancel
+    # a profile's own script replaces the default, placeholders filled in
+    profile = daemon.station.workers["alpha"].profile
+    custom = profile.model_copy(update={"scripts": profile.scripts.model_copy(
+        update={"cancel_gcode": ["M104 S0", "G1 Z{lift_z}"]})})
+    assert render(custom, "cancel", HeadPosition(z=machine.max_z - 1,
+                                                 highest_z=machine.max_z - 1)) == [
+        "M104 S0", f"G1 Z{machine.max_z:g}"]  # never past the top of the volume
+
+
+def test_m112_reports_error_at_once_until_reconnected(daemon, printers, tmp_path):
+    first = printers.latest("alpha")
+    first.hold_at = 5
+    job = _submit(daemon, gcode_file(tmp_path / "e.gcode"), printer="alpha")
+    wait_until(first.held.is_set, what="the job on alpha")
+    assert daemon.client.post("/api/printer/command", json={"command": "M112"}).status_code == 204
+    # at once, no wait: the answer right after the command already says Error
+    assert daemon.client.get("/api/connection").json()["current"]["state"].startswith("Error")
+    failed = daemon.wait_job(job["id"], "failed")
+    assert "M112" in failed["reason"]
+    wait_until(lambda: first.closed, what="the port closed after the emergency stop")
+    assert daemon.client.get("/api/connection").json()["current"]["state"].startswith("Error")
+    assert daemon.client.get("/api/printer").status_code == 409  # not operational
+    assert daemon.client.post("/api/connection", json={"command": "connect"}).status_code == 204
+    wait_until(lambda: daemon.station.workers["alpha"].link == "idle", what="reconnected")
+    assert daemon.client.get("/api/connection").json()["current"]["state"] == "Operational"

@@ -21,13 +21,16 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
-from typing import Any, Literal, Protocol
+from typing import Any, Literal
 
 from host.config import PrinterProfile
 from host.daemon.events import EventHub
+from host.daemon.printer_session import (SessionFactory, SessionLike, SliceFailed,
+                                         SliceRequest, Slicer, open_printer_session)
 from host.daemon.recorder import ProgressRecorder, gcode_lines, scan_gcode
+from host.daemon.scripts import HeadPosition, render
 from host.daemon.settings import PrinterSettings
 from host.daemon.jobstate import ACTIVE, FINISHED, ON_PRINTER, JobState
 from host.daemon.store import ANY_PRINTER, Job, JobStore
@@ -37,48 +40,7 @@ HEAT_COMMANDS = ("M109", "M190")  # lines that block while heating: the job is "
 IDLE_CHECK_S = 1.0
 
 
-class SessionLike(Protocol):
-    """What the worker uses of drivers.printer.PrinterSession (see the contract there)."""
-
-    temperatures: Any
-    temperature_history: Any
-
-    def connect(self, timeout: float = ...) -> Any: ...
-    def start_job(self, lines: Any, total_lines: int | None = ..., on_event: Any = ...) -> Any: ...
-    def pause(self) -> None: ...
-    def resume(self) -> None: ...
-    def cancel(self) -> None: ...
-    def send_command(self, command: str) -> None: ...
-    def close(self) -> None: ...
-
-
-SessionFactory = Callable[[PrinterSettings, PrinterProfile], SessionLike]
-
-
-@dataclass(frozen=True)
-class SliceRequest:
-    source: Path
-    output: Path
-    profile: str
-    preset: str
-    overrides: tuple[str, ...]
-
-
-class SliceFailed(Exception):
-    """Slicing did not produce G-code; the message is one line for the user."""
-
-
-Slicer = Callable[[SliceRequest, threading.Event], None]
 JobChange = Callable[..., Job | None]  # Station.change: (job_id, to, expect=None, **fields)
-
-
-def open_printer_session(printer: PrinterSettings, profile: PrinterProfile) -> SessionLike:
-    from drivers.printer import PrinterSession
-
-    return PrinterSession(port=printer.port, baud=profile.serial.baud,
-                          command_buffer=profile.serial.command_buffer,
-                          rx_buffer=profile.serial.rx_buffer, firmware=profile.serial.firmware,
-                          flow=profile.serial.flow)
 
 
 class PrinterWorker:
@@ -110,6 +72,8 @@ class PrinterWorker:
         self._reconnect_requested = threading.Event()
         self._disconnect_requested = threading.Event()
         self._tracker: ProgressRecorder | None = None
+        self._head: HeadPosition | None = None  # where the running job has the head
+        self._emergency = ""  # why an M112 was sent: the job fails, the printer stays in error
         self.bed_clear = True  # the Station sets it from the store before the start
         self.offsets = {"tool0": 0.0, "bed": 0.0}  # OctoPrint's temperature offsets
         self._thread = threading.Thread(target=self._run, name=f"printer-{settings.name}",
@@ -235,11 +199,15 @@ class PrinterWorker:
                     JobState.HEATING, JobState.PRINTING, JobState.RESUMING)) is None:
                 return False
             session.pause()
+            for command in render(self.profile, "pause", self._head):  # heaters stay on
+                session.send_command(command)
             self.change(job_id, JobState.PAUSED, expect=JobState.PAUSING)
         else:
             if self.change(job_id, JobState.RESUMING,
                            expect=(JobState.PAUSED, JobState.PAUSING)) is None:
                 return False
+            for command in render(self.profile, "resume", self._head):
+                session.send_command(command)
             session.resume()
             heating = tracker is not None and tracker.heating
             self.change(job_id, JobState.HEATING if heating else JobState.PRINTING,
@@ -252,8 +220,22 @@ class PrinterWorker:
         if session is None:
             return False
         for command in commands:
+            if command.split(";", 1)[0].strip().upper().split()[:1] == ["M112"]:
+                self.emergency_stop(session)
+                return True
             session.send_command(command)
         return True
+
+    def emergency_stop(self, session: SessionLike) -> None:
+        """M112 at once; the printer reports Error until someone reconnects it (a halted board
+        must be reset, and whatever it was doing checked, by a person)."""
+        self._emergency = "emergency stop (M112); reconnect the printer to continue"
+        self._set_link("error", self._emergency)
+        session.emergency_stop()
+        with self._lock:
+            idle = self.job_id is None
+        if idle:
+            self._wake.set()  # the loop closes the port (it owns the session)
 
     # ---- the loop -------------------------------------------------------------------------
 
@@ -264,11 +246,14 @@ class PrinterWorker:
                     self._disconnect("closed", "")
                 self._wait(IDLE_CHECK_S)
                 continue
+            if self._emergency and self.job_id is None and self.session is not None:
+                self._disconnect("error", self._emergency)
             if self.session is None:
                 if self.link == "error" and not self._reconnect_requested.is_set():
                     self._wait(IDLE_CHECK_S)
                     continue
                 self._reconnect_requested.clear()
+                self._emergency = ""
                 if not self._connect():
                     self._wait(self.settings.reconnect_interval_s)
                 continue
@@ -361,7 +346,7 @@ class PrinterWorker:
         self.store.update(job.id, lines_total=total, estimated_s=estimate)
         tracker = ProgressRecorder(self, job.id, total, heat_line)
         with self._lock:
-            self._tracker = tracker
+            self._tracker, self._head = tracker, HeadPosition()
         session = self.session
         assert session is not None
         outcome = self._stream(session, gcode, total, tracker)
@@ -375,7 +360,8 @@ class PrinterWorker:
         from drivers.session_events import JobOutcome
 
         events: queue.SimpleQueue = queue.SimpleQueue()
-        session.start_job(gcode_lines(gcode), total_lines=total, on_event=events.put)
+        lines = self._head.follow(gcode_lines(gcode)) if self._head else gcode_lines(gcode)
+        session.start_job(lines, total_lines=total, on_event=events.put)
         while not isinstance(event := events.get(), JobOutcome):
             tracker(event)
         return event
@@ -401,7 +387,10 @@ class PrinterWorker:
 
     def _record_outcome(self, job_id: int, outcome: Any) -> None:
         line = outcome.last_confirmed_line
-        if outcome.state == "done":
+        if self._emergency:
+            self._finish(job_id, JobState.FAILED, f"{self._emergency} (at line {line})")
+            self._disconnect("error", self._emergency)
+        elif outcome.state == "done":
             # each job passes through finishing, so every watcher sees it end as OctoPrint's do
             self.change(job_id, JobState.FINISHING, expect=ON_PRINTER - {
                 JobState.FINISHING, JobState.CANCELLING})
@@ -410,6 +399,9 @@ class PrinterWorker:
             self._finish(job_id, JobState.INTERRUPTED,
                          f"the daemon was stopped; confirmed up to line {line}")
         elif outcome.state == "cancelled":
+            if self.session is not None:  # stop safely: heaters off, retract, lift, park
+                for command in render(self.profile, "cancel", self._head):
+                    self.session.send_command(command)
             self._finish(job_id, JobState.CANCELLED, f"cancelled at line {line}")
         elif outcome.state == "printer_error":
             self._finish(job_id, JobState.FAILED, f"{outcome.reason} (at line {line})")
