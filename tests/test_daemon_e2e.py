@@ -139,7 +139,15 @@ def test_pause_resume_then_cancel_on_the_simulator(tmp_path, sim_ports):
                              ).status_code == 204
         assert d.job(job_id)["state"] == "printing"
         assert d.wait_job(job_id, "done", "failed")["state"] == "done"
-        assert job_commands(sim_ports[um2][-1]) == commands_of(short)  # once, in order
+        executed, job = job_commands(sim_ports[um2][-1]), commands_of(short)
+        # every job line once, in order, with the pause and resume scripts (retract, lift,
+        # park; back and prime) in one piece where the pause stopped the job
+        extra = [i for i, c in enumerate(executed) if c not in set(job)]
+        assert extra and extra == list(range(extra[0], extra[0] + len(extra)))
+        scripted = executed[extra[0]:extra[-1] + 1]
+        assert executed[:extra[0]] + executed[extra[-1] + 1:] == job
+        assert scripted[:2] == ["G91", "G1 E-2 F2400"] and scripted[-2:] == ["G1 E2 F2400",
+                                                                            "G90"]
 
         long = gcode_file(tmp_path / "long.gcode", moves=3000, heat=False)  # ~5 s at x20
         r = d.client.post("/api/v1/jobs", params={"filename": long.name, "printer": "marlin"},

@@ -133,6 +133,6 @@ def test_no_broker_never_holds_up_a_print(tmp_path):
         job = d.client.post("/api/v1/jobs", params={"filename": part.name},
                             content=part.read_bytes()).json()
         assert d.wait_job(job["id"], "done", "failed")["state"] == "done"
-        assert not d.station.mqtt._connected
+        assert not d.station.services[0]._connected
     finally:
         d.close()

@@ -31,6 +31,10 @@ class DaemonServer:
         self.port = settings.server.port if port is None else port
         self.api_key = load_or_create_key(state_dir)
         self.station = Station(settings, state_dir, session_factory, slicer)
+        if settings.mqtt is not None:
+            from host.daemon.mqtt import MqttPublisher
+
+            self.station.services.append(MqttPublisher(self.station, settings.mqtt))
         self.app = create_app(self.station, self.api_key, settings.server.max_upload_bytes)
         self._config = uvicorn.Config(self.app, log_level=log_level, lifespan="off",
                                       timeout_graceful_shutdown=2, access_log=False)

@@ -48,7 +48,7 @@ class Station:
         self.hub = EventHub(limit=settings.server.max_event_clients)
         self.started_at = time.time()
         self.owner = settings.server.owner or _system_user()
-        self.mqtt: Any = None
+        self.services: list[Any] = []  # started before the printers, stopped after (MQTT)
         self._submit_lock = threading.Lock()
         self._selected: dict[str, Path | None] = {p.name: None for p in settings.printers}
         self.workers: dict[str, PrinterWorker] = {}
@@ -107,11 +107,8 @@ class Station:
                 self._selected[name] = None
 
     def start(self) -> None:
-        if self.settings.mqtt is not None:
-            from host.daemon.mqtt import MqttPublisher
-
-            self.mqtt = MqttPublisher(self, self.settings.mqtt)
-            self.mqtt.start()
+        for service in self.services:
+            service.start()
         for w in self.workers.values():
             w.start()
         self.temperature_log.start()
@@ -120,8 +117,8 @@ class Station:
         self.temperature_log.stop()
         for w in self.workers.values():
             w.stop()
-        if self.mqtt is not None:  # after the workers: their last events go out first
-            self.mqtt.stop()
+        for service in self.services:  # after the workers: their last events go out first
+            service.stop()
         self.store.close()
 
     # ---- printers -------------------------------------------------------------------------
