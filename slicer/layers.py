@@ -7,7 +7,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-Reason = Literal["uniform", "first", "area", "cusp", "feature", "region", "top", "min"]
+Reason = Literal["uniform", "first", "area", "cusp", "feature", "region", "top", "min",
+                 "optimal"]
 
 
 @dataclass(frozen=True, slots=True)

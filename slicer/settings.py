@@ -12,7 +12,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 Axis = Literal["x", "y", "z"]
-Strategy = Literal["uniform", "paper", "cusp", "combined"]
+Strategy = Literal["uniform", "paper", "cusp", "combined", "optimal"]
 
 
 class _Strict(BaseModel):
@@ -56,6 +56,13 @@ class SliceSettings(_Strict):
     cusp_max: float | None = None
     max_cusp: float = Field(0.05, gt=0)  # the cusp strategy's allowed cusp height
     regions: tuple[ToleranceRegion, ...] = ()
+    # the optimal strategy's budget (slicer.schedule.optimal); none set: the paper's layer count.
+    # target_cusp also limits every layer when another budget is set
+    target_layers: int | None = Field(None, ge=1)  # at most this many layers
+    target_time_s: float | None = Field(None, gt=0)  # estimated print time, seconds
+    target_cusp: float | None = Field(None, gt=0)  # mm: fewest layers with every cusp under it
+    target_error_pct: float | None = Field(None, gt=0)  # fewest layers with staircase error
+    # under this % of the part's volume
 
     # extrusion widths and shells
     nozzle_diameter: float = Field(0.4, gt=0)

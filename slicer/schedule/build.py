@@ -95,13 +95,16 @@ class SchedulePlan:
     merges: list[Merge] = field(default_factory=list)  # feature heights that could not be kept
 
 
-def build_schedule(mesh, settings: SliceSettings) -> list[Layer]:
+def build_schedule(mesh, settings: SliceSettings, layer_time=None) -> list[Layer]:
     """The layer schedule for an oriented, placed mesh (z from 0 to its height)."""
-    return plan_schedule(mesh, settings).layers
+    return plan_schedule(mesh, settings, layer_time=layer_time).layers
 
 
-def plan_schedule(mesh, settings: SliceSettings, section_areas=None) -> SchedulePlan:
-    """The schedule with its boundaries and merges; `section_areas` overrides slicer.contours'."""
+def plan_schedule(mesh, settings: SliceSettings, section_areas=None,
+                  layer_time=None) -> SchedulePlan:
+    """The schedule with its boundaries and merges; `section_areas` overrides slicer.contours';
+    `layer_time(mid_heights)` is the per-layer time model of the optimal strategy's time
+    budget (slicer.time_budget)."""
     z0, z1 = part_z_range(mesh)
     if not settings.adaptive or settings.strategy == "uniform":
         return SchedulePlan(uniform_schedule(z1 - z0, settings, bottom=z0), "uniform",
@@ -118,9 +121,10 @@ def plan_schedule(mesh, settings: SliceSettings, section_areas=None) -> Schedule
         first_top = z0 + float(np.clip(settings.first_layer_height, bottom_limits.th_min,
                                        bottom_limits.th_max))
     probes = Probes(mesh, section_areas)
+    features = feature_heights(mesh, probes.z_range)
     boundaries, merges = portion_boundaries(
-        z0, z1, strictest_th_min(settings), first_top=first_top,
-        features=feature_heights(mesh, probes.z_range), soft=region_heights(settings))
+        z0, z1, strictest_th_min(settings), first_top=first_top, features=features,
+        soft=region_heights(settings))
     portions = [Portion(float(lo), float(hi), limits_for(settings, float(lo), float(hi)),
                         "first" if first_top is not None and lo == z0 and hi == first_top else None)
                 for lo, hi in zip(boundaries[:-1], boundaries[1:])]
@@ -130,7 +134,25 @@ def plan_schedule(mesh, settings: SliceSettings, section_areas=None) -> Schedule
         layers = cusp_layers(portions, probes)
     elif settings.strategy == "combined":
         layers = cusp_layers(portions, probes, cap=paper_layers(portions, probes))
+    elif settings.strategy == "optimal":
+        from slicer.schedule.optimal import optimal_layers
+
+        area = {f.z: f.area for f in features}
+        layers, _ = optimal_layers(mesh, portions, probes, optimal_budget(mesh, settings),
+                                   reference=paper_layers(portions, probes),
+                                   merged=[(m.z, area.get(m.z, 0.0)) for m in merges],
+                                   layer_time=layer_time)
     else:
         raise SliceError(f"unknown layer strategy '{settings.strategy}' "
-                         "(known: uniform, paper, cusp, combined)")
+                         "(known: uniform, paper, cusp, combined, optimal)")
     return SchedulePlan(_end_at(layers, z1), settings.strategy, boundaries, merges)
+
+
+def optimal_budget(mesh, settings: SliceSettings):
+    """The optimal strategy's budget from the settings (slicer.schedule.optimal.Budget)."""
+    from slicer.schedule.optimal import Budget
+
+    error = settings.target_error_pct
+    return Budget(layers=settings.target_layers, time_s=settings.target_time_s,
+                  max_cusp=settings.target_cusp,
+                  max_error=None if error is None else error / 100 * abs(float(mesh.volume)))

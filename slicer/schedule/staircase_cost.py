@@ -1,0 +1,143 @@
+"""The staircase error of any candidate layer, from one cumulative function of the facets.
+
+slicer.report.staircase ("facets", the project's one staircase measure) gives a layer [a, b]
+the volume (b - a) / 4 x sum over sloped facets of |n_z| x (the facet's area inside [a, b]).
+With G(z) = sum over sloped facets of |n_z| area_f x (fraction of the facet below z), the
+horizontal projection of the sloped surface below z, that is
+
+    cost(a, b) = (b - a) (G(b) - G(a)) / 4
+
+so G at the candidate boundaries prices every candidate layer at once. A flat face adds its
+area times its distance to the nearest boundary: features on boundaries add nothing, and a
+feature merged away (slicer.schedule.features) adds area x min(z - a, b - z) to the layer
+holding it, as the measure counts it.
+
+G is exact, per facet the piecewise quadratic area fraction the measure uses (area_below):
+(z - z0)^2 / (S w1) on the lower half (z0, z1], 1 - (z2 - z)^2 / (S w2) on the upper half
+(z1, z2], with S = z2 - z0. Tall facets (S >= SHORT) are summed as prefix sums of the halves'
+polynomial coefficients over the sorted queries (their coefficients are small, so the sums do
+not cancel); short facets, whose coefficients are ~1/S^2, directly on the few (facet, query)
+pairs inside their span. A search over many layer counts then prices each candidate layer
+from two lookups.
+
+This cost is Monge: for a <= a' <= b <= b', cost(a, b) + cost(a', b') <= cost(a, b') +
+cost(a', b) (the difference is (b'-b)(G(a')-G(a)) + (a'-a)(G(b')-G(b)) >= 0, G increasing), so
+the best error for N layers is convex in N and a Lagrangian price per layer reaches every
+count on the lower hull exactly (slicer.schedule.optimal).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from slicer.intersect import facet_table
+from slicer.mesh import per_mesh
+from slicer.schedule.features import FLAT_TOL
+
+SHORT = 0.1  # mm: facets shorter than this are summed directly, per (facet, query) pair
+_MAX_PAIRS = 2_000_000
+
+
+class SlopeArea:
+    """G(z): the horizontal projection of the part's sloped surface below z (mm^2)."""
+
+    def __init__(self, mesh):
+        # |n_z| x area is the facet's area projected on XY: half the z of its edges' cross
+        # product, from the facet table slicing shares (corners already sorted by z)
+        table = facet_table(mesh)
+        xy, z = table.xy, table.z
+        e1, e2 = xy[:, 1] - xy[:, 0], xy[:, 2] - xy[:, 0]
+        projected = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+        sloped = (z[:, 2] - z[:, 0] > FLAT_TOL) & (projected > 0)
+        self.z = z[sloped]
+        self.weight = projected[sloped]
+        self.total = float(self.weight.sum())
+        span = self.z[:, 2] - self.z[:, 0]
+        self._short = span < SHORT
+        self._origin = float(np.median(self.z[:, 1])) if len(self.z) else 0.0
+        self._tall_terms()
+
+    def _tall_terms(self) -> None:
+        """Per tall facet: (start, end, c0, c1, c2) pieces, values c0 + c1 u + c2 u^2 of
+        u = z - origin while start < z <= end, and the step of 1 at z1 (weights applied)."""
+        z, w = self.z[~self._short] - self._origin, self.weight[~self._short]
+        z0, z1, z2 = z[:, 0], z[:, 1], z[:, 2]
+        span = z2 - z0
+        w1, w2 = z1 - z0, z2 - z1
+        with np.errstate(divide="ignore", invalid="ignore"):
+            k1 = np.where(w1 > 0, w / (span * w1), 0.0)  # lower: k1 (u - z0)^2
+            k2 = np.where(w2 > 0, -w / (span * w2), 0.0)  # upper: k2 (z2 - u)^2
+        starts = np.concatenate([z0, z1])
+        ends = np.concatenate([z1, z2])
+        c2 = np.concatenate([k1, k2])
+        c1 = np.concatenate([-2 * k1 * z0, -2 * k2 * z2])
+        c0 = np.concatenate([k1 * z0 ** 2, k2 * z2 ** 2])
+        order_s, order_e = np.argsort(starts), np.argsort(ends)
+        self._starts, self._ends = starts[order_s], ends[order_e]
+        coeffs = np.stack([c0, c1, c2], axis=1)
+        zero = np.zeros((1, 3))
+        self._start_sums = np.concatenate([zero, np.cumsum(coeffs[order_s], axis=0)])
+        self._end_sums = np.concatenate([zero, np.cumsum(coeffs[order_e], axis=0)])
+        order_step = np.argsort(z1)
+        self._steps = z1[order_step]
+        self._step_sums = np.concatenate([[0.0], np.cumsum(w[order_step])])
+
+    def at(self, zs) -> np.ndarray:
+        """G at each height of `zs` (any order)."""
+        zs = np.asarray(zs, dtype=float)
+        u = zs - self._origin
+        active = (self._start_sums[np.searchsorted(self._starts, u, side="left")]
+                  - self._end_sums[np.searchsorted(self._ends, u, side="left")])
+        out = active[:, 0] + u * (active[:, 1] + u * active[:, 2])
+        out += self._step_sums[np.searchsorted(self._steps, u, side="left")]
+        return out + self._short_part(zs)
+
+    def _short_part(self, zs: np.ndarray) -> np.ndarray:
+        z, w = self.z[self._short], self.weight[self._short]
+        order = np.argsort(zs)
+        q = zs[order]
+        done = np.concatenate([[0.0], np.cumsum(w[np.argsort(z[:, 2])])])
+        out = done[np.searchsorted(np.sort(z[:, 2]), q, side="right")]  # facets wholly below
+        # queries strictly inside a facet's span get its fraction
+        first = np.searchsorted(q, z[:, 0], side="right")
+        last = np.searchsorted(q, z[:, 2], side="left")
+        counts = np.maximum(last - first, 0)
+        facets = np.flatnonzero(counts)
+        total = np.cumsum(counts[facets])
+        lo = 0
+        while lo < len(facets):
+            base = total[lo - 1] if lo else 0
+            hi = max(int(np.searchsorted(total, base + _MAX_PAIRS, side="right")), lo + 1)
+            f = facets[lo:hi]
+            c = counts[f]
+            facet = np.repeat(f, c)
+            query = np.repeat(first[f], c) + np.arange(len(facet)) - np.repeat(np.cumsum(c) - c, c)
+            out += np.bincount(query, weights=w[facet] * _fraction_below(z[facet], q[query]),
+                               minlength=len(q))
+            lo = hi
+        result = np.empty_like(out)
+        result[order] = out
+        return result
+
+
+slope_area = per_mesh(SlopeArea)
+
+
+def _fraction_below(zs: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Fraction of each triangle's area below z, for z inside its span (zs sorted corners)."""
+    z0, z1, z2 = zs[:, 0], zs[:, 1], zs[:, 2]
+    span = z2 - z0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lower = (z - z0) ** 2 / (span * (z1 - z0))
+        upper = 1.0 - (z2 - z) ** 2 / (span * (z2 - z1))
+    return np.clip(np.where(z <= z1, lower, upper), 0.0, 1.0)
+
+
+def layer_costs(g: np.ndarray, z: np.ndarray, i: np.ndarray, j: np.ndarray,
+                merged: list[tuple[float, float]] = ()) -> np.ndarray:
+    """Staircase volume (mm³) of the layers [z[i], z[j]], given g = G(z)."""
+    a, b = z[i], z[j]
+    cost = 0.25 * (b - a) * (g[j] - g[i])
+    for height, area in merged:
+        inside = (a < height) & (height < b)
+        cost += np.where(inside, area * np.minimum(height - a, b - height), 0.0)
+    return np.maximum(cost, 0.0)
