@@ -109,25 +109,11 @@ def plan_schedule(mesh, settings: SliceSettings, section_areas=None,
     if not settings.adaptive or settings.strategy == "uniform":
         return SchedulePlan(uniform_schedule(z1 - z0, settings, bottom=z0), "uniform",
                             np.array([z0, z1]))
-    from slicer.schedule.adaptive import Portion, paper_layers
+    from slicer.schedule.adaptive import paper_layers
     from slicer.schedule.cusp import cusp_layers
-    from slicer.schedule.features import feature_heights, portion_boundaries
-    from slicer.schedule.probe import Probes
-    from slicer.schedule.tolerance import limits_for, region_heights, strictest_th_min
 
-    first_top = None
-    if settings.first_layer_height is not None:
-        bottom_limits = limits_for(settings, z0, z0 + settings.first_layer_height)
-        first_top = z0 + float(np.clip(settings.first_layer_height, bottom_limits.th_min,
-                                       bottom_limits.th_max))
-    probes = Probes(mesh, section_areas)
-    features = feature_heights(mesh, probes.z_range)
-    boundaries, merges = portion_boundaries(
-        z0, z1, strictest_th_min(settings), first_top=first_top, features=features,
-        soft=region_heights(settings))
-    portions = [Portion(float(lo), float(hi), limits_for(settings, float(lo), float(hi)),
-                        "first" if first_top is not None and lo == z0 and hi == first_top else None)
-                for lo, hi in zip(boundaries[:-1], boundaries[1:])]
+    portions, probes, boundaries, merges, features = schedule_portions(mesh, settings,
+                                                                       section_areas)
     if settings.strategy == "paper":
         layers = paper_layers(portions, probes)
     elif settings.strategy == "cusp":
@@ -146,6 +132,30 @@ def plan_schedule(mesh, settings: SliceSettings, section_areas=None,
         raise SliceError(f"unknown layer strategy '{settings.strategy}' "
                          "(known: uniform, paper, cusp, combined, optimal)")
     return SchedulePlan(_end_at(layers, z1), settings.strategy, boundaries, merges)
+
+
+def schedule_portions(mesh, settings: SliceSettings, section_areas=None):
+    """What every adaptive strategy fills: (portions, probes, boundaries, merges, features)."""
+    from slicer.schedule.adaptive import Portion
+    from slicer.schedule.features import feature_heights, portion_boundaries
+    from slicer.schedule.probe import Probes
+    from slicer.schedule.tolerance import limits_for, region_heights, strictest_th_min
+
+    z0, z1 = part_z_range(mesh)
+    first_top = None
+    if settings.first_layer_height is not None:
+        bottom_limits = limits_for(settings, z0, z0 + settings.first_layer_height)
+        first_top = z0 + float(np.clip(settings.first_layer_height, bottom_limits.th_min,
+                                       bottom_limits.th_max))
+    probes = Probes(mesh, section_areas)
+    features = feature_heights(mesh, probes.z_range)
+    boundaries, merges = portion_boundaries(
+        z0, z1, strictest_th_min(settings), first_top=first_top, features=features,
+        soft=region_heights(settings))
+    portions = [Portion(float(lo), float(hi), limits_for(settings, float(lo), float(hi)),
+                        "first" if first_top is not None and lo == z0 and hi == first_top else None)
+                for lo, hi in zip(boundaries[:-1], boundaries[1:])]
+    return portions, probes, boundaries, merges, features
 
 
 def optimal_budget(mesh, settings: SliceSettings):

@@ -73,7 +73,8 @@ class LayerGraph:
         self.z = z
         i, j = _edges(portions, z, owner, ends)
         i, j, is_reference = _with_reference(z, i, j, reference)
-        keep = _allowed(portions, probes, z, owner, i, j, max_cusp) | is_reference
+        in_regions, under_cusp = _allowed(portions, probes, z, owner, i, j, max_cusp)
+        keep = (in_regions | is_reference) & under_cusp
         self.i, self.j = i[keep], j[keep]
         self.owner = owner[self.i]
         g = slope_area(mesh).at(z)
@@ -99,17 +100,46 @@ class LayerGraph:
         nodes = [n - 1]
         while nodes[-1] != 0:
             nodes.append(int(pred[nodes[-1]]))
-        nodes = np.array(nodes[::-1])
-        edge = self._edge_of(nodes[:-1], nodes[1:], weight)
+        return self._path(np.array(nodes[::-1]), resource)
+
+    def _path(self, nodes: np.ndarray, resource: np.ndarray) -> Solution | None:
+        edge = self._edge_of(nodes[:-1], nodes[1:])
+        if edge is None:
+            return None
         return Solution(nodes, edge, float(self.cost[edge].sum()), float(resource[edge].sum()))
 
-    def _edge_of(self, a: np.ndarray, b: np.ndarray, weight: np.ndarray) -> np.ndarray:
-        """The edge index of each (a, b) step (edges of one node are sorted by target)."""
+    def _edge_of(self, a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+        """The edge index of each (a, b) step (edges of one node are sorted by target); None
+        if one is not an allowed layer."""
+        lo, hi = self.indptr[a], self.indptr[a + 1]
         out = np.empty(len(a), dtype=int)
-        for k, (u, v) in enumerate(zip(a.tolist(), b.tolist())):
-            lo, hi = self.indptr[u], self.indptr[u + 1]
-            out[k] = lo + int(np.searchsorted(self.j[lo:hi], v))
+        for k in range(len(a)):
+            out[k] = lo[k] + int(np.searchsorted(self.j[lo[k]:hi[k]], b[k]))
+        if np.any(out >= hi) or np.any(self.j[np.minimum(out, len(self.j) - 1)] != b):
+            return None
         return out
+
+    def spliced(self, fewer: Solution, more: Solution, count: int,
+                resource: np.ndarray) -> Solution | None:
+        """A path of exactly `count` layers as good as both, when `fewer` and `more` are
+        optimal at one price (neighbours on the hull, count between theirs).
+
+        Monge exchange: a layer (q_b, q_b+1) of `more` inside a layer (p_a, p_a+1) of `fewer`
+        (p_a <= q_b < q_b+1 <= p_a+1) uncrosses into (p_a, q_b+1) and (q_b, p_a+1) at no extra
+        cost, so fewer[..a] + more[b+1..] is optimal too, with a + 1 + (k_more - b - 1) layers.
+        """
+        p, q = fewer.nodes, more.nodes
+        zp, zq = self.z[p], self.z[q]
+        a = np.searchsorted(zp, zq[:-1], side="right") - 1  # fewer's layer holding q_b
+        a = np.clip(a, 0, len(p) - 2)
+        b = np.arange(len(q) - 1)
+        nested = (zq[1:] <= zp[a + 1]) & ~((p[a] == q[:-1]) & (p[a + 1] == q[1:]))
+        counts = a + 1 + (len(q) - 1) - (b + 1)
+        for k in np.flatnonzero(nested & (counts == count)):
+            path = self._path(np.concatenate([p[: a[k] + 1], q[b[k] + 1:]]), resource)
+            if path is not None:
+                return path
+        return None
 
     def layers(self, solution: Solution) -> list[Layer]:
         out = []
@@ -119,15 +149,20 @@ class LayerGraph:
                              p.fixed or "optimal"))
         return out
 
-    def at_budget(self, resource: np.ndarray, budget: float) -> Solution:
-        """The least error with resource <= budget (the fewest resource if none fits)."""
+    def at_budget(self, resource: np.ndarray, budget: float, counting: bool = False
+                  ) -> Solution:
+        """The least error with resource <= budget (the fewest resource if none fits);
+        `counting`: the resource is the layer count (Monge: exact counts by splicing)."""
         lo = self.solve(0.0, resource)  # least error, most resource
         if lo.resource <= budget * (1 + TOL):
             return lo
         hi = self.solve(self._big_price(resource), resource)  # least resource
         if hi.resource > budget * (1 + TOL):
             return hi
-        return self._search(resource, lo, hi, lambda s: s.resource <= budget * (1 + TOL))[1]
+        lo, hi = self._search(resource, lo, hi, lambda s: s.resource <= budget * (1 + TOL))
+        if counting and hi.resource < budget - 0.5:  # a count inside a hull segment
+            return self.spliced(hi, lo, int(round(budget)), resource) or hi
+        return hi
 
     def fewest_within(self, resource: np.ndarray, max_error: float) -> Solution:
         """The least resource whose error is at most max_error (the least error if none)."""
@@ -185,11 +220,11 @@ def optimal_layers(mesh, portions: list[Portion], probes: Probes, budget: Budget
     elif budget.max_error is not None:
         solution = graph.fewest_within(ones, budget.max_error)
     elif budget.layers is not None:
-        solution = graph.at_budget(ones, float(budget.layers))
+        solution = graph.at_budget(ones, float(budget.layers), counting=True)
     elif budget.max_cusp is not None:
         solution = graph.solve(graph._big_price(ones), ones)  # fewest layers under the cusp
     else:
-        solution = graph.at_budget(ones, float(max(len(reference), 1)))
+        solution = graph.at_budget(ones, float(max(len(reference), 1)), counting=True)
     return graph.layers(solution), graph
 
 
@@ -269,21 +304,23 @@ def _with_reference(z: np.ndarray, i: np.ndarray, j: np.ndarray, reference: list
 
 
 def _allowed(portions: list[Portion], probes: Probes, z: np.ndarray, owner: np.ndarray,
-             i: np.ndarray, j: np.ndarray, max_cusp: float | None) -> np.ndarray:
-    """Edges that pass the regions' criteria and the cusp target (th_min layers always do, as
-    the paper keeps a failing layer it cannot halve; a fixed first layer always does)."""
+             i: np.ndarray, j: np.ndarray, max_cusp: float | None
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Edges that pass the regions' criteria, and the cusp target. A layer that cannot be
+    halved without going under th_min passes both, as the paper keeps a failing layer it
+    cannot halve; a fixed first layer always does."""
     p = owner[i]
     bottom, top = z[i], z[j]
     th_min = np.array([q.limits.th_min for q in portions])[p]
     fixed = np.array([q.fixed is not None for q in portions])[p]
-    free = fixed | (top - bottom <= th_min * (1 + TOL) + SLACK)
-    ok = np.ones(len(i), dtype=bool)
+    free = fixed | (top - bottom < 2 * th_min * (1 - TOL))
+    in_regions = np.ones(len(i), dtype=bool)
     regional = [replace(q, limits=replace(q.limits, criteria=tuple(
         c for c in q.limits.criteria if c.region is not None))) for q in portions]
     if any(q.limits.criteria for q in regional):
-        cause = failure_cause(regional, probes, bottom, top, p)
-        ok &= cause == ""
+        in_regions = failure_cause(regional, probes, bottom, top, p) == ""
+    under_cusp = np.ones(len(i), dtype=bool)
     if max_cusp is not None:
         slope = probes[None].max_slope(bottom + SLOPE_EPS, top - SLOPE_EPS)
-        ok &= (top - bottom) * slope <= max_cusp * (1 + TOL)
-    return ok | free
+        under_cusp = (top - bottom) * slope <= max_cusp * (1 + TOL)
+    return in_regions | free, under_cusp | free

@@ -1,0 +1,283 @@
+"""The optimal strategy: exact on its candidates (brute force), never worse than the others."""
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+import pytest
+import trimesh
+
+from schedule_checks import placed
+from slicer.report.staircase import staircase_error
+from slicer.schedule import build_schedule
+from slicer.schedule.build import schedule_portions
+from slicer.schedule.optimal import LayerGraph
+from slicer.schedule.staircase_cost import layer_costs, slope_area
+from slicer.settings import SliceSettings, ToleranceRegion
+
+TOL = 1e-9
+
+
+def sphere(radius=10.0):
+    return placed(trimesh.creation.icosphere(subdivisions=4, radius=radius))
+
+
+def cone(radius=10.0, height=20.0):
+    return placed(trimesh.creation.cone(radius=radius, height=height, sections=64))
+
+
+def torus():
+    return placed(trimesh.creation.torus(major_radius=10.0, minor_radius=4.0,
+                                         major_sections=48, minor_sections=32))
+
+
+def steps(count=8):
+    """A ziggurat of boxes of odd heights with a cone on top: many flat faces, some slope."""
+    parts, z = [], 0.0
+    for k in range(count):
+        h = 0.93 + 0.37 * k
+        box = trimesh.creation.box([30 - 3 * k, 30 - 3 * k, h])
+        box.apply_translation([0, 0, z + h / 2])
+        parts.append(box)
+        z += h
+    top = trimesh.creation.cone(radius=5.0, height=6.0, sections=48)
+    top.apply_translation([0, 0, z])
+    parts.append(top)
+    return placed(trimesh.util.concatenate(parts))
+
+
+PARTS = {"sphere": sphere, "cone": cone, "torus": torus, "steps": steps}
+
+
+@lru_cache(maxsize=None)
+def part(name):
+    return PARTS[name]()
+
+
+def error(mesh, layers) -> float:
+    return staircase_error(mesh, layers).total
+
+
+def graph_of(mesh, settings=SliceSettings(strategy="optimal")):
+    portions, probes, *_ = schedule_portions(mesh, settings)
+    return LayerGraph(mesh, portions, probes)
+
+
+# --- the cost is the measure ------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", ["sphere", "cone", "torus"])
+def test_candidate_layer_cost_is_the_staircase_measure_layer_by_layer(name):
+    mesh = part(name)
+    rng = np.random.default_rng(1)
+    height = float(mesh.bounds[1, 2])
+    z = np.r_[0.0, np.sort(rng.uniform(0, height, 150)), height]
+    layers = [type(build_schedule(mesh, SliceSettings())[0])(float(a), float(b))
+              for a, b in zip(z[:-1], z[1:])]
+    g = slope_area(mesh).at(z)
+    cost = layer_costs(g, z, np.arange(len(z) - 1), np.arange(1, len(z)))
+    measured = staircase_error(mesh, layers).per_layer
+    np.testing.assert_allclose(cost, measured, rtol=1e-9, atol=1e-9 * measured.sum())
+
+
+# --- exact on its candidate set ---------------------------------------------------------------
+
+def brute_force(graph: LayerGraph) -> dict[int, float]:
+    """Least error per layer count, by enumerating every path of the candidate graph."""
+    out: dict[int, float] = {}
+    n = len(graph.z)
+    starts = graph.indptr
+
+    def walk(node, count, cost):
+        if node == n - 1:
+            out[count] = min(out.get(count, np.inf), cost)
+            return
+        for e in range(starts[node], starts[node + 1]):
+            walk(int(graph.j[e]), count + 1, cost + float(graph.cost[e]))
+
+    walk(0, 0, 0.0)
+    best, running = {}, np.inf  # at most N layers
+    for count in range(min(out), max(out) + 1):
+        running = min(running, out.get(count, np.inf))
+        best[count] = running
+    return best
+
+
+def count_dp(graph: LayerGraph, counts) -> dict[int, float]:
+    """Least error for at most N layers, by the exact DP over (boundary, layer count)."""
+    n = len(graph.z)
+    best = np.full(n, np.inf)
+    best[0] = 0.0
+    out, running = {}, np.inf
+    for count in range(1, max(counts) + 1):
+        nxt = np.full(n, np.inf)
+        np.minimum.at(nxt, graph.j, best[graph.i] + graph.cost)
+        best = nxt
+        running = min(running, best[-1])
+        if count in counts:
+            out[count] = running
+    return out
+
+
+@pytest.mark.parametrize("mesh", [
+    placed(trimesh.creation.cone(radius=0.8, height=0.7, sections=24)),
+    placed(trimesh.creation.icosphere(subdivisions=3, radius=0.35)),
+], ids=["cone", "sphere"])
+def test_every_layer_count_matches_brute_force_on_a_tiny_part(mesh):
+    graph = graph_of(mesh)
+    truth = brute_force(graph)
+    ones = np.ones(len(graph.cost))
+    assert len(truth) >= 4
+    for count, best in truth.items():
+        found = graph.at_budget(ones, float(count), counting=True)
+        assert found.count <= count
+        assert found.error >= best - 1e-12
+        assert found.error <= best * 1.01 + 1e-12, (count, found.error, best)
+        # and what it reports is what the project's measure says of its layers
+        assert error(mesh, graph.layers(found)) == pytest.approx(found.error, rel=1e-9,
+                                                                  abs=1e-12)
+
+
+@pytest.mark.parametrize("name", ["sphere", "cone", "torus", "steps"])
+def test_layer_budgets_match_the_exact_count_dp(name):
+    mesh = part(name)
+    graph = graph_of(mesh)
+    ones = np.ones(len(graph.cost))
+    paper = len(build_schedule(mesh, SliceSettings(strategy="paper")))
+    counts = {int(paper * f) for f in (0.8, 1.0, 1.3)}
+    exact = count_dp(graph, counts)
+    for count in counts:
+        found = graph.at_budget(ones, float(count), counting=True)
+        assert found.count <= count
+        assert exact[count] - 1e-9 <= found.error <= exact[count] * 1.01, (count, found.error,
+                                                                          exact[count])
+
+
+# --- against the other strategies --------------------------------------------------------------
+
+def at_most(mesh, strategy, count):
+    """The strategy's schedule with at most `count` layers (cusp and combined: the smallest
+    max_cusp that gets there, by bisection); None when it cannot get that few (combined is
+    capped by the paper's schedule, so it can have more layers whatever max_cusp is)."""
+    if strategy == "uniform":
+        height = float(mesh.bounds[1, 2])
+        return build_schedule(mesh, SliceSettings(adaptive=False,
+                                                  layer_height=height / count * 1.0001))
+    lo, hi = 1e-3, 1.0
+    best = build_schedule(mesh, SliceSettings(strategy=strategy, max_cusp=hi))
+    if len(best) > count:
+        return None
+    for _ in range(25):
+        mid = (lo * hi) ** 0.5
+        layers = build_schedule(mesh, SliceSettings(strategy=strategy, max_cusp=mid))
+        if len(layers) <= count:
+            best, hi = layers, mid
+        else:
+            lo = mid
+    return best
+
+
+@pytest.mark.parametrize("name", ["sphere", "cone", "torus", "steps"])
+def test_optimal_beats_every_strategy_at_the_paper_layer_count(name):
+    mesh = part(name)
+    paper = build_schedule(mesh, SliceSettings(strategy="paper"))
+    optimal = build_schedule(mesh, SliceSettings(strategy="optimal"))
+    assert len(optimal) <= len(paper)
+    best = error(mesh, optimal)
+    assert best <= error(mesh, paper) * (1 + TOL)
+    for strategy in ("uniform", "cusp", "combined"):
+        other = at_most(mesh, strategy, len(paper))
+        if other is None:
+            assert strategy == "combined"
+            continue
+        assert len(other) <= len(paper)
+        assert best <= error(mesh, other) * (1 + TOL), strategy
+
+
+def test_sphere_error_is_well_under_the_papers():
+    mesh = part("sphere")
+    paper = error(mesh, build_schedule(mesh, SliceSettings(strategy="paper")))
+    assert error(mesh, build_schedule(mesh, SliceSettings(strategy="optimal"))) <= 0.9 * paper
+
+
+# --- the rules every schedule keeps ----------------------------------------------------------
+
+def test_flat_faces_thickness_range_and_first_layer_are_kept():
+    mesh = part("steps")
+    settings = SliceSettings(strategy="optimal", first_layer_height=0.3, target_layers=150)
+    layers = build_schedule(mesh, settings)
+    assert len(layers) <= 150
+    assert layers[0].bottom == 0.0 and layers[0].top == pytest.approx(0.2)  # clamped to th_max
+    assert layers[0].reason == "first"
+    t = np.array([layer.thickness for layer in layers])
+    assert t.min() >= 0.05 - 1e-6 and t.max() <= 0.2 + 1e-6
+    boundaries = np.array([0.0] + [layer.top for layer in layers])
+    for report in staircase_error(mesh, layers).features:
+        assert abs(report.error) < 1e-6
+        assert np.min(np.abs(boundaries - report.z)) < 1e-6
+    assert all(b.top == a.bottom for b, a in zip(layers, layers[1:]))
+
+
+def test_tolerance_region_limits_hold_inside_it():
+    mesh = part("sphere")
+    region = ToleranceRegion(z_min=6.0, z_max=9.0, th_max=0.08)
+    layers = build_schedule(mesh, SliceSettings(strategy="optimal", regions=(region,)))
+    inside = [layer for layer in layers if layer.bottom >= 6.0 - 1e-9 and layer.top <= 9.0 + 1e-9]
+    assert inside and max(layer.thickness for layer in inside) <= 0.08 + 1e-6
+    assert any(abs(layer.top - 6.0) < 1e-9 for layer in layers)
+    assert any(abs(layer.top - 9.0) < 1e-9 for layer in layers)
+    assert max(layer.thickness for layer in layers) > 0.08  # outside, thicker layers remain
+
+
+def test_region_delta_is_met_by_every_layer_thicker_than_th_min():
+    from slicer.schedule.adaptive import area_deviation
+
+    mesh = part("cone")
+    region = ToleranceRegion(z_min=4.0, z_max=12.0, delta=0.02)
+    # few layers: the error alone would make them thick everywhere
+    layers = build_schedule(mesh, SliceSettings(strategy="optimal", regions=(region,),
+                                                target_layers=110))
+    inside = [layer for layer in layers if layer.bottom >= 4.0 - 1e-9 and layer.top <= 12.0 + 1e-9
+              and layer.thickness >= 0.1 - 1e-6]
+    from slicer.contours import section_areas
+
+    b = np.array([layer.bottom for layer in inside])
+    t = np.array([layer.top for layer in inside])
+    dev = area_deviation(section_areas(mesh, b + 1e-4), section_areas(mesh, t - 1e-4))
+    assert len(inside) > 5 and dev.max() <= 0.02 * (1 + 1e-6)
+
+
+# --- budgets -----------------------------------------------------------------------------------
+
+def test_more_layers_never_give_more_error():
+    mesh = part("torus")
+    errors = [error(mesh, build_schedule(mesh, SliceSettings(strategy="optimal",
+                                                             target_layers=n)))
+              for n in (120, 160, 200, 260)]
+    assert all(a >= b for a, b in zip(errors, errors[1:]))
+    assert errors[0] > errors[-1]
+
+
+def test_cusp_target_holds_on_every_layer_with_fewer_layers_than_th_min_everywhere():
+    from slicer.schedule.probe import Probes
+
+    mesh = part("sphere")
+    layers = build_schedule(mesh, SliceSettings(strategy="optimal", target_cusp=0.03))
+    b = np.array([layer.bottom for layer in layers])
+    t = np.array([layer.top for layer in layers])
+    cusp = (t - b) * Probes(mesh)[None].max_slope(b + 1e-6, t - 1e-6)
+    thick = t - b >= 0.1 - 1e-6  # thinner layers cannot be halved: kept as the paper does
+    assert cusp[thick].max() <= 0.03 * (1 + 1e-6)
+    assert len(layers) < 20.0 / 0.05 * 0.8
+
+
+def test_error_target_is_met_with_fewer_layers_than_a_finer_budget():
+    mesh = part("cone")
+    settings = SliceSettings(strategy="optimal", target_error_pct=0.5)
+    layers = build_schedule(mesh, settings)
+    assert error(mesh, layers) <= 0.5 / 100 * mesh.volume
+    fewer = build_schedule(mesh, SliceSettings(strategy="optimal", target_layers=len(layers) - 3))
+    assert error(mesh, fewer) > 0.5 / 100 * mesh.volume
+
+
+def test_default_preset_is_still_the_paper():
+    assert SliceSettings().strategy == "paper"
