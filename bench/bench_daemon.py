@@ -4,6 +4,7 @@ under 50 concurrent status requests while a job streams (and whether the stream 
     .venv/bin/python bench/bench_daemon.py [--lines 60000] [--speedup 1000] [--clients 50]
         [--window 4] [--load auto|wrk|python] [--interval 0.5] [--printer inproc|pty]
         [--profile daemon.html|.pyisession|.txt]
+    .venv/bin/python bench/bench_daemon.py --dashboard [--speedup 10]   (bench_dashboard.py)
 
 Each run streams the same synthetic G-code (short segments, the hard case for a host) to a
 simulated printer: `sim://generic_marlin` inside the streaming process (the default, so it
@@ -248,7 +249,13 @@ def main() -> None:
     ap.add_argument("--printer", choices=("inproc", "pty"), default="inproc",
                     help="sim:// inside the streaming process, or `adahost simulate` in a "
                     "child process on a pseudo-terminal (like a real printer on USB)")
+    ap.add_argument("--dashboard", action="store_true", help="only compare the daemon's CPU "
+                    "per streamed line with the browser dashboard open and without "
+                    "(bench_dashboard.py)")
+    ap.add_argument("--pairs", type=int, default=3, help="with --dashboard: window pairs")
     args = ap.parse_args()
+    if args.dashboard:
+        return dashboard_main(args)
     load_kind = args.load if args.load != "auto" else ("wrk" if shutil.which("wrk") else "python")
     with tempfile.TemporaryDirectory(prefix="bench_daemon_") as tmp, \
             simulated_printer(args.printer, args.speedup, Path(tmp)) as port:
@@ -313,6 +320,22 @@ def main() -> None:
             daemon.close()
         if args.profile:
             print(f"profile of the daemon: {args.profile}")
+
+
+def dashboard_main(args) -> None:
+    from bench_dashboard import dashboard_windows
+
+    with tempfile.TemporaryDirectory(prefix="bench_daemon_") as tmp, \
+            simulated_printer(args.printer, args.speedup, Path(tmp)) as port:
+        gcode = Path(tmp) / "segments.gcode"
+        lines = make_gcode(gcode, args.lines)
+        print(f"job: {lines} lines of short G1 segments, printer {port}; {args.pairs} pairs of "
+              f"{args.window:g} s windows without / with the dashboard open")
+        daemon = Daemon(Path(tmp) / "state", port, args.profile)
+        try:
+            dashboard_windows(daemon, gcode, args.window, args.pairs)
+        finally:
+            daemon.close()
 
 
 if __name__ == "__main__":

@@ -4,10 +4,16 @@ The job's G-code is read once with slicer.gcode_reader (the same modal parser th
 uses, so any slicer's file works) and kept for the last few jobs asked about as float32 XY,
 kind and layer columns - about 13 bytes a move. A layer is answered as polylines of one kind
 each, coordinates rounded to 0.01 mm and flattened ([x0, y0, x1, y1, ...]), so a busy layer
-is tens of kilobytes, not a row of objects per move.
+is tens of kilobytes, not a row of objects per move. The parse runs in a child process (a
+Python loop over every line: seconds of GIL for a big job on a Pi, which the printers'
+streams must not wait behind), handing back the columns as an .npz file.
 """
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+import tempfile
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -16,9 +22,11 @@ from typing import Any
 
 import numpy as np
 
-from host.daemon.errors import NotFound
+from host.daemon.errors import BadRequest, NotFound
 
 CACHED_JOBS = 2
+PARSE_TIMEOUT_S = 300.0
+_FIELDS = ("x", "y", "z", "kind", "starts", "ends", "layer_numbers")
 _KIND_NAMES = ("travel", "wall-outer", "wall-inner", "infill", "skin", "skirt")
 
 
@@ -92,6 +100,33 @@ def layer_summary(moves: LayerMoves) -> dict[str, Any]:
             "bounds": [round(v, 2) for v in bounds]}
 
 
+def read_layers_in_subprocess(gcode: Path) -> LayerMoves:
+    with tempfile.TemporaryDirectory(prefix="adahost-layers-") as tmp:
+        out = Path(tmp) / "layers.npz"
+        proc = subprocess.run([sys.executable, "-m", "host.daemon.layer_view", str(gcode),
+                               str(out)], capture_output=True, text=True,
+                              timeout=PARSE_TIMEOUT_S)
+        if proc.returncode != 0:
+            lines = [ln for ln in proc.stderr.strip().splitlines() if ln.strip()]
+            raise BadRequest(f"cannot read the job's G-code: "
+                             f"{lines[-1] if lines else proc.returncode}")
+        with np.load(out) as data:
+            return LayerMoves(*(data[f] for f in _FIELDS))
+
+
+def _main(argv: list[str]) -> int:
+    gcode, out = argv
+    os.nice(10)  # the printers' streams come first
+    try:
+        moves = read_layers(Path(gcode))
+    except Exception as exc:  # one line for the API's answer
+        text = str(exc).strip().splitlines()
+        print(text[0] if text else type(exc).__name__, file=sys.stderr)
+        return 1
+    np.savez(out, **{f: getattr(moves, f) for f in _FIELDS})
+    return 0
+
+
 class LayerCache:
     """The parsed moves of the last few jobs' G-code, keyed by path and modification time."""
 
@@ -109,9 +144,13 @@ class LayerCache:
             if key in self._entries:
                 self._entries.move_to_end(key)
                 return self._entries[key]
-        moves = read_layers(gcode)  # outside the lock: a slow parse blocks no other job
+        moves = read_layers_in_subprocess(gcode)  # outside the lock: blocks no other job
         with self._lock:
             self._entries[key] = moves
             while len(self._entries) > self.size:
                 self._entries.popitem(last=False)
         return moves
+
+
+if __name__ == "__main__":
+    raise SystemExit(_main(sys.argv[1:]))

@@ -73,6 +73,7 @@ export class PrinterCard {
     reason.textContent = s.error || "";
     reason.hidden = !s.error;
     const job = s.job;
+    this.node.classList.toggle("no-job", !job);
     const p = this.progress || {};
     const lines = p.lines_confirmed ?? job?.lines_confirmed;
     const total = p.lines_total ?? job?.lines_total;

@@ -30,7 +30,7 @@ export class LayerView {
     }
     if (job.id !== this.jobId) {
       this.jobId = job.id;
-      this.summary = null;
+      this.summary = null; this.loading = null;
       $("#layer-job").textContent = `#${job.id} ${job.name}`;
       try {
         this.summary = await api(`/api/v1/jobs/${job.id}/layers`);
@@ -42,14 +42,16 @@ export class LayerView {
       this.slider.disabled = this.summary.count === 0;
     }
     if (!this.summary || !this.follow.checked) return;
+    if (!this.summary.count) { this.label.textContent = "the job's G-code has no layers"; return; }
     const number = this.app.liveLayer(job);
     let index = number == null ? 0 : this.summary.layers.indexOf(number);
     if (index < 0) index = 0;
-    if (!this.layer || this.layer.index !== index) this.show(index);
+    // each layer is asked for once as the print reaches it (progress comes 4 times a second)
+    if (this.loading !== index) this.show(index);
   }
 
   clear(text) {
-    this.jobId = null; this.summary = null; this.layer = null;
+    this.jobId = null; this.summary = null; this.layer = null; this.loading = null;
     this.slider.disabled = true; this.slider.value = 0;
     this.label.textContent = text;
     $("#layer-job").textContent = "";

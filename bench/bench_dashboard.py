@@ -1,0 +1,92 @@
+"""What an open dashboard costs the daemon: CPU per streamed line with none open and with one
+open (the real page in headless Chromium, signed in, on the live event stream).
+
+    .venv/bin/python bench/bench_daemon.py --dashboard [--speedup 10] [--lines 40000]
+        [--window 5] [--pairs 3]
+
+One job streams to the simulated printer; windows of `--window` seconds alternate without
+and with the dashboard (a browser opened before its window starts and closed after, so its
+start-up and first load are not charged to the window), `--pairs` times, and the daemon's user+system CPU is
+divided by the lines the printer confirmed in each window. The browser runs in its own
+processes, so its CPU is not the daemon's; on a loaded 2-core machine it still competes for
+the cores, which is why the rate of the stream is printed too. Figures are printed, never
+asserted. Needs selenium and Debian's chromium + chromium-driver.
+"""
+from __future__ import annotations
+
+import shutil
+import statistics
+import tempfile
+import time
+
+FLAGS = ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+         "--disable-component-update", "--disable-sync", "--no-first-run",
+         "--disable-dev-shm-usage", "--window-size=1280,1000")
+SETTLE_S = 3.0  # after the page reports "live", before its window: its first load is apart
+
+
+class Dashboard:
+    """The dashboard page open in headless Chromium, signed in with the daemon's key."""
+
+    def __init__(self, url: str, key: str):
+        from selenium import webdriver
+        from selenium.webdriver.chrome.service import Service
+        from selenium.webdriver.common.by import By
+        from selenium.webdriver.support.ui import WebDriverWait
+
+        options = webdriver.ChromeOptions()
+        options.binary_location = shutil.which("chromium") or "/usr/bin/chromium"
+        self.profile = tempfile.mkdtemp(prefix="bench-chromium-")
+        for flag in (*FLAGS, f"--user-data-dir={self.profile}"):
+            options.add_argument(flag)
+        self.driver = webdriver.Chrome(
+            service=Service(shutil.which("chromedriver") or "/usr/bin/chromedriver"),
+            options=options)
+        self.driver.get(url + "/")
+        self.driver.execute_script("localStorage.setItem('adahost.apiKey', arguments[0])", key)
+        self.driver.get(url + "/")
+        WebDriverWait(self.driver, 30).until(
+            lambda d: d.find_element(By.ID, "link-state").text == "live")
+
+    def close(self) -> None:
+        self.driver.quit()
+        shutil.rmtree(self.profile, ignore_errors=True)
+
+
+def window(daemon, job_id: int, seconds: float) -> tuple[float, float]:
+    """(lines/s, daemon CPU us per confirmed line) over one window."""
+    t0, n0 = time.perf_counter(), daemon.job(job_id)["lines_confirmed"]
+    cpu0 = daemon.cpu
+    time.sleep(seconds)  # a measuring window, not synchronisation
+    t1, n1 = time.perf_counter(), daemon.job(job_id)["lines_confirmed"]
+    cpu1 = daemon.cpu
+    lines = max(n1 - n0, 1)
+    return lines / (t1 - t0), 1e6 * (cpu1 - cpu0) / lines
+
+
+def dashboard_windows(daemon, gcode, seconds: float, pairs: int) -> None:
+    job_id = daemon.submit(gcode)
+    while daemon.job(job_id)["lines_confirmed"] < 100:
+        time.sleep(0.02)
+    without, with_page, load_cpu = [], [], []
+    for _ in range(pairs):
+        without.append(window(daemon, job_id, seconds))
+        cpu0 = daemon.cpu
+        page = Dashboard(daemon.url, daemon.key)
+        time.sleep(SETTLE_S)  # the page's first requests (lists, the layer index) are over
+        load_cpu.append(daemon.cpu - cpu0)
+        try:
+            with_page.append(window(daemon, job_id, seconds))
+        finally:
+            page.close()
+    state = daemon.job(job_id)["state"]
+    if state != "printing":
+        print(f"  !! the job was {state} by the end: use more --lines")
+    for label, runs in (("no dashboard  ", without), ("one dashboard ", with_page)):
+        rates, cpus = zip(*runs)
+        print(f"  {label}: {statistics.mean(rates):7.0f} lines/s, daemon CPU per line "
+              f"{statistics.mean(cpus):6.1f} us (windows: "
+              + ", ".join(f"{c:.1f}" for c in cpus) + ")")
+    ratio = statistics.mean(c for _, c in with_page) / statistics.mean(c for _, c in without)
+    print(f"  CPU per line with the dashboard open: x{ratio:.3f} of none open; "
+          f"the page's first load cost the daemon {1e3 * statistics.mean(load_cpu):.0f} ms CPU")
