@@ -201,7 +201,7 @@ def again(request: Request, response: Response, job_id: int) -> dict:
         source = copy
     options = old.options or {}
     job = station.submit(old.printer, source, old.name, options.get("preset"),
-                         options.get("overrides"))
+                         options.get("overrides"), profile=old.profile)
     response.headers["Location"] = f"/api/v1/jobs/{job.id}"
     return job.as_dict()
 
