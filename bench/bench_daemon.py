@@ -5,6 +5,12 @@ under 50 concurrent status requests while a job streams (and whether the stream 
         [--window 4] [--load auto|wrk|python] [--interval 0.5] [--printer inproc|pty]
         [--profile daemon.html|.pyisession|.txt]
     .venv/bin/python bench/bench_daemon.py --dashboard [--speedup 10]   (bench_dashboard.py)
+    .venv/bin/python bench/bench_daemon.py --push 20 [--printers 4] [--speedup 50]
+
+`--push N` measures the OctoPrint push socket instead: PRINTERS simulated printers stream at
+once while N socket clients (spread over the printers' mounts, each logged in passively and
+authenticated, in a child process) receive `current` frames; it prints the daemon's CPU per
+streamed line without and with the clients, and their ratio.
 
 Each run streams the same synthetic G-code (short segments, the hard case for a host) to a
 simulated printer: `sim://generic_marlin` inside the streaming process (the default, so it
@@ -138,11 +144,12 @@ def bench_print(gcode: Path, port: str) -> tuple[float, float]:
 
 
 class Daemon:
-    def __init__(self, state: Path, port: str, profile: Path | None = None):
+    def __init__(self, state: Path, port: str, profile: Path | None = None, count: int = 1):
         state.mkdir(parents=True, exist_ok=True)
         config = state / "adahost.toml"
-        config.write_text(f'[[printers]]\nname = "sim"\nport = "{port}"\n'
-                          'profile = "generic_marlin"\n')
+        self.names = ["sim"] + [f"sim{i}" for i in range(1, count)]
+        config.write_text("".join(f'[[printers]]\nname = "{n}"\nport = "{port}"\n'
+                                  'profile = "generic_marlin"\n' for n in self.names))
         prefix = ADAHOST
         if profile is not None:
             prefix = [sys.executable, "-m", "pyinstrument", "-o", str(profile),
@@ -161,7 +168,8 @@ class Daemon:
         self.client = httpx.Client(base_url=self.url, headers={"X-Api-Key": self.key},
                                    timeout=60)
         deadline = time.monotonic() + 30
-        while self.client.get("/api/v1/printers/sim").json()["state"] != "idle":
+        while any(self.client.get(f"/api/v1/printers/{n}").json()["state"] != "idle"
+                  for n in self.names):
             if time.monotonic() > deadline:
                 raise SystemExit("the simulated printer did not connect")
             time.sleep(0.05)
@@ -170,8 +178,9 @@ class Daemon:
     def cpu(self) -> float:
         return cpu_seconds(self.proc.pid)
 
-    def submit(self, gcode: Path) -> int:
-        r = self.client.post("/api/v1/jobs", params={"filename": gcode.name},
+    def submit(self, gcode: Path, printer: str = "sim") -> int:
+        r = self.client.post("/api/v1/jobs", params={"filename": gcode.name,
+                                                     "printer": printer},
                              content=gcode.read_bytes())
         r.raise_for_status()
         return r.json()["id"]
@@ -236,6 +245,90 @@ def show_latency(label: str, r: dict, seconds: float) -> None:
           + (f"  ({r['errors']} errors)" if r["errors"] else ""))
 
 
+PUSH_CLIENTS = """
+import asyncio, json, sys, time
+import httpx, websockets
+url, key, count, seconds = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4])
+mounts = sys.argv[5].split(",")
+async def one(i, ready, go):
+    prefix = mounts[i % len(mounts)]
+    async with httpx.AsyncClient(headers={"X-Api-Key": key}) as http:
+        user = (await http.post(url + prefix + "/api/login", json={"passive": True})).json()
+    async with websockets.connect(url.replace("http", "ws") + prefix + "/sockjs/websocket",
+                                  max_size=None) as ws:
+        await ws.recv()
+        await ws.send(json.dumps({"auth": user["name"] + ":" + user["session"]}))
+        await ws.recv()
+        ready.append(i)
+        await go.wait()
+        frames, end = 0, time.perf_counter() + seconds
+        while (left := end - time.perf_counter()) > 0:
+            try:
+                await asyncio.wait_for(ws.recv(), left)
+                frames += 1
+            except asyncio.TimeoutError:
+                break
+        return frames
+async def main():
+    ready, go = [], asyncio.Event()
+    tasks = [asyncio.create_task(one(i, ready, go)) for i in range(count)]
+    while len(ready) < count:
+        await asyncio.sleep(0.05)
+    print("READY", flush=True)
+    sys.stdin.readline()
+    go.set()
+    print(json.dumps({"frames": sum(await asyncio.gather(*tasks))}), flush=True)
+asyncio.run(main())
+"""
+
+
+def bench_push(args, tmp: Path, port: str) -> None:
+    gcode = tmp / "segments.gcode"
+    lines = make_gcode(gcode, args.lines)
+    daemon = Daemon(tmp / "state", port, args.profile, count=args.printers)
+    print(f"push: {args.printers} printers each streaming {lines} lines ({port}), "
+          f"{args.push} socket clients, {args.window:g} s windows")
+    try:
+        jobs = [daemon.submit(gcode, name) for name in daemon.names]
+
+        def streamed() -> int:
+            return sum(daemon.job(j)["lines_confirmed"] for j in jobs)
+
+        while streamed() < 100 * len(jobs):
+            time.sleep(0.02)
+
+        def window(seconds: float) -> tuple[float, float]:
+            n0, cpu0, t0 = streamed(), daemon.cpu, time.perf_counter()
+            time.sleep(seconds)
+            n1, cpu1, t1 = streamed(), daemon.cpu, time.perf_counter()
+            return (n1 - n0) / (t1 - t0), (cpu1 - cpu0) / max(1, n1 - n0)
+
+        rate_a, per_a = window(args.window)
+        mounts = ",".join([""] + [f"/printers/{n}" for n in daemon.names[1:]])
+        child = subprocess.Popen([sys.executable, "-c", PUSH_CLIENTS, daemon.url, daemon.key,
+                                  str(args.push), str(args.window), mounts], cwd=ROOT,
+                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        if child.stdout.readline().strip() != "READY":
+            raise SystemExit("the socket clients did not connect")
+        child.stdin.write("go\n")
+        child.stdin.flush()
+        rate_b, per_b = window(args.window)
+        frames = json.loads(child.stdout.readline())["frames"]
+        child.wait(30)
+        rate_c, per_c = window(args.window)  # again without: how much the figures wander
+        done = [daemon.job(j) for j in jobs]
+        print(f"  no clients     : {rate_a:8.0f} lines/s  {1e6 * per_a:6.1f} us CPU per line")
+        print(f"  {args.push} clients     : {rate_b:8.0f} lines/s  {1e6 * per_b:6.1f} us CPU per "
+              f"line  ({frames / args.window:.0f} frames/s received)")
+        print(f"  no clients again: {rate_c:8.0f} lines/s  {1e6 * per_c:6.1f} us CPU per line")
+        print(f"  per-line CPU with clients: x{per_b / per_a:.3f} of the first window without, "
+              f"x{per_b / per_c:.3f} of the second")
+        if any(j["state"] in FINISHED for j in done):
+            print("  !! a job ended before the last window: use more --lines")
+    finally:
+        daemon.close()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--lines", type=int, default=60000)
@@ -253,9 +346,16 @@ def main() -> None:
                     "per streamed line with the browser dashboard open and without "
                     "(bench_dashboard.py)")
     ap.add_argument("--pairs", type=int, default=3, help="with --dashboard: window pairs")
+    ap.add_argument("--push", type=int, default=0, help="measure N push-socket clients "
+                    "over --printers streaming printers instead")
+    ap.add_argument("--printers", type=int, default=4)
     args = ap.parse_args()
     if args.dashboard:
         return dashboard_main(args)
+    if args.push:
+        with tempfile.TemporaryDirectory(prefix="bench_push_") as tmp, \
+                simulated_printer("inproc", args.speedup, Path(tmp)) as port:
+            return bench_push(args, Path(tmp), port)
     load_kind = args.load if args.load != "auto" else ("wrk" if shutil.which("wrk") else "python")
     with tempfile.TemporaryDirectory(prefix="bench_daemon_") as tmp, \
             simulated_printer(args.printer, args.speedup, Path(tmp)) as port:

@@ -140,3 +140,31 @@ def test_m112_reports_error_at_once_until_reconnected(daemon, printers, tmp_path
     assert daemon.client.post("/api/connection", json={"command": "connect"}).status_code == 204
     wait_until(lambda: daemon.station.workers["alpha"].link == "idle", what="reconnected")
     assert daemon.client.get("/api/connection").json()["current"]["state"] == "Operational"
+
+
+def test_the_log_has_one_line_per_job_start_end_cancel_refusal_and_reconnect(
+        daemon, printers, tmp_path, caplog):
+    import logging
+
+    caplog.set_level(logging.INFO, logger="adahost")
+    session = printers.latest("alpha")
+    session.hold_at = 4
+    job = _submit(daemon, gcode_file(tmp_path / "logged.gcode"), printer="alpha")
+    wait_until(session.held.is_set, what="the job on alpha")
+    daemon.client.post(f"/api/v1/jobs/{job['id']}/cancel").raise_for_status()
+    daemon.wait_job(job["id"], "cancelled")
+    assert daemon.client.post(f"/api/v1/jobs/{job['id']}/cancel").status_code == 409
+    daemon.client.post("/printers/beta/api/connection", json={"command": "disconnect"})
+    wait_until(lambda: daemon.station.workers["beta"].link == "closed", what="beta closed")
+    daemon.client.post("/printers/beta/api/connection", json={"command": "connect"})
+    wait_until(lambda: len(printers.sessions["beta"]) >= 2, what="beta reconnected")
+    wait_until(lambda: any("printer beta: connected" in r.getMessage() for r in caplog.records),
+               what="the reconnect logged")
+    lines = [r.getMessage() for r in caplog.records]
+    assert all("\n" not in line for line in lines)
+    mine = [r.getMessage() for r in caplog.records
+            if r.name == "adahost.jobs" and f"job {job['id']} " in r.getMessage()]
+    assert [m.split(") ", 1)[1].split(":")[0] for m in mine] == [
+        "heating", "cancelling", "cancelled"]
+    assert any("refused POST" in line and "409" in line and "already cancelled" in line
+               for line in lines)

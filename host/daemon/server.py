@@ -37,7 +37,10 @@ class DaemonServer:
             self.station.services.append(MqttPublisher(self.station, settings.mqtt))
         self.app = create_app(self.station, self.api_key, settings.server.max_upload_bytes)
         self._config = uvicorn.Config(self.app, log_level=log_level, lifespan="off",
-                                      timeout_graceful_shutdown=2, access_log=False)
+                                      timeout_graceful_shutdown=2, access_log=False,
+                                      # push frames are small and frequent: compressing
+                                      # each one for each client costs the streams CPU
+                                      ws_per_message_deflate=False)
         self._server = uvicorn.Server(self._config)
         self._socket: socket.socket | None = None
         self._thread: threading.Thread | None = None

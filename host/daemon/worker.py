@@ -15,6 +15,7 @@ answering them touches neither SQLite nor a lock the streaming threads take.
 """
 from __future__ import annotations
 
+import logging
 import os
 import queue
 import threading
@@ -35,6 +36,7 @@ from host.daemon.settings import PrinterSettings
 from host.daemon.jobstate import ACTIVE, FINISHED, ON_PRINTER, JobState
 from host.daemon.store import ANY_PRINTER, Job, JobStore
 
+log = logging.getLogger("adahost.printer")
 LinkState = Literal["offline", "connecting", "idle", "busy", "error", "closed"]
 HEAT_COMMANDS = ("M109", "M190")  # lines that block while heating: the job is "heating" until
 IDLE_CHECK_S = 1.0
@@ -303,7 +305,10 @@ class PrinterWorker:
 
     def _set_link(self, link: LinkState, error: str) -> None:
         changed = (link, error) != (self.link, self.error)
-        self.link, self.error = link, error
+        before, self.link, self.error = self.link, link, error
+        if changed and link != "busy" and (link, before) != ("idle", "busy"):
+            log.info("printer %s: %s%s", self.name, "connected" if link == "idle" else link,
+                     f" ({error})" if error else "")
         if changed:
             self.hub.publish("printer", printer=self.name, state=link, error=error)
 
