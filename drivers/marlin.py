@@ -22,6 +22,7 @@ from collections import deque
 from typing import Iterable
 
 from drivers import resend
+from drivers.firmware_warnings import FirmwareWarning, parse_firmware_warning
 from drivers.flow import FIRMWARE_RULES, FlowWindow, SentLine, SentRing
 from drivers.job_lines import JobLines
 from drivers.marlin_deadlines import Deadlines
@@ -35,8 +36,8 @@ from drivers.marlin_sending import Sending
 from drivers.move_time import MoveClock
 from drivers.resend import ResendPolicy
 
-__all__ = ["MarlinProtocol", "Confirmed", "Event", "JobEnded", "Message", "Ready", "Stats",
-           "Temperatures"]
+__all__ = ["MarlinProtocol", "Confirmed", "Event", "FirmwareWarning", "JobEnded", "Message",
+           "Ready", "Stats", "Temperatures"]
 
 SAFE_STOP_COMMANDS = ("M104 S0", "M140 S0", "M84")  # heaters off, motors off
 HEATER_WAITS = frozenset({"M109", "M190", "M191"})  # the waits M108 ends
@@ -206,10 +207,16 @@ class MarlinProtocol(Sending, Deadlines):
             self._m115_answered = True
             return
         unknown = parse_unknown_command(line)
-        if unknown is not None and self.window.find(lambda sent: sent.command == unknown) is None:
+        ours = None if unknown is None else self.window.find(lambda sent: sent.command == unknown)
+        if unknown is not None and ours is None:
             # Not a line of ours: the rest of a line a flush cut, or one whose `N` got
             # corrupted, ran unchecked; the ok it is about to get is not any line's.
             self._stray_oks += 1
+        elif (warning := parse_firmware_warning(line)) is not None:
+            # said about the line running now: the oldest in flight, as Marlin runs in order
+            about = ours or self.window.oldest()
+            job_line = about.source_index if about is not None and about.origin == "job" else None
+            self._emit(FirmwareWarning(*warning, job_line, about.command if about else ""))
         self._emit(Message(line))
 
     def _on_ok(self, ok, now: float) -> None:

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from drivers.firmware_warnings import FirmwareWarning
 from drivers.flow import SentLine
 
 
@@ -44,7 +45,7 @@ class JobEnded:
     resends: int
 
 
-Event = Ready | Confirmed | Temperatures | Message | JobEnded
+Event = Ready | Confirmed | Temperatures | Message | FirmwareWarning | JobEnded
 
 
 @dataclass

@@ -33,11 +33,11 @@ from drivers.errors import ConnectionLost
 from drivers.marlin_parse import hotend_and_bed
 from drivers.print_job import EventCallback, PrintJob, Steer
 from drivers.serial_link import LinkClosed, SerialLink
-from drivers.session_events import (FirmwareInfo, JobOutcome, JobState, LogLine, Progress,
-                                    SessionEvent, TemperatureReading)
+from drivers.session_events import (FirmwareInfo, FirmwareWarning, JobOutcome, JobState,
+                                    LogLine, Progress, SessionEvent, TemperatureReading)
 
-__all__ = ["FirmwareInfo", "JobOutcome", "JobState", "LogLine", "PrintJob", "PrinterSession",
-           "Progress", "SessionEvent", "TemperatureReading"]
+__all__ = ["FirmwareInfo", "FirmwareWarning", "JobOutcome", "JobState", "LogLine", "PrintJob",
+           "PrinterSession", "Progress", "SessionEvent", "TemperatureReading"]
 
 _CLOSE = object()
 
@@ -239,6 +239,8 @@ class PrinterSession:
                 self._temperatures(event)
             elif isinstance(event, marlin.Message):
                 self._emit(LogLine("info", event.text))
+            elif isinstance(event, FirmwareWarning):
+                self._emit(event)
             elif isinstance(event, marlin.Ready):
                 self._on_ready(event)
             elif isinstance(event, marlin.JobEnded) and job is not None:

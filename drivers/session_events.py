@@ -17,6 +17,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from drivers.firmware_warnings import FirmwareWarning  # (the protocol's, passed on as it is)
+
+__all__ = ["FirmwareInfo", "FirmwareWarning", "JobOutcome", "JobState", "LogLine", "Progress",
+           "SessionEvent", "TemperatureReading"]
+
 JobState = Literal["done", "cancelled", "printer_error", "connection_lost", "reset"]
 
 
@@ -63,4 +68,5 @@ class JobOutcome:
     resends: int = 0
 
 
-SessionEvent = FirmwareInfo | TemperatureReading | Progress | LogLine | JobOutcome
+SessionEvent = (FirmwareInfo | TemperatureReading | Progress | LogLine | FirmwareWarning
+                | JobOutcome)

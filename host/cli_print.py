@@ -197,13 +197,33 @@ class _Display:
         self.enabled = sys.stderr.isatty()
         self._live = None
         self._note = ""
+        from collections import deque
+
+        from drivers.firmware_warnings import WarningTally
+
+        self.warnings = WarningTally()
+        self._unshown: deque = deque()
 
     def on_event(self, event) -> None:  # the session's thread: only keep the latest
-        from drivers.session_events import Progress
+        from drivers.session_events import FirmwareWarning, Progress
 
         match event:
             case Progress():
                 self.progress = event
+            case FirmwareWarning():
+                if self.warnings.add(event):
+                    self._unshown.append(event)  # shown by the main thread, at its refresh
+
+    def show_warnings(self) -> None:
+        """Each kind of firmware warning once, with the line, above the live view."""
+        from drivers.firmware_warnings import describe
+
+        while self._unshown:
+            text = f"adahost: {describe(self._unshown.popleft())}"
+            if self._live is not None:
+                self._live.console.print(text, markup=False, highlight=False)
+            else:
+                print(text, file=sys.stderr, flush=True)
 
     def note(self, text: str) -> None:
         self._note = text
@@ -220,10 +240,16 @@ class _Display:
         return self
 
     def __exit__(self, *exc) -> None:
+        self.show_warnings()
         if self._live is not None:
             self._live.stop()
+        for key, count in self.warnings.counts.items():
+            if count > 1:
+                print(f"adahost: {self.warnings.first[key].text.split(':')[0]}: {count:,} "
+                      "times in this job", file=sys.stderr)
 
     def refresh(self, session) -> None:
+        self.show_warnings()
         if self._live is not None:
             self._live.update(self._render(session), refresh=True)
 

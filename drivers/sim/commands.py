@@ -9,6 +9,7 @@ import re
 from collections.abc import Iterator
 from typing import TYPE_CHECKING
 
+from drivers.sim.extrusion import checked as extrusion_checked, m_cold_extrude
 from drivers.sim.arcs import arc_targets
 from drivers.sim.planner import trapezoid_time
 
@@ -81,6 +82,8 @@ def g_move(f: "Firmware", p: dict, entry: "Executed", clockwise: bool | None = N
     queued = False
     for chord in chords:
         delta = tuple(t - c for t, c in zip(chord, f.position))
+        if delta[3]:
+            delta = extrusion_checked(f, delta)
         yield from f.wait_planner_slot()
         queued |= f.planner.add_move(delta, f.feedrate * f.feed_pct / 100.0, f.now, entry)
         f.position = chord
@@ -402,7 +405,8 @@ HANDLERS = {
     "M201": lambda f, p, e: m_axis_limits(f, p, e, "max_acceleration"),
     "M203": lambda f, p, e: m_axis_limits(f, p, e, "max_feedrate"),
     "M204": m_acceleration, "M205": m_jerk, "M220": m_feed_pct, "M221": _nothing,
-    "M400": m_synchronize, "M500": _nothing, "M501": _nothing, "M502": _nothing,
+    "M302": m_cold_extrude, "M400": m_synchronize, "M500": _nothing, "M501": _nothing,
+    "M502": _nothing,
     "M999": m_restart, "T0": _nothing,
 }
 

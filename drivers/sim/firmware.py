@@ -21,6 +21,7 @@ from dataclasses import replace
 
 import drivers.sim.commands as commands
 import drivers.sim.heaters as heaters
+from drivers.sim.extrusion import EXTRUDE_MINTEMP
 from drivers.sim.lineproto import Accepted, LineError, LineReader, check_line
 from drivers.sim.planner import Planner
 from drivers.sim.profiles import PrinterSpec
@@ -78,6 +79,7 @@ class Firmware:
         self.busy_next = math.inf
         self.stopped = False
         self.wait_broken_at = math.inf  # when an M108 reached the emergency parser
+        self.extrude_min_temp = EXTRUDE_MINTEMP  # M302
         self.hotend.set_target(0.0, self.now)
         self.bed.set_target(0.0, self.now)
 
