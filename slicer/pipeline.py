@@ -51,6 +51,7 @@ class SliceResult:
     stats: JobStats
     timings: dict[str, float] = field(default_factory=dict)  # seconds per stage
     source: str | None = None  # the STL's file name
+    time_fit: object = None  # optimal strategy with a time budget: slicer.time_budget.TimeFit
 
     def _meta(self) -> dict:
         return {"move_times": self.move_times, "stats": self.stats, "source": self.source}
@@ -108,23 +109,63 @@ def _slice(mesh: Mesh, settings: SliceSettings, machine: MachineSpec, stages: _S
            source: str | None) -> SliceResult:
     placed = stages.run("orient", lambda: place_on_bed(
         orient(mesh, settings.axis, settings.rotate_deg), machine))
-    layers = stages.run("schedule", build_schedule, placed, settings)
-    if not layers:
-        raise SliceError(f"part {placed.name}: the schedule has no layers")
-    sections = stages.run("sections", slice_sections, placed,
-                          np.array([layer.slice_z for layer in layers]))
-    layer_paths = stages.run("regions", plan_regions, sections, layers, settings)
-    moves, starts = stages.run("toolpath", plan_moves, layer_paths, settings, machine,
-                               sections=sections)
-    check_inside_build_volume(moves, machine, placed.name)
-    times = stages.run("estimate", move_times, moves, machine)
+    time_fit = None
+    if settings.adaptive and settings.strategy == "optimal" and settings.target_time_s:
+        time_fit = stages.run("schedule", _fit_time, placed, settings, machine)
+        layers = time_fit.layers
+        sections, layer_paths, moves, starts, times = time_fit.estimated.run
+    else:
+        layers = stages.run("schedule", build_schedule, placed, settings)
+        sections, layer_paths, moves, starts, times = _toolpaths(placed, layers, settings,
+                                                                 machine, stages.run)
     stats = job_stats(moves, layers, settings, machine, times)
     if stages.progress:
         stages.progress("sliced", 1.0)
     return SliceResult(mesh=placed, settings=settings, machine=machine, layers=list(layers),
                        sections=list(sections), layer_paths=list(layer_paths), moves=moves,
                        layer_starts=starts, move_times=times, stats=stats,
-                       timings=stages.timings, source=source)
+                       timings=stages.timings, source=source, time_fit=time_fit)
+
+
+def _toolpaths(placed: Mesh, layers: list[Layer], settings: SliceSettings,
+               machine: MachineSpec, run):
+    """sections, layer paths, moves, layer starts and move times of a schedule."""
+    if not layers:
+        raise SliceError(f"part {placed.name}: the schedule has no layers")
+    sections = run("sections", slice_sections, placed,
+                   np.array([layer.slice_z for layer in layers]))
+    layer_paths = run("regions", plan_regions, sections, layers, settings)
+    moves, starts = run("toolpath", plan_moves, layer_paths, settings, machine,
+                        sections=sections)
+    check_inside_build_volume(moves, machine, placed.name)
+    times = run("estimate", move_times, moves, machine)
+    return sections, layer_paths, moves, starts, times
+
+
+def _fit_time(placed: Mesh, settings: SliceSettings, machine: MachineSpec):
+    """The optimal schedule whose full estimate fits settings.target_time_s
+    (slicer.time_budget), calibrated on the paper's schedule."""
+    from slicer.time_budget import Estimated, fit_time_budget, per_layer_seconds
+
+    def plain(_name, fn, *args, **kwargs):
+        return fn(*args, **kwargs)
+
+    def estimate(layers):
+        run = _toolpaths(placed, layers, settings, machine, plain)
+        seconds, overhead = per_layer_seconds(run[2], run[4], len(layers))
+        return Estimated(seconds, overhead, float(run[4].sum()), run)
+
+    def schedule(model_budget, model):
+        return build_schedule(placed, settings.model_copy(
+            update={"target_time_s": model_budget}), layer_time=model)
+
+    def error(layers):
+        return staircase_error(placed, layers).total
+
+    from slicer.report.staircase import staircase_error
+
+    paper = build_schedule(placed, settings.model_copy(update={"strategy": "paper"}))
+    return fit_time_budget(schedule, paper, estimate, error, settings.target_time_s)
 
 
 def check_inside_build_volume(moves: np.ndarray, machine: MachineSpec, name: str) -> None:
