@@ -2,7 +2,10 @@
 
 Prints the layer count, min/max/mean thickness and the count per reason, beside the uniform
 schedule of the same part; `--plot layers.png` draws the paper's Figure 10, `--json` prints one
-object for scripts (with every layer when `--all` is given too).
+object for scripts (with every layer when `--all` is given too). The optimal strategy's budgets
+(`--layers`, `--time`, `--max-cusp`, `--max-error`) choose its schedule; `--time` slices the
+part to estimate it. `--pareto curve.png` slices every strategy and draws staircase error
+against estimated time (slicer.report.pareto); with `--json` the points are in the object.
 """
 from __future__ import annotations
 
@@ -16,6 +19,8 @@ import typer
 from host.slice_options import (DEFAULT_PRESET, DEFAULT_PROFILE, AdaptiveOpt, AxisOpt,
                                 LayerHeightOpt, PresetOpt, ProfileOpt, RegionOpt, RotateOpt,
                                 SetOpt, StrategyOpt, resolve_settings)
+from host.slice_options import (LayersBudgetOpt, MaxCuspOpt, MaxErrorOpt, TimeBudgetOpt,
+                                budget_sets)
 
 
 def register(app: typer.Typer) -> None:
@@ -41,26 +46,51 @@ def layers_command(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
     all_layers: Annotated[bool, typer.Option(
         "--all", help="With --json: every layer too.")] = False,
+    layers: LayersBudgetOpt = None,
+    time_budget: TimeBudgetOpt = None,
+    max_cusp: MaxCuspOpt = None,
+    max_error: MaxErrorOpt = None,
+    pareto: Annotated[Optional[Path], typer.Option(
+        "--pareto", metavar="PNG", help="Slice every strategy and draw staircase error against "
+        "estimated print time, the optimal curve and this schedule marked.",
+        show_default=False)] = None,
 ) -> None:
     from slicer.mesh import load_stl, orient, place_on_bed
     from slicer.schedule import plan_schedule
 
+    sets = list(set_ or ()) + budget_sets(layers, time_budget, max_cusp, max_error)
     printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
-                                         strategy, region, set_)
-    if plot is not None:
-        from host.files import check_plot_path
+                                         strategy, region, sets)
+    from host.files import check_plot_path
 
+    if plot is not None:
         plot = check_plot_path(plot, "--plot")
-    mesh = place_on_bed(orient(load_stl(stl), settings.axis, settings.rotate_deg),
-                        printer.machine)
+    if pareto is not None:
+        pareto = check_plot_path(pareto, "--pareto")
+    raw = load_stl(stl)
+    mesh = place_on_bed(orient(raw, settings.axis, settings.rotate_deg), printer.machine)
     plan = plan_schedule(mesh, settings)
+    time_fit = None
+    if settings.strategy == "optimal" and settings.target_time_s is not None:
+        from dataclasses import replace
+
+        from slicer.pipeline import slice_mesh
+
+        time_fit = slice_mesh(raw, settings, printer.machine).time_fit
+        plan = replace(plan, layers=time_fit.layers)
     uniform = plan_schedule(mesh, settings.model_copy(update={"adaptive": False}))
     summary = schedule_summary(plan, uniform.layers)
     summary["part"] = stl.name
     if all_layers:
         summary["layers"] = [[layer.bottom, layer.top, layer.reason] for layer in plan.layers]
+    if time_fit is not None:
+        summary["time_budget"] = {"budget_s": time_fit.budget, "met": time_fit.met,
+                                  "estimated_s": time_fit.estimated.total,
+                                  "model_s": time_fit.predicted}
     if plot is not None:
         summary["plot"] = str(_plot(plot, mesh, plan, uniform.layers, stl.name))
+    if pareto is not None:
+        summary["pareto"] = _pareto(pareto, raw, settings, printer.machine, stl.name)
     if as_json:
         print(json.dumps(summary))
     else:
@@ -100,6 +130,19 @@ def _plot(path: Path, mesh, plan, uniform_layers, name: str) -> Path:
         raise OSError(exc.errno, f"cannot write the plot: {exc.strerror}", str(path)) from None
 
 
+def _pareto(path: Path, raw, settings, machine, name: str) -> dict:
+    from slicer.report.pareto import pareto, save_pareto
+
+    label = settings.strategy if settings.adaptive else f"uniform {settings.layer_height:g}"
+    data = pareto(raw, settings, machine, chosen_name=f"chosen: {label}")
+    try:
+        save_pareto(path, data, f"{name}: staircase error against print time")
+    except OSError as exc:
+        raise OSError(exc.errno, f"cannot write the plot: {exc.strerror}", str(path)) from None
+    data["plot"] = str(path)
+    return data
+
+
 def _print(summary: dict, plan) -> None:
     reasons = ", ".join(f"{k} {v}" for k, v in summary["reasons"].items())
     print(f"{summary['part']}: {summary['layers']} layers ({summary['strategy']}), "
@@ -114,5 +157,18 @@ def _print(summary: dict, plan) -> None:
     for m in summary["merged"]:
         print(f"merged: flat face at z={m['z']:.4f} into the boundary at {m['into']:.4f} "
               "(closer than th_min)")
+    if "time_budget" in summary:
+        fit = summary["time_budget"]
+        print(f"time budget {fit['budget_s'] / 60:.1f} min: estimated {fit['estimated_s'] / 60:.1f}"
+              f" min ({'met' if fit['met'] else 'NOT met: the fastest schedule tried'}), the "
+              f"per-layer model said {fit['model_s'] / 60:.1f} min")
     if "plot" in summary:
         print(f"plot: {summary['plot']}")
+    if "pareto" in summary:
+        data = summary["pareto"]
+        print(f"{'schedule':<22} {'layers':>6} {'time':>9} {'error mm3':>10} {'error %':>8}")
+        for p in data["points"] + [data["chosen"]]:
+            print(f"{p['name']:<22} {p['layers']:>6} {p['time_s'] / 60:>7.1f} m "
+                  f"{p['error_mm3']:>10.3f} {p['error_pct']:>8.4f}")
+        print(f"optimal curve: {len(data['optimal'])} points (model times); "
+              f"pareto plot: {data['plot']}")

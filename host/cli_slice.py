@@ -16,6 +16,8 @@ import typer
 from host.slice_options import (DEFAULT_PRESET, DEFAULT_PROFILE, AdaptiveOpt, AxisOpt,
                                 JobsOpt, LayerHeightOpt, PresetOpt, ProfileOpt, RegionOpt, RotateOpt,
                                 SetOpt, StrategyOpt, resolve_settings)
+from host.slice_options import (LayersBudgetOpt, MaxCuspOpt, MaxErrorOpt, TimeBudgetOpt,
+                                budget_sets)
 
 # the share of the bar the G-code text takes after the slicing stages
 _GCODE_SHARE = 0.15
@@ -41,6 +43,10 @@ def slice_command(
     strategy: StrategyOpt = None,
     region: RegionOpt = None,
     set_: SetOpt = None,
+    layers: LayersBudgetOpt = None,
+    time_budget: TimeBudgetOpt = None,
+    max_cusp: MaxCuspOpt = None,
+    max_error: MaxErrorOpt = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object for scripts "
                                           "instead of the table.")] = False,
     jobs: JobsOpt = None,
@@ -50,8 +56,9 @@ def slice_command(
     from slicer.pipeline import slice_file
 
     check_part(stl, gcode_ok=False, any_suffix=True)
+    sets = list(set_ or ()) + budget_sets(layers, time_budget, max_cusp, max_error)
     printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
-                                         strategy, region, set_)
+                                         strategy, region, sets)
     out = output if output is not None else stl.with_suffix(".gcode")
     check_output(out, "--output")
     bar = _StageBar(enabled=not as_json and sys.stderr.isatty())
@@ -128,7 +135,16 @@ def _summary(result, printer, out: Path, lines: int) -> dict:
         "facets": result.mesh.facet_count,
         "repairs": list(result.mesh.repairs),
         "timings_s": {k: round(v, 4) for k, v in result.timings.items()},
+        **_time_fit(result.time_fit),
     }
+
+
+def _time_fit(fit) -> dict:
+    """With --time: the budget, whether the full estimate met it, and the model's guess."""
+    if fit is None:
+        return {}
+    return {"time_budget_s": round(fit.budget, 1), "time_budget_met": fit.met,
+            "time_model_s": round(fit.predicted, 1), "time_attempts": fit.attempts}
 
 
 def _hms(seconds: float) -> str:
@@ -154,6 +170,10 @@ def _print_table(summary: dict) -> None:
             ("slicing", f"{sum(summary['timings_s'].values()):.2f} s")]
     if summary["repairs"]:
         rows.insert(0, ("repaired", "; ".join(summary["repairs"])))
+    if "time_budget_s" in summary:
+        met = "met" if summary["time_budget_met"] else "NOT met: the fastest schedule tried"
+        rows.insert(3, ("time budget", f"{_hms(summary['time_budget_s'])}, {met}; the "
+                        f"per-layer model said {_hms(summary['time_model_s'])}"))
     for key, value in rows:
         table.add_row(key, value)
     Console().print(table)

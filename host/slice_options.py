@@ -38,8 +38,25 @@ AdaptiveOpt = Annotated[Optional[bool], typer.Option(
     "--adaptive/--uniform", help="Adaptive or uniform layers (default: the preset's).",
     show_default=False)]
 StrategyOpt = Annotated[Optional[str], typer.Option(
-    "--strategy", metavar="paper|cusp|combined",
-    help="Adaptive strategy: paper, cusp or combined; implies --adaptive.")]
+    "--strategy", metavar="paper|cusp|combined|optimal",
+    help="Adaptive strategy: paper, cusp, combined or optimal (least staircase error for a "
+    "budget); implies --adaptive.")]
+LayersBudgetOpt = Annotated[Optional[int], typer.Option(
+    "--layers", metavar="N", show_default=False,
+    help="Optimal strategy: at most N layers, least staircase error (implies --strategy "
+    "optimal).")]
+TimeBudgetOpt = Annotated[Optional[str], typer.Option(
+    "--time", metavar="DURATION", show_default=False,
+    help="Optimal strategy: least staircase error whose estimated print time fits, e.g. 1h20m, "
+    "95m, 1:20 (implies --strategy optimal).")]
+MaxCuspOpt = Annotated[Optional[float], typer.Option(
+    "--max-cusp", metavar="MM", show_default=False,
+    help="Optimal strategy: fewest layers keeping every layer's cusp under MM (with another "
+    "budget: a limit on top of it).")]
+MaxErrorOpt = Annotated[Optional[float], typer.Option(
+    "--max-error", metavar="PCT", show_default=False,
+    help="Optimal strategy: fewest layers whose staircase error is under PCT % of the part's "
+    "volume.")]
 RegionOpt = Annotated[Optional[list[str]], typer.Option(
     "--region", metavar="SPEC", show_default=False,
     help="A tolerance region, e.g. z=20:35,delta=0.02[,max_cusp=..,th_min=..,th_max=..,"
@@ -54,7 +71,7 @@ JobsOpt = Annotated[Optional[int], typer.Option(
 
 DEFAULT_PROFILE = "generic_marlin"
 DEFAULT_PRESET = "paper"
-ADAPTIVE_STRATEGIES = ("paper", "cusp", "combined")
+ADAPTIVE_STRATEGIES = ("paper", "cusp", "combined", "optimal")
 
 
 def resolve_settings(profile: str = DEFAULT_PROFILE, preset: str = DEFAULT_PRESET,
@@ -88,7 +105,63 @@ def resolve_settings(profile: str = DEFAULT_PROFILE, preset: str = DEFAULT_PRESE
     if not math.isfinite(settings.rotate_deg):
         raise ConfigError(f"--rotate {settings.rotate_deg}: expected an angle in degrees")
     _check_thin_layers(settings)
+    budgets = [settings.target_layers, settings.target_time_s, settings.target_cusp,
+               settings.target_error_pct]
+    if any(b is not None for b in budgets) and settings.strategy != "optimal":
+        raise ConfigError(f"--layers, --time, --max-cusp and --max-error are budgets of the "
+                          f"optimal strategy, not of '{settings.strategy}'")
     return printer, settings
+
+
+def budget_sets(layers: int | None = None, time: str | None = None,
+                max_cusp: float | None = None, max_error: float | None = None) -> list[str]:
+    """The optimal strategy's budget options as `--set` items (ConfigError on a bad value)."""
+    from host.config import ConfigError
+
+    if layers is not None and layers < 1:
+        raise ConfigError(f"--layers {layers}: expected at least 1 layer")
+    for name, value in (("--max-cusp", max_cusp), ("--max-error", max_error)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise ConfigError(f"{name} {value:g}: expected a positive number")
+    sets = []
+    if layers is not None:
+        sets.append(f"target_layers={layers}")
+    if time is not None:
+        sets.append(f"target_time_s={parse_duration(time)}")
+    if max_cusp is not None:
+        sets.append(f"target_cusp={max_cusp}")
+    if max_error is not None:
+        sets.append(f"target_error_pct={max_error}")
+    if len([s for s in sets if not s.startswith("target_cusp")]) > 1:
+        raise ConfigError("--layers, --time and --max-error are budgets of their own: give one "
+                          "(--max-cusp may join any)")
+    if sets:
+        sets.insert(0, "strategy=optimal")
+        sets.insert(1, "adaptive=true")
+    return sets
+
+
+def parse_duration(text: str) -> float:
+    """Seconds in '1h20m', '95m', '45s', '1h', '1:20' (h:mm) or '1:20:30'."""
+    import re
+
+    from host.config import ConfigError
+
+    value = text.strip().lower()
+    clock = re.fullmatch(r"(\d+):([0-5]\d)(?::([0-5]\d))?", value)
+    if clock:
+        h, m, s = clock.groups()
+        seconds = int(h) * 3600 + int(m) * 60 + int(s or 0)
+    else:
+        parts = re.fullmatch(r"(?:(\d+(?:\.\d+)?)h)?(?:(\d+(?:\.\d+)?)m)?(?:(\d+(?:\.\d+)?)s)?",
+                             value)
+        if not value or not parts or not any(parts.groups()):
+            raise ConfigError(f"--time '{text}': expected a duration like 1h20m, 95m or 1:20")
+        h, m, s = (float(g) if g else 0.0 for g in parts.groups())
+        seconds = h * 3600 + m * 60 + s
+    if seconds <= 0:
+        raise ConfigError(f"--time '{text}': the budget must be longer than nothing")
+    return float(seconds)
 
 
 # thinner than any FFF printer lays down; a typo (0.001 for 0.1) would otherwise mean an hour

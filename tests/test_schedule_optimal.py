@@ -281,3 +281,51 @@ def test_error_target_is_met_with_fewer_layers_than_a_finer_budget():
 
 def test_default_preset_is_still_the_paper():
     assert SliceSettings().strategy == "paper"
+
+
+# --- budgets from the command line ----------------------------------------------------------
+
+@pytest.mark.parametrize("text, seconds", [("1h20m", 4800), ("95m", 5700), ("45s", 45),
+                                           ("1:20", 4800), ("1:20:30", 4830), ("1.5h", 5400)])
+def test_durations_parse(text, seconds):
+    from host.slice_options import parse_duration
+
+    assert parse_duration(text) == seconds
+
+
+@pytest.mark.parametrize("text", ["", "1x", "h", "-5m", "0m", "1:75"])
+def test_bad_durations_are_one_line_errors(text):
+    from host.config import ConfigError
+    from host.slice_options import parse_duration
+
+    with pytest.raises(ConfigError, match="--time"):
+        parse_duration(text)
+
+
+def test_budget_options_imply_optimal_and_refuse_other_strategies():
+    from host.config import ConfigError
+    from host.slice_options import budget_sets, resolve_settings
+
+    _, settings = resolve_settings(sets=budget_sets(layers=120, max_cusp=0.04))
+    assert (settings.strategy, settings.adaptive) == ("optimal", True)
+    assert (settings.target_layers, settings.target_cusp) == (120, 0.04)
+    with pytest.raises(ConfigError, match="optimal strategy"):
+        resolve_settings(strategy="paper", sets=budget_sets(layers=120))
+    with pytest.raises(ConfigError, match="give one"):
+        budget_sets(layers=120, time="1h")
+
+
+def test_time_budget_is_met_by_the_full_estimate_and_beats_the_paper():
+    from host.config import load_printer
+    from slicer.mesh import mesh_from_trimesh
+    from slicer.pipeline import slice_mesh
+
+    machine = load_printer("generic_marlin").machine
+    raw = mesh_from_trimesh(trimesh.creation.icosphere(subdivisions=3, radius=6.0))
+    paper = slice_mesh(raw, SliceSettings(), machine)
+    result = slice_mesh(raw, SliceSettings(strategy="optimal",
+                                           target_time_s=paper.stats.time_s), machine)
+    fit = result.time_fit
+    assert fit.met and result.stats.time_s <= paper.stats.time_s * (1 + 1e-9)
+    assert result.stats.time_s == pytest.approx(fit.estimated.total)
+    assert error(result.mesh, result.layers) <= error(paper.mesh, paper.layers) * (1 + TOL)
