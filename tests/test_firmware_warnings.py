@@ -99,3 +99,28 @@ def test_adahost_print_shows_each_warning_once_with_its_line(tmp_path):
     assert any(line.startswith('adahost: printer warning at line 12 (M9999): unknown command')
                for line in lines), lines
     assert done.stdout.strip().startswith("adahost: done: 12 lines")
+
+
+def test_the_daemon_keeps_the_warnings_in_the_job_record(tmp_path):
+    from daemon_helpers import RunningDaemon, wait_until
+
+    from host.daemon.settings import DaemonSettings, PrinterSettings, ServerSettings
+
+    settings = DaemonSettings(server=ServerSettings(max_upload_mb=5), printers=(
+        PrinterSettings(name="marlin", port="sim://generic_marlin?speedup=500",
+                        profile="generic_marlin"),))
+    d = RunningDaemon(settings, tmp_path / "state", slicer=None)
+    try:
+        wait_until(lambda: d.station.workers["marlin"].link == "idle", what="printer connected")
+        job = "M83\n" + "".join(f"G1 X{i} E0.5 F3000\n" for i in range(1, 31)) + "M9999\n"
+        r = d.client.post("/api/v1/jobs", params={"filename": "cold.gcode", "printer": "marlin"},
+                          content=job.encode())
+        final = d.wait_job(r.json()["id"], "done", "failed", "interrupted", "cancelled")
+    finally:
+        d.close()
+    assert final["state"] == "done", final["reason"]  # warnings never stop the job
+    by_text = {w["text"].split(":")[0]: w for w in final["warnings"]}
+    assert by_text["cold extrusion prevented"] == {
+        "text": by_text["cold extrusion prevented"]["text"], "line": 2,
+        "command": "G1 X1 E0.5 F3000", "count": 30}
+    assert by_text['unknown command "M9999"']["line"] == 32

@@ -15,7 +15,9 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from drivers.session_events import LogLine, Progress, SessionEvent, TemperatureReading
+from drivers.firmware_warnings import WarningTally, describe
+from drivers.session_events import (FirmwareWarning, LogLine, Progress, SessionEvent,
+                                    TemperatureReading)
 
 from host.daemon.jobstate import JobState
 
@@ -67,6 +69,8 @@ class ProgressRecorder:
         self._db_layer: int | None = None
         self.heating = True
         self._finishing = False
+        self.warnings = WarningTally()
+        self._warnings_dirty = False
 
     def __call__(self, event: SessionEvent) -> None:
         match event:
@@ -77,6 +81,19 @@ class ProgressRecorder:
                                         **temperature_dict(event))
             case LogLine(direction=direction, text=text):
                 self.worker.log.append(f"{direction}: {text}")
+            case FirmwareWarning():
+                self._warning(event)
+
+    def _warning(self, warning: FirmwareWarning) -> None:
+        """The first of each kind goes into the job's record at once (and to watchers); the
+        counts of repeats are written with the progress, and at the end."""
+        if not self.warnings.add(warning):
+            self._warnings_dirty = True
+            return
+        self.worker.log.append(f"warning: {describe(warning)}")
+        self.worker.store.update(self.job_id, warnings=self.warnings.summary())
+        self.worker.hub.publish("warning", printer=self.worker.name, job=self.job_id,
+                                text=warning.text, line=warning.line, command=warning.command)
 
     def _progress(self, progress: Any) -> None:
         self.latest = self.worker.live = progress
@@ -103,8 +120,10 @@ class ProgressRecorder:
 
     def _write(self, lines_confirmed: int) -> None:
         p = self.latest
+        counts = {"warnings": self.warnings.summary()} if self._warnings_dirty else {}
+        self._warnings_dirty = False
         self.worker.store.update(
-            self.job_id, lines_confirmed=lines_confirmed,
+            self.job_id, **counts, lines_confirmed=lines_confirmed,
             layer=getattr(p, "layer", None), layer_count=getattr(p, "layer_count", None),
             remaining_s=getattr(p, "remaining_s", None))
 

@@ -54,10 +54,10 @@ CREATE TABLE IF NOT EXISTS beds (
     since REAL NOT NULL
 );
 """
-_COLUMNS_ADDED = {"profile": "TEXT", "rank": "REAL"}  # columns newer than the first schema: added on open
+_COLUMNS_ADDED = {"profile": "TEXT", "rank": "REAL", "warnings": "TEXT"}  # columns newer than the first schema: added on open
 _UPDATABLE = frozenset({"gcode_path", "lines_total", "lines_confirmed", "layer",
                         "layer_count", "remaining_s", "estimated_s", "reason", "started",
-                        "finished", "printer"})
+                        "finished", "printer", "warnings"})
 QUEUE_ORDER = "COALESCE(rank, id), id"  # a reordered queue keeps its keys; new jobs go last
 
 
@@ -84,6 +84,9 @@ class Job:
     finished: float | None = None
     profile: str | None = None  # for ANY_PRINTER jobs: the profile the printer must have
     rank: float | None = None  # place in its printer's queue when reordered (else its id)
+    # what the firmware warned about (drivers.firmware_warnings.WarningTally.summary()):
+    # [{"text", "line", "command", "count"}], the first of each kind
+    warnings: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def progress(self) -> float | None:
@@ -135,6 +138,7 @@ class JobStore:
             return None
         data = dict(row)
         data["options"] = json.loads(data["options"])
+        data["warnings"] = json.loads(data["warnings"] or "[]")
         data["state"] = JobState(data["state"])
         return Job(**data)
 
@@ -193,6 +197,8 @@ class JobStore:
             raise ValueError(f"not updatable: {', '.join(sorted(unknown))}"
                              + (" (a state changes through move())" if "state" in unknown
                                 else ""))
+        if "warnings" in fields:
+            fields["warnings"] = json.dumps(fields["warnings"])
         with self._lock:
             if fields:
                 cols = ", ".join(f"{k} = ?" for k in fields)
