@@ -15,19 +15,20 @@ from typing import Annotated, Any, Optional
 import typer
 
 from host.slice_options import (AdaptiveOpt, AxisOpt, LayerHeightOpt, PresetOpt, ProfileOpt,
-                                RegionOpt, RotateOpt, SetOpt, StrategyOpt)
+                                RegionOpt, RotateOpt, SetOpt, StrategyOpt, SupportOpt)
 
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print JSON for scripts instead of a table.")]
 GCODE_SUFFIXES = (".gcode", ".gco", ".g", ".nc")
 
 
-def _resolve(profile, preset, layer_height, axis, rotate, adaptive, strategy, regions, sets):
+def _resolve(profile, preset, layer_height, axis, rotate, adaptive, strategy, regions, sets,
+             support=None):
     """The printer and the (uniform, adaptive) settings pair from the common options."""
     from host.config import apply_overrides
     from host.slice_options import resolve_settings
 
     printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
-                                         strategy, regions, sets)
+                                         strategy, regions, sets, support=support)
     uniform = apply_overrides(settings, adaptive=False)
     adaptive_strategy = settings.strategy if settings.strategy != "uniform" else "paper"
     adaptive_settings = apply_overrides(settings, adaptive=True, strategy=adaptive_strategy)
@@ -62,6 +63,8 @@ def _column(layers: int, thickness: str, seconds: float, filament, settings,
 _ROWS = (("layers", "layers", "{}"), ("layer height (mm)", "layer_height_mm", "{}"),
          ("print time", "print_time", "{}"), ("filament (m)", "filament_m", "{:.2f}"),
          ("filament (g)", "filament_g", "{:.2f}"),
+         ("  of it support (g)", "support_g", "{:.2f}"),
+         ("  support print time", "support_time", "{}"),
          ("machine cost / h (Cmh)", "machine_cost_per_hour", "{:.3f}"),
          ("material (Cr)", "Cr", "{:.3f}"), ("machine (Cm)", "Cm", "{:.3f}"),
          ("printing (Cp = Cr + Cm)", "Cp", "{:.3f}"), ("labour (Cl)", "Cl", "{:.3f}"),
@@ -90,10 +93,11 @@ def estimate(part: Annotated[Path, typer.Argument(help="An STL to slice, or a G-
              profile: ProfileOpt = "generic_marlin", preset: PresetOpt = "paper",
              layer_height: LayerHeightOpt = None, axis: AxisOpt = None, rotate: RotateOpt = None,
              adaptive: AdaptiveOpt = None, strategy: StrategyOpt = None,
-             region: RegionOpt = None, set_: SetOpt = None, as_json: JsonOpt = False) -> None:
+             region: RegionOpt = None, set_: SetOpt = None, support: SupportOpt = None,
+             as_json: JsonOpt = False) -> None:
     """Print time, filament and cost: uniform and adaptive side by side (one column for G-code)."""
     printer, uniform, adaptive_settings = _resolve(profile, preset, layer_height, axis, rotate,
-                                                   adaptive, strategy, region, set_)
+                                                   adaptive, strategy, region, set_, support)
     if part.suffix.lower() in GCODE_SUFFIXES:
         columns = {"G-code": _gcode_column(part, printer.machine, adaptive_settings)}
     else:
@@ -118,8 +122,15 @@ def _stl_columns(part: Path, machine, uniform, adaptive_settings) -> dict[str, d
         result = slice_mesh(mesh, settings, machine)
         filament = filament_from_length(result.stats.filament_mm, machine.filament_diameter,
                                         settings.material_density)
+        extra = None
+        if settings.support != "off":
+            from slicer.supports import support_usage
+
+            used = support_usage(result.moves, result.move_times, machine, settings)
+            extra = {"support_cm3": used.volume_cm3, "support_g": used.grams,
+                     "support_time_s": used.seconds, "support_time": _hms(used.seconds)}
         columns[label] = _column(len(result.layers), _thickness_text(result.layers),
-                                 float(result.move_times.sum()), filament, settings)
+                                 float(result.move_times.sum()), filament, settings, extra)
     return columns
 
 
@@ -147,7 +158,7 @@ def inspect(part: Annotated[Path, typer.Argument(help="The STL to judge.")],
             profile: ProfileOpt = "generic_marlin", preset: PresetOpt = "paper",
             layer_height: LayerHeightOpt = None, axis: AxisOpt = None, rotate: RotateOpt = None,
             adaptive: AdaptiveOpt = None, strategy: StrategyOpt = None,
-            region: RegionOpt = None, set_: SetOpt = None,
+            region: RegionOpt = None, set_: SetOpt = None, support: SupportOpt = None,
             plot: Annotated[Optional[Path], typer.Option(
                 "--plot", help="Write the accuracy plot to this PNG.")] = None,
             exact: Annotated[bool, typer.Option(
@@ -160,7 +171,7 @@ def inspect(part: Annotated[Path, typer.Argument(help="The STL to judge.")],
     from slicer.schedule import build_schedule
 
     printer, uniform, adaptive_settings = _resolve(profile, preset, layer_height, axis, rotate,
-                                                   adaptive, strategy, region, set_)
+                                                   adaptive, strategy, region, set_, support)
     mesh = place_on_bed(orient(load_stl(part), uniform.axis, uniform.rotate_deg),
                         printer.machine)
     schedules = {"uniform": build_schedule(mesh, uniform),
@@ -232,14 +243,14 @@ def preview(part: Annotated[Path, typer.Argument(help="An STL to slice, or a G-c
             profile: ProfileOpt = "generic_marlin", preset: PresetOpt = "paper",
             layer_height: LayerHeightOpt = None, axis: AxisOpt = None, rotate: RotateOpt = None,
             adaptive: AdaptiveOpt = None, strategy: StrategyOpt = None,
-            region: RegionOpt = None, set_: SetOpt = None) -> None:
+            region: RegionOpt = None, set_: SetOpt = None, support: SupportOpt = None) -> None:
     """PNG previews: chosen layers' walls, skin, infill and travel; the layer thickness plot."""
     from host.cli import fail
     from host.slice_options import resolve_settings
     from slicer.report.preview import pick_layers, plot_toolpaths
 
     printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
-                                         strategy, region, set_)
+                                         strategy, region, set_, support=support)
     if part.suffix.lower() in GCODE_SUFFIXES:
         from slicer.gcode_reader import read_moves
 

@@ -18,7 +18,7 @@ import typer
 
 from host.slice_options import (DEFAULT_PRESET, DEFAULT_PROFILE, AdaptiveOpt, AxisOpt,
                                 LayerHeightOpt, PresetOpt, ProfileOpt, RegionOpt, RotateOpt,
-                                SetOpt, StrategyOpt, resolve_settings)
+                                SetOpt, StrategyOpt, SupportOpt, resolve_settings)
 from host.slice_options import (LayersBudgetOpt, MaxCuspOpt, MaxErrorOpt, TimeBudgetOpt,
                                 budget_sets)
 
@@ -40,6 +40,7 @@ def layers_command(
     strategy: StrategyOpt = None,
     region: RegionOpt = None,
     set_: SetOpt = None,
+    support: SupportOpt = None,
     plot: Annotated[Optional[Path], typer.Option(
         "--plot", metavar="PNG", help="Draw Figure 10 (thickness against Z, uniform beside "
         "adaptive, with the part's silhouette) to this file.", show_default=False)] = None,
@@ -60,7 +61,7 @@ def layers_command(
 
     sets = list(set_ or ()) + budget_sets(layers, time_budget, max_cusp, max_error)
     printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
-                                         strategy, region, sets)
+                                         strategy, region, sets, support=support)
     from host.files import check_plot_path
 
     if plot is not None:

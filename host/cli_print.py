@@ -19,7 +19,7 @@ import typer
 
 from host.slice_options import (DEFAULT_PRESET, AdaptiveOpt, AxisOpt, JobsOpt,
                                 LayerHeightOpt, PresetOpt, PrintProfileOpt, RegionOpt,
-                                RotateOpt, SetOpt, StrategyOpt)
+                                RotateOpt, SetOpt, StrategyOpt, SupportOpt)
 
 _REFRESH_S = 0.25
 
@@ -46,6 +46,7 @@ def print_command(
     strategy: StrategyOpt = None,
     region: RegionOpt = None,
     set_: SetOpt = None,
+    support: SupportOpt = None,
     jobs: JobsOpt = None,
     gcode_out: Annotated[Optional[Path], typer.Option(
         "--gcode-out", "-o", help="Keep the sliced G-code here (default: a temporary file).",
@@ -82,7 +83,7 @@ def print_command(
         raise fail(f"--flow {flow}: must be one of {', '.join(RULES)}")
     profile, why = profile_for_port(port, profile)
     printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
-                                         strategy, region, set_)
+                                         strategy, region, set_, support=support)
     try:
         check_port(port)
     except PortError as exc:

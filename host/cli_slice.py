@@ -15,7 +15,7 @@ import typer
 
 from host.slice_options import (DEFAULT_PRESET, DEFAULT_PROFILE, AdaptiveOpt, AxisOpt,
                                 JobsOpt, LayerHeightOpt, PresetOpt, ProfileOpt, RegionOpt, RotateOpt,
-                                SetOpt, StrategyOpt, resolve_settings)
+                                SetOpt, StrategyOpt, SupportOpt, resolve_settings)
 from host.slice_options import (LayersBudgetOpt, MaxCuspOpt, MaxErrorOpt, TimeBudgetOpt,
                                 budget_sets)
 
@@ -43,6 +43,7 @@ def slice_command(
     strategy: StrategyOpt = None,
     region: RegionOpt = None,
     set_: SetOpt = None,
+    support: SupportOpt = None,
     layers: LayersBudgetOpt = None,
     time_budget: TimeBudgetOpt = None,
     max_cusp: MaxCuspOpt = None,
@@ -58,7 +59,7 @@ def slice_command(
     check_part(stl, gcode_ok=False, any_suffix=True)
     sets = list(set_ or ()) + budget_sets(layers, time_budget, max_cusp, max_error)
     printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
-                                         strategy, region, sets)
+                                         strategy, region, sets, support=support)
     out = output if output is not None else stl.with_suffix(".gcode")
     check_output(out, "--output")
     bar = _StageBar(enabled=not as_json and sys.stderr.isatty())

@@ -61,6 +61,14 @@ RegionOpt = Annotated[Optional[list[str]], typer.Option(
     "--region", metavar="SPEC", show_default=False,
     help="A tolerance region, e.g. z=20:35,delta=0.02[,max_cusp=..,th_min=..,th_max=..,"
     "box=x0:y0:x1:y1]; repeatable.")]
+SupportOpt = Annotated[Optional[str], typer.Option(
+    "--support", metavar="off|buildplate|everywhere", show_default=False,
+    help="Support under overhangs steeper than support_angle: off, buildplate (columns standing "
+    "on the bed, and in the part's holes) or everywhere (also standing on the part).")]
+OrientOpt = Annotated[Optional[str], typer.Option(
+    "--orient", metavar="auto", show_default=False,
+    help="auto: try the part's axes and quarter turns, keep the one needing the least support "
+    "(ties: the shortest print); overrides --axis/--rotate.")]
 SetOpt = Annotated[Optional[list[str]], typer.Option(
     "--set", metavar="KEY=VALUE", show_default=False,
     help="Any slice setting as key=value (e.g. infill_density=0.2); repeatable.")]
@@ -78,7 +86,8 @@ def resolve_settings(profile: str = DEFAULT_PROFILE, preset: str = DEFAULT_PRESE
                      layer_height: float | None = None, axis: str | None = None,
                      rotate: float | None = None, adaptive: bool | None = None,
                      strategy: str | None = None, regions: list[str] | None = None,
-                     sets: list[str] | None = None) -> tuple["PrinterProfile", "SliceSettings"]:
+                     sets: list[str] | None = None, support: str | None = None
+                     ) -> tuple["PrinterProfile", "SliceSettings"]:
     """The printer profile and the preset with the command line applied on top.
 
     Precedence: preset < `--set` < the named options. ConfigError (one line) on a bad value.
@@ -101,7 +110,8 @@ def resolve_settings(profile: str = DEFAULT_PROFILE, preset: str = DEFAULT_PRESE
     region_values = tuple(parse_region(r) for r in regions) if regions else None
     settings = apply_overrides(settings, list(sets or ()), layer_height=layer_height, axis=axis,
                                rotate_deg=rotate, adaptive=adaptive, strategy=strategy,
-                               regions=region_values)
+                               regions=region_values,
+                               support=support.lower() if support else None)
     if not math.isfinite(settings.rotate_deg):
         raise ConfigError(f"--rotate {settings.rotate_deg}: expected an angle in degrees")
     _check_thin_layers(settings)

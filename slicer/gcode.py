@@ -24,7 +24,9 @@ from slicer.settings import MachineSpec, SliceSettings
 _PAD = 0  # a byte that never appears in G-code; dropped at the end
 BATCH_ROWS = 1 << 15  # moves formatted per numpy pass (about 2 MB of text matrix)
 _TYPE_NAMES = {mv.WALL_OUTER: "WALL-OUTER", mv.WALL_INNER: "WALL-INNER", mv.INFILL: "FILL",
-               mv.SKIN: "SKIN", mv.SKIRT: "SKIRT"}
+               mv.SKIN: "SKIN", mv.SKIRT: "SKIRT", mv.SUPPORT: "SUPPORT",
+               mv.SUPPORT_INTERFACE: "SUPPORT-INTERFACE", mv.BRIDGE: "BRIDGE",
+               mv.OVERHANG: "OVERHANG"}
 # field letter, move-array column, scale to mm/min or mm, decimals
 _FIELDS = (("F", "f", 60.0, 1), ("X", "x", 1.0, 3), ("Y", "y", 1.0, 3), ("Z", "z", 1.0, 3),
            ("E", "e", 1.0, 5))

@@ -32,13 +32,16 @@ _INCH = 25.4
 _TYPE_KINDS = {
     "wall-outer": mv.WALL_OUTER, "wall-inner": mv.WALL_INNER, "fill": mv.INFILL,
     "infill": mv.INFILL, "skin": mv.SKIN, "top/bottom": mv.SKIN, "skirt": mv.SKIRT,
-    "skirt/brim": mv.SKIRT, "brim": mv.SKIRT, "support": mv.INFILL, "support-interface": mv.SKIN,
+    "skirt/brim": mv.SKIRT, "brim": mv.SKIRT, "support": mv.SUPPORT,
+    "support-interface": mv.SUPPORT_INTERFACE, "bridge": mv.BRIDGE, "overhang": mv.OVERHANG,
     "external perimeter": mv.WALL_OUTER, "outer wall": mv.WALL_OUTER,
-    "perimeter": mv.WALL_INNER, "inner wall": mv.WALL_INNER, "overhang perimeter": mv.WALL_OUTER,
+    "perimeter": mv.WALL_INNER, "inner wall": mv.WALL_INNER, "overhang perimeter": mv.OVERHANG,
     "internal infill": mv.INFILL, "sparse infill": mv.INFILL, "solid infill": mv.SKIN,
     "internal solid infill": mv.SKIN, "top solid infill": mv.SKIN, "top surface": mv.SKIN,
-    "bottom surface": mv.SKIN, "bridge infill": mv.SKIN, "gap fill": mv.SKIN,
-    "wall-outer-first": mv.WALL_OUTER,
+    "bottom surface": mv.SKIN, "bridge infill": mv.BRIDGE, "gap fill": mv.SKIN,
+    "wall-outer-first": mv.WALL_OUTER, "support material": mv.SUPPORT,
+    "support material interface": mv.SUPPORT_INTERFACE, "support transition": mv.SUPPORT,
+    "overhang wall": mv.OVERHANG,
 }
 _STOP_CODES = {"G4", "G28", "M400", "M109", "M190", "M116"}
 

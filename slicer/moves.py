@@ -18,9 +18,12 @@ MOVE_DTYPE = np.dtype([
 
 # values of the `kind` field
 TRAVEL, WALL_OUTER, WALL_INNER, INFILL, SKIN, SKIRT, RETRACT, UNRETRACT = range(8)
+SUPPORT, SUPPORT_INTERFACE, BRIDGE, OVERHANG = range(8, 12)
 KIND_NAMES = ("travel", "wall-outer", "wall-inner", "infill", "skin", "skirt", "retract",
-              "unretract")
-EXTRUDING_KINDS = (WALL_OUTER, WALL_INNER, INFILL, SKIN, SKIRT)
+              "unretract", "support", "support-interface", "bridge", "overhang")
+EXTRUDING_KINDS = (WALL_OUTER, WALL_INNER, INFILL, SKIN, SKIRT, SUPPORT, SUPPORT_INTERFACE,
+                   BRIDGE, OVERHANG)
+SUPPORT_KINDS = (SUPPORT, SUPPORT_INTERFACE)
 
 
 def empty(n: int = 0) -> np.ndarray:

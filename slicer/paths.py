@@ -32,3 +32,10 @@ class LayerPaths:
     infill: np.ndarray = field(default_factory=_no_segments)  # (M, 2, 2) sparse raster lines
     skin: np.ndarray = field(default_factory=_no_segments)  # (K, 2, 2) solid top/bottom lines
     infill_angle: float = 0.0  # degrees, for previews and tests
+    bridges: np.ndarray = field(default_factory=_no_segments)  # (B, 2, 2) skin over air
+    bridge_area: object = None  # shapely geometry of the bridged air, or None
+    overhang: object = None  # shapely geometry of the section over air, or None
+    support: np.ndarray = field(default_factory=_no_segments)  # (S, 2, 2) sparse support body
+    support_loops: list = field(default_factory=list)  # closed (N, 2) support outlines
+    support_interface: np.ndarray = field(default_factory=_no_segments)  # (I, 2, 2) dense
+    support_interface_loops: list = field(default_factory=list)  # closed (N, 2) outlines

@@ -1,8 +1,8 @@
 """The one slicing orchestrator: STL to move array to G-code, each stage's value handed on.
 
 load -> orient (build axis, rotation, placed on the bed) -> schedule [Layer] -> sections
-[MultiPolygon] -> regions [LayerPaths] -> toolpath (move array) -> estimate (seconds per move)
--> G-code text, generated lazily by `SliceResult.gcode_lines()` or written by `write_gcode`.
+[MultiPolygon] -> supports (overhangs, support areas and lines) -> regions [LayerPaths] ->
+toolpath (move array) -> estimate (seconds per move) -> G-code text, generated lazily by `SliceResult.gcode_lines()` or written by `write_gcode`.
 No stage reaches back; the CLI, the daemon and the benchmark all run this.
 """
 from __future__ import annotations
@@ -27,6 +27,7 @@ from slicer.paths import LayerPaths
 from slicer.regions import plan_regions
 from slicer.schedule import build_schedule
 from slicer.settings import MachineSpec, SliceSettings
+from slicer.supports import SupportPlan, plan_overhangs_and_supports
 from slicer.toolpath import bed_bounds, plan_moves
 
 Progress = Callable[[str, float], None]
@@ -34,7 +35,7 @@ Progress = Callable[[str, float], None]
 # rough share of the slicing time each stage takes (measured on the shared models with
 # bench/bench_slice.py), so a progress bar moves evenly
 STAGE_WEIGHTS = {"load": 0.10, "orient": 0.01, "schedule": 0.09, "sections": 0.15,
-                 "regions": 0.40, "toolpath": 0.15, "estimate": 0.10}
+                 "supports": 0.05, "regions": 0.35, "toolpath": 0.15, "estimate": 0.10}
 
 
 @dataclass
@@ -51,7 +52,8 @@ class SliceResult:
     stats: JobStats
     timings: dict[str, float] = field(default_factory=dict)  # seconds per stage
     source: str | None = None  # the STL's file name
-    time_fit: object = None  # optimal strategy with a time budget: slicer.time_budget.TimeFit
+    time_fit: object = None
+    supports: SupportPlan | None = None  # the support areas and lines (None: support off)  # optimal strategy with a time budget: slicer.time_budget.TimeFit
 
     def _meta(self) -> dict:
         return {"move_times": self.move_times, "stats": self.stats, "source": self.source}
@@ -113,33 +115,37 @@ def _slice(mesh: Mesh, settings: SliceSettings, machine: MachineSpec, stages: _S
     if settings.adaptive and settings.strategy == "optimal" and settings.target_time_s:
         time_fit = stages.run("schedule", _fit_time, placed, settings, machine)
         layers = time_fit.layers
-        sections, layer_paths, moves, starts, times = time_fit.estimated.run
+        sections, layer_paths, moves, starts, times, support = time_fit.estimated.run
     else:
         layers = stages.run("schedule", build_schedule, placed, settings)
-        sections, layer_paths, moves, starts, times = _toolpaths(placed, layers, settings,
-                                                                 machine, stages.run)
+        sections, layer_paths, moves, starts, times, support = _toolpaths(
+            placed, layers, settings, machine, stages.run)
     stats = job_stats(moves, layers, settings, machine, times)
     if stages.progress:
         stages.progress("sliced", 1.0)
     return SliceResult(mesh=placed, settings=settings, machine=machine, layers=list(layers),
                        sections=list(sections), layer_paths=list(layer_paths), moves=moves,
                        layer_starts=starts, move_times=times, stats=stats,
-                       timings=stages.timings, source=source, time_fit=time_fit)
+                       timings=stages.timings, source=source, time_fit=time_fit,
+                       supports=support if settings.support != "off" else None)
 
 
 def _toolpaths(placed: Mesh, layers: list[Layer], settings: SliceSettings,
                machine: MachineSpec, run):
-    """sections, layer paths, moves, layer starts and move times of a schedule."""
+    """sections, layer paths, moves, layer starts, move times and support plan of a
+    schedule."""
     if not layers:
         raise SliceError(f"part {placed.name}: the schedule has no layers")
     sections = run("sections", slice_sections, placed,
                    np.array([layer.slice_z for layer in layers]))
-    layer_paths = run("regions", plan_regions, sections, layers, settings)
+    overhang, support = run("supports", plan_overhangs_and_supports, sections, layers, settings)
+    layer_paths = run("regions", plan_regions, sections, layers, settings, overhang=overhang,
+                      supports=support)
     moves, starts = run("toolpath", plan_moves, layer_paths, settings, machine,
                         sections=sections)
     check_inside_build_volume(moves, machine, placed.name)
     times = run("estimate", move_times, moves, machine)
-    return sections, layer_paths, moves, starts, times
+    return sections, layer_paths, moves, starts, times, support
 
 
 def _fit_time(placed: Mesh, settings: SliceSettings, machine: MachineSpec):

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
+from slicer.bridges import Bridges, no_bridges, plan_bridges
 from slicer.errors import SliceError
 from slicer.infill import infill_spacing, layer_angle, raster
 from slicer.layers import Layer
@@ -26,6 +27,7 @@ from slicer.paths import LayerPaths
 from slicer.perimeters import LayerWalls, offset_regions, plan_walls
 from slicer.settings import SliceSettings
 from slicer.skins import drop_narrow, intersect_regions, solid_regions, subtract_regions
+from slicer.supports import SupportPlan, no_support
 
 # Raster pieces shorter than this fraction of a line width are dropped: printed, they are blobs.
 MIN_SEGMENT_WIDTHS = 0.5
@@ -45,6 +47,9 @@ class RegionStages:
     sparse_area: np.ndarray | None = None  # where sparse infill goes, per layer
     skin: list[np.ndarray] | None = None
     infill: list[np.ndarray] | None = None
+    overhang: np.ndarray | None = None  # per layer, the section over air (slicer/supports.py)
+    supports: SupportPlan | None = None
+    bridges: Bridges | None = None
 
     def plan_walls(self) -> None:
         self.walls = plan_walls(self.sections, self.settings)
@@ -74,6 +79,24 @@ class RegionStages:
         sparse = drop_narrow(sparse, MIN_SKIN_WIDTHS * w, grow=overlap)
         self.sparse_area = intersect_regions(sparse, grown)
 
+    def plan_bridges(self) -> None:
+        """Skin over air held on two sides becomes bridge lines (slicer/bridges.py)."""
+        n = len(self.layers)
+        if not self.settings.bridges or self.overhang is None:
+            self.bridges = no_bridges(n)
+            return
+        sections = np.empty(n, dtype=object)
+        sections[:] = list(self.sections)
+        supported = None
+        if self.supports is not None and self.settings.support != "off":
+            supported = _support_under(self.supports, self.settings)
+        self.bridges = plan_bridges(self.overhang, sections, self.skin_area,
+                                    self.settings.extrusion_width, supported)
+        has = ~shapely.is_empty(self.bridges.skin)
+        if has.any():
+            self.skin_area = self.skin_area.copy()
+            self.skin_area[has] = subtract_regions(self.skin_area[has], self.bridges.skin[has])
+
     def plan_lines(self) -> None:
         s = self.settings
         w = s.extrusion_width
@@ -87,19 +110,46 @@ class RegionStages:
             self.infill = raster(self.sparse_area, angles, spacing, min_length)
 
     def result(self) -> list[LayerPaths]:
+        n = len(self.layers)
+        sup = self.supports or no_support(n)
+        br = self.bridges or no_bridges(n)
+        over = self.overhang
         return [LayerPaths(index=i, layer=layer, walls=self.walls[i].loops,
                            infill=self.infill[i], skin=self.skin[i],
-                           infill_angle=layer_angle(i, self.settings))
+                           infill_angle=layer_angle(i, self.settings),
+                           bridges=br.lines[i],
+                           bridge_area=None if br.air[i].is_empty else br.air[i],
+                           overhang=None if over is None or over[i].is_empty else over[i],
+                           support=sup.body[i], support_loops=sup.loops[i],
+                           support_interface=sup.interface[i],
+                           support_interface_loops=sup.interface_loops[i])
                 for i, layer in enumerate(self.layers)]
 
 
-def plan_regions(sections: Sequence, layers: Sequence[Layer],
-                 settings: SliceSettings) -> list[LayerPaths]:
-    """Walls, skin and infill of every layer from its section ((Multi)Polygon, bed mm)."""
+def _support_under(plan: SupportPlan, settings: SliceSettings) -> np.ndarray:
+    """Per layer, the air that support stands under: the support area of the layer below
+    the z gap (its lines' plastic reaches the area's edge)."""
+    n = len(plan.area)
+    drop = settings.support_z_gap_layers + 1
+    out = np.empty(n, dtype=object)
+    out[:] = shapely.MultiPolygon()
+    if n > drop:
+        src = plan.area[:n - drop]
+        has = np.flatnonzero(~shapely.is_empty(src))
+        out[has + drop] = src[has]
+    return out
+
+
+def plan_regions(sections: Sequence, layers: Sequence[Layer], settings: SliceSettings,
+                 overhang: np.ndarray | None = None,
+                 supports: SupportPlan | None = None) -> list[LayerPaths]:
+    """Walls, skin and infill of every layer from its section ((Multi)Polygon, bed mm), with
+    bridges over the `overhang` air and the `supports` lines handed on to the toolpath."""
     if len(sections) != len(layers):
         raise SliceError(f"region stages got {len(sections)} sections for {len(layers)} layers")
-    stages = RegionStages(sections, layers, settings)
+    stages = RegionStages(sections, layers, settings, overhang=overhang, supports=supports)
     stages.plan_walls()
     stages.plan_skin_areas()
+    stages.plan_bridges()
     stages.plan_lines()
     return stages.result()

@@ -13,6 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 Axis = Literal["x", "y", "z"]
 Strategy = Literal["uniform", "paper", "cusp", "combined", "optimal"]
+SupportMode = Literal["off", "buildplate", "everywhere"]
 
 
 class _Strict(BaseModel):
@@ -74,6 +75,23 @@ class SliceSettings(_Strict):
     infill_angles: tuple[float, ...] = (0.0, 90.0)  # raster angle alternates layer by layer
     infill_overlap: float = Field(0.15, ge=0, le=1)  # fraction of line width into the walls
     extrusion_multiplier: float = Field(1.0, gt=0, le=2)
+
+    # support (slicer/supports.py) and the part's own overhangs and bridges
+    support: SupportMode = "off"  # buildplate: only columns standing on the bed (and in holes)
+    support_angle: float = Field(55.0, gt=0, lt=90)  # degrees from vertical needing support
+    support_z_gap_layers: int = Field(1, ge=0, le=5)  # empty layers above and below support
+    support_xy_distance: float = Field(0.3, ge=0, le=5)  # mm of air beside the part
+    support_interface_thickness: float = Field(0.6, ge=0)  # mm of dense lines under the part
+    support_interface_density: float = Field(0.8, gt=0, le=1)
+    support_density: float = Field(0.15, gt=0, le=1)  # the sparse body
+    support_pattern: Literal["lines", "grid"] = "lines"
+    support_line_angle: float = 0.0  # degrees; the interface crosses it
+    support_in_holes: bool = True  # buildplate support also stands in the part's holes
+    bridges: bool = True  # skin over air anchored on two sides: lines across the span
+    bridge_speed: float = Field(25.0, gt=0)
+    bridge_flow: float = Field(1.0, gt=0, le=2)  # times the normal extrusion
+    bridge_fan_percent: float = Field(100.0, ge=0, le=100)
+    overhang_speed: float = Field(30.0, gt=0)  # outer walls hanging past the wall below
 
     # temperatures
     hotend_temp: float = Field(200.0, ge=0)

@@ -21,6 +21,7 @@ import numpy as np
 import shapely
 
 from slicer import moves as mv
+from slicer.bridges import mark_hanging
 from slicer.paths import LayerPaths, Loop
 from slicer.settings import MachineSpec, SliceSettings
 
@@ -73,7 +74,7 @@ def _ordered_strokes(paths: LayerPaths, settings: SliceSettings, machine: Machin
     pos = start
     parts: list[tuple[np.ndarray, np.ndarray]] = []
     if skirt and settings.skirt_loops:
-        for loop in _skirt_loops(paths.walls, settings, machine):
+        for loop in _skirt_loops(_first_layer_outline(paths), settings, machine):
             pts = _closed_from(loop, _nearest(loop, pos))
             parts.append((pts, _stroke_kinds(len(pts), mv.SKIRT)))
             pos = pts[-1]
@@ -81,7 +82,19 @@ def _ordered_strokes(paths: LayerPaths, settings: SliceSettings, machine: Machin
         pts = _closed_from(loop.points, first)
         parts.append((pts, _stroke_kinds(len(pts), loop.kind)))
         pos = pts[-1]
-    for segments, kind in ((paths.skin, mv.SKIN), (paths.infill, mv.INFILL)):
+    for segments, kind in ((paths.bridges, mv.BRIDGE), (paths.skin, mv.SKIN),
+                           (paths.infill, mv.INFILL)):
+        pts = order_raster(segments, pos)
+        if len(pts):
+            parts.append((pts, np.tile(np.array([mv.TRAVEL, kind], np.uint8), len(pts) // 2)))
+            pos = pts[-1]
+    for loops, segments, kind in (
+            (paths.support_loops, paths.support, mv.SUPPORT),
+            (paths.support_interface_loops, paths.support_interface, mv.SUPPORT_INTERFACE)):
+        for loop in loops:
+            pts = _closed_from(loop, _nearest(loop, pos))
+            parts.append((pts, _stroke_kinds(len(pts), kind)))
+            pos = pts[-1]
         pts = order_raster(segments, pos)
         if len(pts):
             parts.append((pts, np.tile(np.array([mv.TRAVEL, kind], np.uint8), len(pts) // 2)))
@@ -226,12 +239,20 @@ def _chain_ends(segs: np.ndarray, chains: list[np.ndarray]) -> tuple[np.ndarray,
     return entries, exits
 
 
-def _skirt_loops(walls: Sequence[Loop], settings: SliceSettings,
+def _first_layer_outline(paths: LayerPaths) -> list[np.ndarray]:
+    """The points the skirt goes around: the walls and any support on the bed."""
+    pts = [np.asarray(w.points, float) for w in paths.walls]
+    pts += [np.asarray(p, float) for p in paths.support_loops + paths.support_interface_loops]
+    pts += [s.reshape(-1, 2) for s in (paths.support, paths.support_interface) if len(s)]
+    return pts
+
+
+def _skirt_loops(outline: Sequence[np.ndarray], settings: SliceSettings,
                  machine: MachineSpec) -> list[np.ndarray]:
     """Skirt loops around the first layer's convex hull, outermost first, those on the bed."""
-    if not walls:
+    if not outline:
         return []
-    hull = shapely.MultiPoint(np.concatenate([np.asarray(w.points, float) for w in walls]))
+    hull = shapely.MultiPoint(np.concatenate(outline))
     hull = hull.convex_hull
     width = settings.extrusion_width
     x0, y0, x1, y1 = bed_bounds(machine)
@@ -263,6 +284,7 @@ def _rows(pts: np.ndarray, kinds: np.ndarray, layer_of: np.ndarray,
     retraction and lift; all layers at once.
     """
     n = len(pts)
+    kinds = mark_hanging(pts, kinds, layer_of, layer_paths)
     tops = np.array([p.layer.top for p in layer_paths])
     per_mm = np.array([extrusion_per_mm(settings, machine, p.layer.thickness)
                        for p in layer_paths])
@@ -283,6 +305,9 @@ def _rows(pts: np.ndarray, kinds: np.ndarray, layer_of: np.ndarray,
     lifted = event & (lift > 0)
     z_speed = min(settings.travel_speed, machine.max_feedrate[2])
     speed = np.where(layer_of == 0, settings.first_layer_speed, settings.print_speed)
+    speed = np.where(kinds == mv.BRIDGE, settings.bridge_speed, speed)
+    speed = np.where(kinds == mv.OVERHANG, np.minimum(speed, settings.overhang_speed), speed)
+    flow = np.where(kinds == mv.BRIDGE, settings.bridge_flow, 1.0)
     idx = np.arange(n)
     keys, cols = [], []
 
@@ -292,7 +317,7 @@ def _rows(pts: np.ndarray, kinds: np.ndarray, layer_of: np.ndarray,
                      np.broadcast_to(f, n)[where], np.broadcast_to(kind, n)[where]))
 
     add(_MAIN, np.ones(n, bool), pts, np.where(lifted, z + lift, z),
-        np.where(travel, 0.0, length * per_mm[layer_of]),
+        np.where(travel, 0.0, length * per_mm[layer_of] * flow),
         np.where(travel, settings.travel_speed, speed), kinds)
     if retract > 0:
         add(_RETRACT, event, prev_xy, prev_z, -retract, machine.retract_speed, mv.RETRACT)

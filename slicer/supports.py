@@ -1,0 +1,355 @@
+"""Support: where each layer needs material under the part above, and the lines that fill it.
+
+Per layer i the overhang is the part of the section hanging more than t_i * tan(angle) past
+the section below (the angle from vertical, t_i the layer's own thickness, so adaptive layers
+get the same slope limit as uniform ones). It is carried down the layers as columns of air,
+each column stopping where it meets the part: C_j = (C_{j+1} | O_{j+1}) - S_j. That recursion is
+the one sequential step (a column cannot know where it ends before the layer below is known);
+it runs on the support areas alone, which are small, and skips the layers with none. Everything
+else (the overhangs, the gaps, the xy clearance, the raster lines) is one vectorised shapely
+call over all layers.
+
+Modes: `buildplate` keeps the columns that reach the bed (R_j = C_j & R_{j-1}, bottom up), plus,
+with `support_in_holes`, the columns inside the section's convex hull, which stand on the part
+in its horizontal holes (the paper's Design B was printed "with a support structure in the
+holes"); `everywhere` keeps every column. The support stays `support_z_gap_layers` layers below
+the part and above any part it stands on, and `support_xy_distance` mm beside it (after the
+columns are grown a line width outwards, so thin slivers of slope still hold a line); the extruded
+lines are kept half a line inside the area, so the plastic keeps that clearance too.
+
+The top `support_interface_thickness` mm under the part are dense interface lines (crossing the
+body lines) with a loop round each island, the rest is the sparse body (`lines`, stacking
+layer on layer like walls, or `grid`) with one loop around each island so narrow columns
+still stand.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from slicer import moves as mv
+from slicer.infill import raster
+from slicer.layers import Layer
+from slicer.settings import MachineSpec, SliceSettings
+from slicer.skins import OVERLAY_GRID
+
+# Support pieces smaller than this many line widths squared print as blobs, not support.
+MIN_AREA_WIDTHS2 = 1.0
+# Section simplification (mm) for the support geometry: far below the xy clearance.
+SIMPLIFY_MM = 0.02
+_EMPTY = shapely.MultiPolygon()
+
+
+@dataclass(frozen=True)
+class SupportPlan:
+    """Per layer: the support areas and their extrusion paths (bed mm)."""
+
+    overhang: np.ndarray  # object array: the part of each section needing support below it
+    area: np.ndarray  # object array: where support material goes (clearances applied)
+    interface_area: np.ndarray  # the dense part of `area`
+    body: list[np.ndarray]  # (M, 2, 2) sparse lines per layer
+    interface: list[np.ndarray]  # (K, 2, 2) dense lines per layer
+    loops: list[list[np.ndarray]]  # closed (N, 2) outlines around the body islands per layer
+    interface_loops: list[list[np.ndarray]]  # and around the interface islands: the dense
+    # lines lie on the bed's grid, so this is what takes the plastic out to the area's edge
+
+    def volume_mm3(self, layers: Sequence[Layer], line_width: float) -> float:
+        """Plastic in the support: line length x width x layer thickness."""
+        total = 0.0
+        for i, layer in enumerate(layers):
+            length = _segment_length(self.body[i]) + _segment_length(self.interface[i])
+            length += sum(_loop_length(p) for p in self.loops[i] + self.interface_loops[i])
+            total += length * line_width * layer.thickness
+        return total
+
+
+@dataclass(frozen=True)
+class SupportUsage:
+    """What the support of a sliced job costs: it is material and machine time like the part's
+    (the paper's cost model counts support material in Cr, and its time in Cm)."""
+
+    volume_cm3: float
+    grams: float
+    seconds: float
+
+
+def support_usage(moves: np.ndarray, move_times: np.ndarray, machine: MachineSpec,
+                  settings: SliceSettings) -> SupportUsage:
+    """Filament and time of the support rows of a move array (travel to and within the
+    support is counted with the part)."""
+    is_support = np.isin(moves["kind"], mv.SUPPORT_KINDS)
+    de = np.diff(moves["e"], prepend=moves["e"][:1])
+    mm = float(de[is_support].sum())
+    cm3 = mm * math.pi * machine.filament_diameter ** 2 / 4 / 1000.0
+    return SupportUsage(cm3, cm3 * settings.material_density,
+                        float(np.asarray(move_times)[is_support].sum()))
+
+
+def no_support(n: int) -> SupportPlan:
+    empty = _empties(n)
+    return SupportPlan(overhang=empty, area=empty.copy(), interface_area=empty.copy(),
+                       body=[np.zeros((0, 2, 2)) for _ in range(n)],
+                       interface=[np.zeros((0, 2, 2)) for _ in range(n)],
+                       loops=[[] for _ in range(n)], interface_loops=[[] for _ in range(n)])
+
+
+def overhang_regions(sections: np.ndarray, layers: Sequence[Layer],
+                     angle_deg: float) -> np.ndarray:
+    """Per layer, its section hanging more than t * tan(angle) past the section below."""
+    n = len(layers)
+    out = _empties(n)
+    if n < 2:
+        return out
+    reach = np.array([layer.thickness for layer in layers[1:]]) * math.tan(math.radians(angle_deg))
+    below = shapely.buffer(sections[:-1], reach, quad_segs=4, join_style="mitre", mitre_limit=2)
+    shapely.prepare(below)
+    inside = shapely.covers(below, sections[1:])
+    rest = np.flatnonzero(~inside & ~shapely.is_empty(sections[1:]))
+    out[rest + 1] = _difference(sections[1:][rest], below[rest])
+    return out
+
+
+def plan_overhangs_and_supports(sections: Sequence, layers: Sequence[Layer],
+                                settings: SliceSettings) -> tuple[np.ndarray, SupportPlan]:
+    """Per layer the section over air, and the support plan (empty when support is off)."""
+    parts = _simplified(sections)
+    overhang = overhang_regions(parts, layers, settings.support_angle)
+    return overhang, plan_supports(sections, layers, settings, overhang=overhang, parts=parts)
+
+
+def plan_supports(sections: Sequence, layers: Sequence[Layer], settings: SliceSettings,
+                  overhang: np.ndarray | None = None,
+                  parts: np.ndarray | None = None) -> SupportPlan:
+    """The support of every layer (nothing when `settings.support` is "off")."""
+    n = len(layers)
+    if settings.support == "off" or n < 2:
+        return no_support(n)
+    s = settings
+    w = s.extrusion_width
+    if parts is None:
+        parts = _simplified(sections)
+    if overhang is None:
+        overhang = overhang_regions(parts, layers, s.support_angle)
+    columns = _columns(parts, _footprints(overhang, parts, layers, s.support_angle))
+    if s.support == "buildplate":
+        columns = _standing_on_bed(columns, parts if s.support_in_holes else None)
+    area = _clearances(columns, parts, layers, s)
+    interface_area = _interface(area, columns, layers, s)
+    body_area = _subtract(area, interface_area)
+    inset = 0.5 * w  # the plastic, not just its centre line, keeps the clearance
+    body_path = _open(shapely.buffer(body_area, -inset, join_style="mitre", mitre_limit=2), w)
+    face_path = _open(shapely.buffer(interface_area, -inset, join_style="mitre",
+                                     mitre_limit=2), w)
+    body = _body_lines(body_path, s)
+    base = np.full(n, s.support_line_angle)
+    face_angles = base + np.where(np.arange(n) % 2 == 0, 90.0, 0.0)
+    interface = raster(face_path, face_angles, w / s.support_interface_density, 0.5 * w)
+    return SupportPlan(overhang=overhang, area=area, interface_area=interface_area, body=body,
+                       interface=interface, loops=_outlines(body_path),
+                       interface_loops=_outlines(face_path))
+
+
+def _simplified(sections: Sequence) -> np.ndarray:
+    parts = np.empty(len(sections), dtype=object)
+    parts[:] = list(sections)
+    return shapely.simplify(parts, SIMPLIFY_MM)
+
+
+def _footprints(overhang: np.ndarray, parts: np.ndarray, layers: Sequence[Layer],
+                angle_deg: float) -> np.ndarray:
+    """The overhangs grown back over the slope allowance they were cut by (and a hair more),
+    so the overhangs of consecutive layers of a slope touch: carried down together they are
+    one area, not concentric rings with gaps that the clean-up would erase."""
+    out = overhang.copy()
+    at = np.flatnonzero(~shapely.is_empty(overhang))
+    if len(at):
+        reach = np.array([layers[i].thickness for i in at]) * math.tan(math.radians(angle_deg))
+        out[at] = _intersection(shapely.buffer(overhang[at], reach + 0.02, quad_segs=4),
+                                       parts[at])
+    return out
+
+
+def _columns(parts: np.ndarray, overhang: np.ndarray) -> np.ndarray:
+    """C_j: air under an overhang with no part between, top down (see the module docstring)."""
+    n = len(parts)
+    out = _empties(n)
+    carried = _EMPTY
+    has_overhang = ~shapely.is_empty(overhang)
+    for j in range(n - 2, -1, -1):
+        if has_overhang[j + 1]:
+            carried = overhang[j + 1] if carried.is_empty else _union(carried,
+                                                                             overhang[j + 1])
+        if carried.is_empty:
+            continue
+        if shapely.intersects(carried, parts[j]):
+            carried = _difference(carried, parts[j])
+        carried = _drop_specks(shapely.simplify(carried, SIMPLIFY_MM))
+        out[j] = carried
+    return out
+
+
+def _standing_on_bed(columns: np.ndarray, parts: np.ndarray | None) -> np.ndarray:
+    """The columns that reach the bed (and, given `parts`, those inside each section's convex
+    hull: the part's horizontal holes)."""
+    n = len(columns)
+    out = _empties(n)
+    hulls = shapely.convex_hull(parts) if parts is not None else None
+    reaching = _EMPTY
+    for j in range(n):
+        c = columns[j]
+        if c.is_empty:
+            reaching = _EMPTY
+            continue
+        keep = c if j == 0 else _intersection(c, reaching)
+        if hulls is not None:
+            keep = _union(keep, _intersection(c, hulls[j]))
+        keep = _drop_specks(keep)
+        out[j] = keep
+        reaching = keep
+    return out
+
+
+def _clearances(columns: np.ndarray, parts: np.ndarray, layers: Sequence[Layer],
+                s: SliceSettings) -> np.ndarray:
+    """The columns kept `support_z_gap_layers` off the part above and below and
+    `support_xy_distance` beside it."""
+    n = len(columns)
+    area = columns.copy()
+    has = np.flatnonzero(~shapely.is_empty(columns))
+    if len(has) == 0:
+        return area
+    # grown a line width (away from the part: the clearances below cut it back there), so a
+    # thin ring of overhang on a gentle slope still holds a line of support
+    area[has] = shapely.buffer(columns[has], s.extrusion_width, quad_segs=4)
+    gap = s.support_z_gap_layers
+    for k in range(1, gap + 1):
+        for sign in (1, -1):  # the part above (top gap) and the part below (bottom gap)
+            at = has[(has + sign * k >= 0) & (has + sign * k < n)]
+            area[at] = _difference(area[at], parts[at + sign * k])
+    grown = shapely.buffer(parts[has], s.support_xy_distance, quad_segs=4)
+    area[has] = _difference(area[has], grown)
+    area[has] = _open(area[has], s.extrusion_width)
+    return area
+
+
+def _interface(area: np.ndarray, columns: np.ndarray, layers: Sequence[Layer],
+               s: SliceSettings) -> np.ndarray:
+    """The part of each support area within the interface thickness under the part.
+
+    A point of layer j's support is interface unless its column of air still rises, under the
+    overhang it holds, past the layer m_j that lies the z gap and the interface thickness
+    above: area_j - C_(m_j), one vectorised difference."""
+    n = len(area)
+    out = _empties(n)
+    if s.support_interface_thickness <= 0:
+        return out
+    tops = np.array([layer.top for layer in layers])
+    bottoms = np.array([layer.bottom for layer in layers])
+    gap_top = tops[np.minimum(np.arange(n) + s.support_z_gap_layers, n - 1)]
+    reach = np.minimum(np.searchsorted(bottoms, gap_top + s.support_interface_thickness - 1e-6),
+                       n - 1)
+    has = np.flatnonzero(~shapely.is_empty(area))
+    if len(has):
+        out[has] = _open(_difference(area[has], columns[reach[has]]), s.extrusion_width)
+    return out
+
+
+def _body_lines(body_path: np.ndarray, s: SliceSettings) -> list[np.ndarray]:
+    w = s.extrusion_width
+    spacing = w / s.support_density
+    n = len(body_path)
+    angles = [np.full(n, s.support_line_angle)]
+    if s.support_pattern == "grid":
+        angles.append(angles[0] + 90.0)
+    sets = [raster(body_path, a, spacing, 0.5 * w) for a in angles]
+    return [np.concatenate([lines[i] for lines in sets]) for i in range(n)]
+
+
+def _outlines(regions: np.ndarray) -> list[list[np.ndarray]]:
+    """Closed exterior rings (first point not repeated) of every polygon, per layer."""
+    out: list[list[np.ndarray]] = [[] for _ in range(len(regions))]
+    polys, layer = shapely.get_parts(regions, return_index=True)
+    keep = (shapely.get_type_id(polys) == 3) & ~shapely.is_empty(polys)
+    polys, layer = polys[keep], layer[keep]
+    if len(polys) == 0:
+        return out
+    rings = shapely.get_exterior_ring(polys)
+    coords, ring = shapely.get_coordinates(rings, return_index=True)
+    ends = np.flatnonzero(np.r_[ring[1:] != ring[:-1], True]) + 1
+    for s, e, at in zip(np.r_[0, ends[:-1]], ends, layer):
+        out[at].append(coords[s:e - 1])
+    return out
+
+
+def _open(regions: np.ndarray, width: float) -> np.ndarray:
+    """Without the parts narrower than `width` and the specks (a morphological opening)."""
+    r = 0.5 * width
+    opened = shapely.buffer(shapely.buffer(regions, -r, join_style="mitre", mitre_limit=2),
+                            r, join_style="mitre", mitre_limit=2)
+    opened = _intersection(opened, regions)
+    return np.array([_drop_specks(g, width) for g in opened], dtype=object).reshape(
+        np.shape(regions))
+
+
+def _drop_specks(geom, width: float = 0.4):
+    """The polygons of `geom` of at least MIN_AREA_WIDTHS2 * width^2, as a MultiPolygon."""
+    if geom is None or geom.is_empty:
+        return _EMPTY
+    polys = shapely.get_parts(geom)
+    polys = polys[(shapely.get_type_id(polys) == 3)]
+    polys = polys[shapely.area(polys) >= MIN_AREA_WIDTHS2 * width ** 2]
+    return shapely.multipolygons(polys) if len(polys) else _EMPTY
+
+
+def _subtract(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    out = a.copy()
+    at = np.flatnonzero(~shapely.is_empty(a) & ~shapely.is_empty(b))
+    out[at] = _difference(a[at], b[at])
+    return out
+
+
+def robust_overlay(op, a, b):
+    """op(a, b); should GEOS's floating overlay give up on a nearly coincident pair, it is
+    redone on a 1 nm grid, which always succeeds (as slicer/skins.py does)."""
+    try:
+        return op(a, b)
+    except shapely.errors.GEOSException:
+        if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+            a, b = np.broadcast_arrays(np.asarray(a, dtype=object), np.asarray(b, dtype=object))
+            out = np.empty(a.shape, dtype=object)
+            for i, (x, y) in enumerate(zip(a, b)):
+                out[i] = robust_overlay(op, x, y)
+            return out
+        return op(a, b, grid_size=OVERLAY_GRID)
+
+
+def _difference(a, b):
+    return robust_overlay(shapely.difference, a, b)
+
+
+def _intersection(a, b):
+    return robust_overlay(shapely.intersection, a, b)
+
+
+def _union(a, b):
+    return robust_overlay(shapely.union, a, b)
+
+
+def _empties(n: int) -> np.ndarray:
+    out = np.empty(n, dtype=object)
+    out[:] = _EMPTY
+    return out
+
+
+def _segment_length(segments: np.ndarray) -> float:
+    return float(np.linalg.norm(segments[:, 1] - segments[:, 0], axis=1).sum()) if len(
+        segments) else 0.0
+
+
+def _loop_length(points: np.ndarray) -> float:
+    closed = np.concatenate([points, points[:1]])
+    return float(np.linalg.norm(np.diff(closed, axis=0), axis=1).sum())
