@@ -26,7 +26,7 @@ import queue
 import threading
 import time
 from collections import deque
-from typing import Callable, Iterable
+from typing import TYPE_CHECKING, Callable, Iterable
 
 from drivers import marlin
 from drivers.errors import ConnectionLost
@@ -35,6 +35,9 @@ from drivers.print_job import EventCallback, PrintJob, Steer
 from drivers.serial_link import LinkClosed, SerialLink
 from drivers.session_events import (FirmwareInfo, FirmwareWarning, JobOutcome, JobState,
                                     LogLine, Progress, SessionEvent, TemperatureReading)
+
+if TYPE_CHECKING:
+    from drivers.serial_log import SerialLog
 
 __all__ = ["FirmwareInfo", "FirmwareWarning", "JobOutcome", "JobState", "LogLine", "PrintJob",
            "PrinterSession", "Progress", "SessionEvent", "TemperatureReading"]
@@ -71,6 +74,8 @@ class PrinterSession:
         # the firmware's replies to send_command() arrive between jobs too, when no run_job
         # callback listens; a terminal sets this (called on the session's thread: be quick)
         self.on_log: Callable[[LogLine], None] | None = None
+        # every line both ways with the time (drivers.serial_log); set or cleared at any time
+        self.serial_log: SerialLog | None = None
 
     # ------------------------------------------------------------------ the contract
 
@@ -146,6 +151,8 @@ class PrinterSession:
         """M112 straight onto the wire from the calling thread, then the protocol is told."""
         link = self._link
         if link is not None:
+            if self.serial_log is not None:
+                self.serial_log.sent(b"M112\n")
             try:
                 link.write(b"M112\n")
             except ConnectionLost:
@@ -208,6 +215,9 @@ class PrinterSession:
             item[1](time.monotonic())
         else:
             text, at = item
+            serial_log = self.serial_log
+            if serial_log is not None:
+                serial_log.received(text)
             if self.log_traffic:
                 self._emit(LogLine("received", text))
             self.protocol.receive_line(text, at)
@@ -220,6 +230,9 @@ class PrinterSession:
             data = self.protocol.bytes_to_send(now)
         if not data:
             return
+        serial_log = self.serial_log
+        if serial_log is not None:
+            serial_log.sent(data)
         if self.log_traffic:
             for line in data.decode("ascii", "replace").splitlines():
                 self._emit(LogLine("sent", line))
@@ -239,6 +252,8 @@ class PrinterSession:
                 self._temperatures(event)
             elif isinstance(event, marlin.Message):
                 self._emit(LogLine("info", event.text))
+                if self.serial_log is not None and event.level == "warning":
+                    self.serial_log.note(event.text)
             elif isinstance(event, FirmwareWarning):
                 self._emit(event)
             elif isinstance(event, marlin.Ready):

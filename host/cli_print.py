@@ -66,6 +66,9 @@ def print_command(
         "--flow", metavar="RULE", help="How many lines may be in flight: conservative, queue "
         "(Marlin 1.1/2: about twice the rate over a slow USB link) or ring (the UM2's). "
         "Default: the profile's, else the firmware's.", show_default=False)] = None,
+    serial_log: Annotated[Optional[Path], typer.Option(
+        "--serial-log", metavar="FILE", help="Write every line sent to and received from the "
+        "printer, with the time, to FILE (appended).", show_default=False)] = None,
 ) -> None:
     from drivers.flow import RULES
     from host.cli import fail
@@ -90,6 +93,8 @@ def print_command(
         raise fail(str(exc), exc.code) from None
     if gcode_out is not None:
         check_output(gcode_out, "--gcode-out")
+    if serial_log is not None:
+        check_output(serial_log, "--serial-log")
     print(f"adahost: printer profile {printer.id} ({why})", file=sys.stderr)
     if is_gcode(part):
         gcode = GcodeFile(part, checked_gcode_lines(part), temporary=False)
@@ -101,15 +106,34 @@ def print_command(
         except KeyboardInterrupt:
             raise interrupted_while_slicing(part, stage.name, "nothing was sent to the "
                                             "printer") from None
+    log = _open_serial_log(serial_log)
     try:
         outcome, progress = _connect_and_print(port, baud, one_line, connect_timeout, timeout,
-                                               flow, printer, gcode)
+                                               flow, printer, gcode, log)
     finally:
         gcode.remove_if_temporary()
+        if log is not None:
+            log.close()
+            if log.error:
+                print(f"adahost: the serial log stopped: {log.error}", file=sys.stderr)
     _report(outcome, progress)
 
 
-def _connect_and_print(port, baud, one_line, connect_timeout, timeout, flow, printer, gcode):
+def _open_serial_log(path: Path | None):
+    if path is None:
+        return None
+    from drivers.serial_log import SerialLog
+    from host import exitcodes
+    from host.cli import fail
+
+    try:
+        return SerialLog(path)
+    except OSError as exc:
+        raise fail(f"--serial-log {path}: {exc.strerror or exc}", exitcodes.IO_ERROR) from None
+
+
+def _connect_and_print(port, baud, one_line, connect_timeout, timeout, flow, printer, gcode,
+                       serial_log=None):
     """(outcome, last progress event) of the job; one line and an exit for a port that never
     became a printer."""
     from drivers.errors import ConnectionLost
@@ -124,6 +148,7 @@ def _connect_and_print(port, baud, one_line, connect_timeout, timeout, flow, pri
                              rx_buffer=serial.rx_buffer, firmware=serial.firmware,
                              timeout=timeout, learn_buffer=not one_line,
                              flow="conservative" if one_line else flow or serial.flow)
+    session.serial_log = serial_log
     try:
         try:
             info = session.connect(timeout=connect_timeout)

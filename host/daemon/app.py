@@ -15,7 +15,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException
 
-from host.daemon import api_control, api_ui, api_v1, dashboard, octoprint
+from host.daemon import api_control, api_ui, api_v1, dashboard, octoprint, serial_logs
 from host.daemon.auth import presented_key, require_key
 from host.daemon.errors import StationError
 from host.daemon.station import Station
@@ -104,6 +104,7 @@ def create_app(station: Station, api_key: str, max_upload_bytes: int) -> FastAPI
     app.include_router(api_v1.router, prefix="/api/v1")
     app.include_router(api_ui.router, prefix="/api/v1")
     app.include_router(api_control.router, prefix="/api/v1")
+    app.include_router(serial_logs.router, prefix="/api/v1")
     app.include_router(octoprint.router, prefix="/api")
     app.include_router(octoprint.downloads)
     # one OctoPrint instance per printer, for slicers set up with one host per printer

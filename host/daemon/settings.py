@@ -69,6 +69,9 @@ class PrinterSettings(_Strict):
     # after a job ends the next one waits until someone says the bed is clear (API, CLI
     # `adahost clear`); a cancelled, failed or interrupted job always waits
     require_bed_clear: bool = True
+    # every line to and from the printer, with the time, in <state>/printers/NAME/serial.log
+    # (rotated); the API switches it too (PUT /api/v1/printers/NAME/serial-log)
+    serial_log: bool = False
 
     @field_validator("name")
     @classmethod

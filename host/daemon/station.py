@@ -27,6 +27,7 @@ from host.daemon.jobstate import ON_PRINTER, PAUSED_LIKE, RUNNING, JobState
 from host.daemon.store import ACTIVE, ANY_PRINTER, FINISHED, Job, JobStore
 from host.daemon.temperature_log import TemperatureLog
 from host.daemon.uploads import kind_of
+from host.daemon.serial_logs import switches_for
 from host.daemon.worker import PrinterWorker, SessionFactory, Slicer, open_printer_session
 
 log = logging.getLogger("adahost.jobs")
@@ -52,6 +53,8 @@ class Station:
         self._submit_lock = threading.Lock()
         self._selected: dict[str, Path | None] = {p.name: None for p in settings.printers}
         self.workers: dict[str, PrinterWorker] = {}
+        self.serial_logs = switches_for(settings, state_dir,
+                                        session_factory or open_printer_session)
         for p in settings.printers:
             try:
                 profile = load_printer(p.profile)
@@ -60,7 +63,7 @@ class Station:
                 raise ConfigError(f"printer '{p.name}': {exc}") from None
             self.workers[p.name] = PrinterWorker(
                 p, profile, self.store, self.hub, self.gcode_dir,
-                session_factory or open_printer_session, slicer, self.change)
+                self.serial_logs[p.name].open_session, slicer, self.change)
         self.store.listeners.append(self._job_changed)
         self.store.deleted_listeners.append(self._job_deleted)
         for job in self.interrupted_at_start:  # a half-done part is still on that bed
@@ -117,6 +120,8 @@ class Station:
         self.temperature_log.stop()
         for w in self.workers.values():
             w.stop()
+        for switch in self.serial_logs.values():
+            switch.close()
         for service in self.services:  # after the workers: their last events go out first
             service.stop()
         self.store.close()
