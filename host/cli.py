@@ -22,7 +22,7 @@ app = typer.Typer(
 )
 
 COMMAND_MODULES = ("cli_slice", "cli_layers", "cli_print", "cli_simulate", "cli_estimate",
-                   "cli_daemon")
+                   "cli_daemon", "cli_settings")
 
 
 def _register_commands() -> None:

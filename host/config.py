@@ -86,9 +86,13 @@ def describe_validation(source: str, exc: ValidationError) -> str:
     """One line naming the source, the key and what is wrong with it."""
     parts = []
     for err in exc.errors():
-        key = ".".join(str(p) for p in err["loc"]) or "(top level)"
         msg = "unknown key" if err["type"] == "extra_forbidden" else err["msg"]
-        parts.append(f"{key}: {msg}")
+        if err["type"] == "value_error":
+            msg = msg.removeprefix("Value error, ")
+        if err["loc"]:
+            parts.append(".".join(str(p) for p in err["loc"]) + f": {msg}")
+        else:  # a check across keys names them itself
+            parts.append(msg)
     return f"{source}: " + "; ".join(parts)
 
 
@@ -117,6 +121,14 @@ def _parse_value(text: str) -> Any:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+
+
+def _suggestion(key: str) -> str:
+    """' (did you mean X?)' for the slice setting nearest to a mistyped key, or ''."""
+    import difflib
+
+    near = difflib.get_close_matches(key, list(SliceSettings.model_fields), n=1, cutoff=0.6)
+    return f" (did you mean {near[0]}?)" if near else ""
 
 
 def parse_region(spec: str) -> ToleranceRegion:
@@ -159,7 +171,11 @@ def apply_overrides(settings: SliceSettings, assignments: list[str] | None = Non
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
             raise ConfigError(f"--set '{item}': expected key=value")
-        changes[key.strip()] = _parse_value(value.strip())
+        key = key.strip()
+        if key not in SliceSettings.model_fields:
+            raise ConfigError(f"--set {key}: unknown key{_suggestion(key)} "
+                              "(adahost settings lists them all)")
+        changes[key] = _parse_value(value.strip())
     changes.update({k: v for k, v in explicit.items() if v is not None})
     if not changes:
         return settings

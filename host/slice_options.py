@@ -120,6 +120,9 @@ def resolve_settings(profile: str = DEFAULT_PROFILE, preset: str = DEFAULT_PRESE
     if any(b is not None for b in budgets) and settings.strategy != "optimal":
         raise ConfigError(f"--layers, --time, --max-cusp and --max-error are budgets of the "
                           f"optimal strategy, not of '{settings.strategy}'")
+    from slicer.limits import check_temperatures
+
+    check_temperatures(settings, printer.machine)  # before any heater is asked
     return printer, settings
 
 

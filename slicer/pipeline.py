@@ -22,13 +22,14 @@ from slicer.estimate import move_times
 from slicer.gcode import gcode_blocks, gcode_lines
 from slicer.jobstats import JobStats, job_stats
 from slicer.layers import Layer
+from slicer.limits import check_inside_build_volume, check_temperatures
 from slicer.mesh import Mesh, load_stl, orient, place_on_bed
 from slicer.paths import LayerPaths
 from slicer.regions import plan_regions
 from slicer.schedule import build_schedule
 from slicer.settings import MachineSpec, SliceSettings
 from slicer.supports import SupportPlan, plan_overhangs_and_supports
-from slicer.toolpath import bed_bounds, plan_moves
+from slicer.toolpath import plan_moves
 
 Progress = Callable[[str, float], None]
 
@@ -109,6 +110,7 @@ def slice_mesh(mesh: Mesh, settings: SliceSettings, machine: MachineSpec,
 
 def _slice(mesh: Mesh, settings: SliceSettings, machine: MachineSpec, stages: _Stages,
            source: str | None) -> SliceResult:
+    check_temperatures(settings, machine)
     placed = stages.run("orient", lambda: place_on_bed(
         orient(mesh, settings.axis, settings.rotate_deg), machine))
     time_fit = None
@@ -172,20 +174,6 @@ def _fit_time(placed: Mesh, settings: SliceSettings, machine: MachineSpec):
 
     paper = build_schedule(placed, settings.model_copy(update={"strategy": "paper"}))
     return fit_time_budget(schedule, paper, estimate, error, settings.target_time_s)
-
-
-def check_inside_build_volume(moves: np.ndarray, machine: MachineSpec, name: str) -> None:
-    """SliceError naming the axis when a move would leave the printer's build volume."""
-    if len(moves) == 0:
-        raise SliceError(f"part {name}: nothing to print (every section is empty)")
-    x0, y0, x1, y1 = bed_bounds(machine)
-    eps = 1e-6
-    for axis, lo, hi in (("x", x0, x1), ("y", y0, y1), ("z", 0.0, machine.max_z)):
-        low, high = float(moves[axis].min()), float(moves[axis].max())
-        if low < lo - eps or high > hi + eps:
-            raise SliceError(f"part {name}: the toolpath reaches {axis} = "
-                             f"{low if low < lo - eps else high:.2f} mm, outside the build "
-                             f"volume ({lo:g} to {hi:g} mm)")
 
 
 def write_gcode(result: SliceResult, path: str | Path,

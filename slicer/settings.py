@@ -9,11 +9,31 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 Axis = Literal["x", "y", "z"]
 Strategy = Literal["uniform", "paper", "cusp", "combined", "optimal"]
 SupportMode = Literal["off", "buildplate", "everywhere"]
+Adhesion = Literal["skirt", "brim", "none"]
+Seam = Literal["aligned", "rear", "nearest"]
+# the thickest first layer a nozzle lays down and still presses onto the bed
+FIRST_LAYER_MAX_NOZZLE_SHARE = 0.75
+ADAPTIVE_FIRST_LAYER = 0.2  # mm, the adaptive schedules' first layer unless one is set
+# fractions (0..1) that may also be written as a percentage ("20%")
+FRACTION_KEYS = ("infill_density", "infill_overlap", "delta", "support_density",
+                 "support_interface_density")
+# percentages (0..100) that may carry a "%" sign ("50%")
+PERCENT_KEYS = ("fan_percent", "bridge_fan_percent")
+
+
+def _percent_text(value, scale: float):
+    """'20%' -> 20 * scale; anything else unchanged (pydantic then checks it)."""
+    if isinstance(value, str) and value.strip().endswith("%"):
+        try:
+            return float(value.strip()[:-1]) * scale
+        except ValueError:
+            return value
+    return value
 
 
 class _Strict(BaseModel):
@@ -49,7 +69,9 @@ class SliceSettings(_Strict):
     adaptive: bool = True
     strategy: Strategy = "paper"
     layer_height: float = Field(0.2, gt=0, le=1.0)  # uniform schedule thickness
-    first_layer_height: float | None = Field(None, gt=0, le=1.0)  # None: as the schedule says
+    # the first layer, fixed for adaptive schedules too (up to 75 % of the nozzle);
+    # None: 0.2 mm adaptive, layer_height uniform
+    first_layer_height: float | None = Field(None, gt=0, le=1.0)
     th_min: float = Field(0.05, gt=0)
     th_max: float = Field(0.2, gt=0)
     delta: float = Field(0.045, gt=0, le=1)  # max relative area deviation |S_i-S_i+1|/S_i+1
@@ -94,15 +116,28 @@ class SliceSettings(_Strict):
     overhang_speed: float = Field(30.0, gt=0)  # outer walls hanging past the wall below
 
     # temperatures
+    # temperatures and cooling
     hotend_temp: float = Field(200.0, ge=0)
     bed_temp: float = Field(60.0, ge=0)
+    first_layer_hotend_temp: float | None = Field(None, ge=0)  # None: hotend_temp
+    first_layer_bed_temp: float | None = Field(None, ge=0)  # None: bed_temp
     fan_percent: float = Field(100.0, ge=0, le=100)
+    fan_off_layers: int = Field(1, ge=0)  # the fan stays off for these first layers
+    min_layer_time: float = Field(5.0, ge=0)  # s; quicker layers are slowed down
+    min_print_speed: float = Field(10.0, gt=0)  # mm/s; the slow-down never goes below it
 
     # speeds
     print_speed: float = Field(60.0, gt=0)
     first_layer_speed: float = Field(20.0, gt=0)
     travel_speed: float = Field(120.0, gt=0)
     skirt_loops: int = Field(1, ge=0)
+
+    # first layer adhesion, seam, thin walls
+    adhesion: Adhesion = "skirt"
+    skirt_distance: float = Field(3.0, ge=0)  # mm from the part to the innermost skirt loop
+    brim_width: float = Field(5.0, ge=0)  # mm of brim around the first layer's outline
+    seam: Seam = "aligned"
+    min_wall_width: float | None = Field(None, gt=0)  # narrowest printed wall; None: nozzle
 
     # material and the paper's cost model (Eq. 4-6, Table 8)
     material_density: float = Field(1.24, gt=0)  # g/cm^3, PLA
@@ -112,17 +147,45 @@ class SliceSettings(_Strict):
     labour_cost_per_hour: float = Field(0.363, ge=0)
     setup_minutes: float = Field(14.52, ge=0)
 
+    @field_validator(*FRACTION_KEYS, mode="before")
+    @classmethod
+    def _fraction_percent(cls, value):
+        return _percent_text(value, 0.01)
+
+    @field_validator(*PERCENT_KEYS, mode="before")
+    @classmethod
+    def _percent(cls, value):
+        return _percent_text(value, 1.0)
+
     @model_validator(mode="after")
     def _consistent(self) -> "SliceSettings":
         if self.th_min > self.th_max:
             raise ValueError(f"th_min {self.th_min} is above th_max {self.th_max}")
         if not self.infill_angles:
             raise ValueError("infill_angles needs at least one angle")
+        first_max = FIRST_LAYER_MAX_NOZZLE_SHARE * self.nozzle_diameter
+        if self.first_layer_height is not None and self.first_layer_height > first_max + 1e-9:
+            raise ValueError(f"first_layer_height {self.first_layer_height:g} mm is above "
+                             f"{FIRST_LAYER_MAX_NOZZLE_SHARE:.0%} of the "
+                             f"{self.nozzle_diameter:g} mm nozzle ({first_max:g} mm)")
         return self
 
     @property
     def extrusion_width(self) -> float:
         return self.line_width if self.line_width is not None else self.nozzle_diameter
+
+    @property
+    def first_layer(self) -> float | None:
+        """The first layer's thickness: as set, else 0.2 mm for adaptive schedules; None for a
+        uniform one (its first layer is one of its layers)."""
+        if self.first_layer_height is not None:
+            return self.first_layer_height
+        uniform = not self.adaptive or self.strategy == "uniform"
+        return None if uniform else ADAPTIVE_FIRST_LAYER
+
+    @property
+    def narrowest_wall(self) -> float:
+        return self.min_wall_width if self.min_wall_width is not None else self.nozzle_diameter
 
     @property
     def cusp_range(self) -> tuple[float, float]:

@@ -22,6 +22,7 @@ import shapely
 
 from slicer import moves as mv
 from slicer.bridges import mark_hanging
+from slicer.limits import bed_bounds
 from slicer.paths import LayerPaths, Loop
 from slicer.settings import MachineSpec, SliceSettings
 
@@ -31,13 +32,6 @@ _SAME_LINE = 1e-3  # mm; raster segments this close in offset lie on one scan li
 
 # the rows one travel expands into, in this order (sort keys within a point)
 _RETRACT, _LIFT, _MAIN, _LOWER, _UNRETRACT = range(5)
-
-
-def bed_bounds(machine: MachineSpec) -> tuple[float, float, float, float]:
-    """x0, y0, x1, y1 of the bed in machine coordinates."""
-    if machine.origin_at_center:
-        return -machine.bed_x / 2, -machine.bed_y / 2, machine.bed_x / 2, machine.bed_y / 2
-    return 0.0, 0.0, machine.bed_x, machine.bed_y
 
 
 def plan_moves(layer_paths: Sequence[LayerPaths], settings: SliceSettings, machine: MachineSpec,

@@ -75,7 +75,8 @@ def test_cube_gets_th_max_layers_with_boundaries_on_its_faces(strategy):
     layers = build_schedule(cube(), SliceSettings(strategy=strategy))
     assert len(layers) == 100
     assert np.allclose(thick(layers), 0.2)
-    assert {layer.reason for layer in layers} == {"uniform"}
+    assert layers[0].reason == "first"
+    assert {layer.reason for layer in layers[1:]} == {"uniform"}
     assert layers[-1].top == pytest.approx(20.0, abs=1e-9)
 
 
@@ -110,8 +111,9 @@ def test_cusp_on_a_cone_follows_its_slope():
     assert np.ptp(side_nz) < 1e-9  # a right cone: one slope
     expected = 0.05 / side_nz[0]  # 10 / sqrt(10^2 + 20^2) -> 0.1118 mm
     t = thick(layers)
-    assert np.mean(np.abs(t[:-2] - expected) < 1e-9) == 1.0
-    assert {layer.reason for layer in layers[:-2]} == {"cusp"}
+    assert t[0] == pytest.approx(0.2)  # the fixed first layer; the criteria start above it
+    assert np.mean(np.abs(t[1:-2] - expected) < 1e-9) == 1.0
+    assert {layer.reason for layer in layers[1:-2]} == {"cusp"}
 
 
 def test_paper_on_a_cone_thins_towards_the_apex():
@@ -138,8 +140,8 @@ def test_combined_is_never_thicker_than_either_strategy_allows():
     paper_b = np.array([layer.bottom for layer in paper])
     paper_t = np.array([layer.top for layer in paper])
     for layer in combined:
-        if layer.reason == "feature":
-            continue  # set by the distance to the part's end, checked by assert_stack
+        if layer.reason in ("feature", "first"):
+            continue  # set by the distance to the part's end or the bed, checked by assert_stack
         over = (paper_t > layer.bottom + 1e-7) & (paper_b < layer.top - 1e-7)
         assert layer.thickness <= thick(paper)[over].min() * (1 + 1e-9)
         cusp = reference_cusp(mesh.triangles, layer.bottom, layer.top)
@@ -188,17 +190,32 @@ def test_features_closer_than_th_min_are_merged_and_reported():
 # --- first layer ----------------------------------------------------------------------------
 
 @pytest.mark.parametrize("strategy", STRATEGIES)
-def test_first_layer_height_is_kept_clamped_to_the_range(strategy):
+def test_first_layer_height_is_exact_up_to_three_quarters_of_the_nozzle(strategy):
     exact = build_schedule(cube(), SliceSettings(strategy=strategy, first_layer_height=0.12))
     assert (exact[0].top, exact[0].reason) == (pytest.approx(0.12), "first")
     assert_stack(exact, 20.0)
-    clamped = build_schedule(cube(), SliceSettings(strategy=strategy, first_layer_height=0.3))
-    assert (clamped[0].top, clamped[0].reason) == (pytest.approx(0.2), "first")
+    # above th_max (0.2) is allowed for the first layer: 75 % of the 0.4 mm nozzle
+    thick_first = build_schedule(cube(), SliceSettings(strategy=strategy,
+                                                       first_layer_height=0.3))
+    assert (thick_first[0].top, thick_first[0].reason) == (pytest.approx(0.3), "first")
+    assert thick(thick_first[1:]).max() <= 0.2 + 1e-9  # the criteria's range above it
 
 
-def test_without_first_layer_height_the_schedule_decides_the_first_layer():
-    layers = build_schedule(sphere(), SliceSettings(strategy="paper"))
-    assert layers[0].reason != "first" and layers[0].thickness < 0.2
+def test_first_layer_above_three_quarters_of_the_nozzle_is_refused():
+    with pytest.raises(ValueError, match=r"first_layer_height 0.31 mm is above 75% of the "
+                                         r"0.4 mm nozzle \(0.3 mm\)"):
+        SliceSettings(first_layer_height=0.31)
+    assert SliceSettings(first_layer_height=0.45, nozzle_diameter=0.6).first_layer == 0.45
+
+
+def test_adaptive_schedules_start_with_a_fixed_first_layer():
+    # a sphere's criteria would start at th_min; the bed wants a real first layer
+    for strategy in STRATEGIES:
+        layers = build_schedule(sphere(), SliceSettings(strategy=strategy))
+        assert layers[0].reason == "first" and layers[0].thickness == pytest.approx(0.2)
+        assert thick(layers[1:]).min() < 0.2  # the criteria decide above it
+    none_set = build_schedule(cube(), SliceSettings(adaptive=False))
+    assert {layer.reason for layer in none_set} == {"uniform"}  # uniform: one of its layers
 
 
 # --- tolerance regions -----------------------------------------------------------------------

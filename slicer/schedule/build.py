@@ -11,10 +11,11 @@ Every adaptive strategy fills the same portions: the part's Z range cut at its f
 (horizontal faces, slicer.schedule.features) and at tolerance-region limits (slicer.schedule.tolerance), so flat
 faces come out at their true height and the last layer ends exactly at the top of the part.
 
-First layer, adaptive: with `first_layer_height` set, the first layer is exactly that thick,
-clamped into [th_min, th_max] (reason "first"); its top is a boundary that outranks features.
-Without it the first layer is an ordinary layer of the first portion: the criteria decide (Th_max
-on a flat-bottomed part, thinner on a sphere), so no thickness leaves the printer's range.
+First layer, adaptive: the first layer is exactly `first_layer_height` thick (unset: 0.2 mm;
+any value up to 75 % of the nozzle is allowed, above th_max too, for no bed is level to a
+0.05 mm first layer), reason "first"; its top is a boundary that outranks features and the
+criteria start above it. A flat face inside the first layer still gets its boundary (the first
+layer is then thinner, as the criteria cut it).
 
 Uniform schedule: layers of `layer_height` from the bed. When `first_layer_height` is set the
 first layer has that thickness (reason "first"). The last layer ends exactly at the top of the
@@ -142,11 +143,9 @@ def schedule_portions(mesh, settings: SliceSettings, section_areas=None):
     from slicer.schedule.tolerance import limits_for, region_heights, strictest_th_min
 
     z0, z1 = part_z_range(mesh)
-    first_top = None
-    if settings.first_layer_height is not None:
-        bottom_limits = limits_for(settings, z0, z0 + settings.first_layer_height)
-        first_top = z0 + float(np.clip(settings.first_layer_height, bottom_limits.th_min,
-                                       bottom_limits.th_max))
+    # the first layer is the bed's, not the criteria's: any thickness the settings allow (up to
+    # 75 % of the nozzle, checked there), even above th_max
+    first_top = z0 + settings.first_layer if settings.first_layer is not None else None
     probes = Probes(mesh, section_areas)
     features = feature_heights(mesh, probes.z_range)
     boundaries, merges = portion_boundaries(
