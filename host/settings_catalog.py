@@ -16,7 +16,7 @@ SLICE_KEYS: dict[str, tuple[str, str]] = {
     "axis": ("", "the part's axis that becomes the build axis"),
     "rotate_deg": ("deg", "rotation about the build axis, counter-clockwise from above"),
     "adaptive": ("", "adaptive layer thickness (the paper's method) or uniform layers"),
-    "strategy": ("", "adaptive strategy: paper (area deviation), cusp, or combined"),
+    "strategy": ("", "adaptive strategy: paper (area deviation), cusp, combined or optimal"),
     "layer_height": ("mm", "thickness of the uniform schedule's layers"),
     "first_layer_height": ("mm", "first layer thickness, up to 75 % of the nozzle (unset: "
                            "0.2 adaptive, layer_height uniform)"),
@@ -27,6 +27,11 @@ SLICE_KEYS: dict[str, tuple[str, str]] = {
     "cusp_max": ("mm", "upper end of the paper's cusp range (unset: th_max)"),
     "max_cusp": ("mm", "cusp height the cusp strategy allows"),
     "regions": ("", "tolerance regions with tighter limits (--region)"),
+    "target_layers": ("layers", "optimal strategy: at most this many layers"),
+    "target_time_s": ("s", "optimal strategy: at most this estimated print time"),
+    "target_cusp": ("mm", "optimal strategy: fewest layers with every cusp under this"),
+    "target_error_pct": ("%", "optimal strategy: fewest layers with the staircase error under "
+                         "this share of the volume"),
     "nozzle_diameter": ("mm", "nozzle bore"),
     "line_width": ("mm", "extrusion width (unset: the nozzle diameter)"),
     "wall_thickness": ("mm", "shell thickness; walls = about this over the line width"),

@@ -206,9 +206,10 @@ def test_flat_faces_thickness_range_and_first_layer_are_kept():
     settings = SliceSettings(strategy="optimal", first_layer_height=0.3, target_layers=150)
     layers = build_schedule(mesh, settings)
     assert len(layers) <= 150
-    assert layers[0].bottom == 0.0 and layers[0].top == pytest.approx(0.2)  # clamped to th_max
+    # the first layer may be thicker than th_max (up to 75 % of the nozzle): the bed's layer
+    assert layers[0].bottom == 0.0 and layers[0].top == pytest.approx(0.3)
     assert layers[0].reason == "first"
-    t = np.array([layer.thickness for layer in layers])
+    t = np.array([layer.thickness for layer in layers[1:]])
     assert t.min() >= 0.05 - 1e-6 and t.max() <= 0.2 + 1e-6
     boundaries = np.array([0.0] + [layer.top for layer in layers])
     for report in staircase_error(mesh, layers).features:
@@ -266,6 +267,7 @@ def test_cusp_target_holds_on_every_layer_with_fewer_layers_than_th_min_everywhe
     t = np.array([layer.top for layer in layers])
     cusp = (t - b) * Probes(mesh)[None].max_slope(b + 1e-6, t - 1e-6)
     thick = t - b >= 0.1 - 1e-6  # thinner layers cannot be halved: kept as the paper does
+    thick[0] = layers[0].reason != "first"  # the fixed first layer is the bed's, not the cusp's
     assert cusp[thick].max() <= 0.03 * (1 + 1e-6)
     assert len(layers) < 20.0 / 0.05 * 0.8
 
