@@ -5,7 +5,7 @@ under 50 concurrent status requests while a job streams (and whether the stream 
         [--window 4] [--load auto|wrk|python] [--interval 0.5] [--printer inproc|pty]
         [--profile daemon.html|.pyisession|.txt]
     .venv/bin/python bench/bench_daemon.py --dashboard [--speedup 10]   (bench_dashboard.py)
-    .venv/bin/python bench/bench_daemon.py --push 20 [--printers 4] [--speedup 50]
+    .venv/bin/python bench/bench_daemon.py --push 20 [--printers 4] [--speedup 50] [--pairs 3]
 
 `--push N` measures the OctoPrint push socket instead: PRINTERS simulated printers stream at
 once while N socket clients (spread over the printers' mounts, each logged in passively and
@@ -303,27 +303,34 @@ def bench_push(args, tmp: Path, port: str) -> None:
             n1, cpu1, t1 = streamed(), daemon.cpu, time.perf_counter()
             return (n1 - n0) / (t1 - t0), (cpu1 - cpu0) / max(1, n1 - n0)
 
-        rate_a, per_a = window(args.window)
         mounts = ",".join([""] + [f"/printers/{n}" for n in daemon.names[1:]])
-        child = subprocess.Popen([sys.executable, "-c", PUSH_CLIENTS, daemon.url, daemon.key,
-                                  str(args.push), str(args.window), mounts], cwd=ROOT,
-                                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-        if child.stdout.readline().strip() != "READY":
-            raise SystemExit("the socket clients did not connect")
-        child.stdin.write("go\n")
-        child.stdin.flush()
-        rate_b, per_b = window(args.window)
-        frames = json.loads(child.stdout.readline())["frames"]
-        child.wait(30)
-        rate_c, per_c = window(args.window)  # again without: how much the figures wander
-        done = [daemon.job(j) for j in jobs]
-        print(f"  no clients     : {rate_a:8.0f} lines/s  {1e6 * per_a:6.1f} us CPU per line")
-        print(f"  {args.push} clients     : {rate_b:8.0f} lines/s  {1e6 * per_b:6.1f} us CPU per "
-              f"line  ({frames / args.window:.0f} frames/s received)")
-        print(f"  no clients again: {rate_c:8.0f} lines/s  {1e6 * per_c:6.1f} us CPU per line")
-        print(f"  per-line CPU with clients: x{per_b / per_a:.3f} of the first window without, "
-              f"x{per_b / per_c:.3f} of the second")
-        if any(j["state"] in FINISHED for j in done):
+
+        def with_clients() -> tuple[float, float, int]:
+            child = subprocess.Popen([sys.executable, "-c", PUSH_CLIENTS, daemon.url,
+                                      daemon.key, str(args.push), str(args.window), mounts],
+                                     cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     text=True)
+            if child.stdout.readline().strip() != "READY":
+                raise SystemExit("the socket clients did not connect")
+            child.stdin.write("go\n")
+            child.stdin.flush()
+            rate, per = window(args.window)
+            frames = json.loads(child.stdout.readline())["frames"]
+            child.wait(30)
+            return rate, per, frames
+
+        ratios = []
+        for i in range(args.pairs):  # alternated, so a drift in the machine's load shows
+            rate_a, per_a = window(args.window)
+            rate_b, per_b, frames = with_clients()
+            ratios.append(per_b / per_a)
+            print(f"  pair {i + 1}: no clients {rate_a:6.0f} lines/s {1e6 * per_a:6.1f} us CPU"
+                  f"/line | {args.push} clients {rate_b:6.0f} lines/s {1e6 * per_b:6.1f} us"
+                  f" CPU/line ({frames / args.window:.0f} frames/s) | x{per_b / per_a:.3f}")
+        ratios.sort()
+        print(f"  per-line CPU with {args.push} clients: median x{ratios[len(ratios) // 2]:.3f}"
+              f" of without (range x{ratios[0]:.3f}-x{ratios[-1]:.3f}, {args.pairs} pairs)")
+        if any(daemon.job(j)["state"] in FINISHED for j in jobs):
             print("  !! a job ended before the last window: use more --lines")
     finally:
         daemon.close()
@@ -345,7 +352,8 @@ def main() -> None:
     ap.add_argument("--dashboard", action="store_true", help="only compare the daemon's CPU "
                     "per streamed line with the browser dashboard open and without "
                     "(bench_dashboard.py)")
-    ap.add_argument("--pairs", type=int, default=3, help="with --dashboard: window pairs")
+    ap.add_argument("--pairs", type=int, default=3, help="with --dashboard or --push: "
+                    "window pairs")
     ap.add_argument("--push", type=int, default=0, help="measure N push-socket clients "
                     "over --printers streaming printers instead")
     ap.add_argument("--printers", type=int, default=4)

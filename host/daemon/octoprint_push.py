@@ -135,7 +135,8 @@ class PushHub:
         if job is not None:
             busy = [{"origin": "local", "path": job_file(station, job, None)["path"]}]
         return {"state": state, "job": job_of(station, w, job), "progress": progress_of(job),
-                "currentZ": None, "offsets": dict(w.offsets),
+                "currentZ": w.current_z if job is not None else None,
+                "offsets": dict(w.offsets),
                 "resends": {"count": 0, "transmitted": job.lines_confirmed if job else 0,
                             "ratio": 0},
                 "temps": temps, "logs": logs, "messages": [], "busyFiles": busy,

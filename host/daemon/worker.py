@@ -133,6 +133,11 @@ class PrinterWorker:
                        layer_count=live.layer_count, remaining_s=live.remaining_s)
 
     @property
+    def current_z(self) -> float | None:
+        """The last Z the running job sent (the push socket's currentZ)."""
+        return self._head.z if self._head is not None else None
+
+    @property
     def queued(self) -> int:
         return self.status[1]
 
