@@ -80,6 +80,7 @@ class LayerGraph:
         g = slope_area(mesh).at(z)
         self.cost = layer_costs(g, z, self.i, self.j, merged)
         self.thick = z[self.j] - z[self.i]
+        self.keys = self.i * len(z) + self.j  # sorted: by i, then j
         counts = np.bincount(self.i, minlength=len(z))
         self.indptr = np.concatenate([[0], np.cumsum(counts)])
         # "fewest layers among equal errors", and no zero weight (csgraph drops those)
@@ -109,15 +110,10 @@ class LayerGraph:
         return Solution(nodes, edge, float(self.cost[edge].sum()), float(resource[edge].sum()))
 
     def _edge_of(self, a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
-        """The edge index of each (a, b) step (edges of one node are sorted by target); None
-        if one is not an allowed layer."""
-        lo, hi = self.indptr[a], self.indptr[a + 1]
-        out = np.empty(len(a), dtype=int)
-        for k in range(len(a)):
-            out[k] = lo[k] + int(np.searchsorted(self.j[lo[k]:hi[k]], b[k]))
-        if np.any(out >= hi) or np.any(self.j[np.minimum(out, len(self.j) - 1)] != b):
-            return None
-        return out
+        """The edge index of each (a, b) step; None if one is not an allowed layer."""
+        want = a * len(self.z) + b
+        k = np.minimum(np.searchsorted(self.keys, want), len(self.keys) - 1)
+        return k if np.array_equal(self.keys[k], want) else None
 
     def spliced(self, fewer: Solution, more: Solution, count: int,
                 resource: np.ndarray) -> Solution | None:

@@ -14,10 +14,11 @@ holding it, as the measure counts it.
 
 G is exact, per facet the piecewise quadratic area fraction the measure uses (area_below):
 (z - z0)^2 / (S w1) on the lower half (z0, z1], 1 - (z2 - z)^2 / (S w2) on the upper half
-(z1, z2], with S = z2 - z0. Tall facets (S >= SHORT) are summed as prefix sums of the halves'
-polynomial coefficients over the sorted queries (their coefficients are small, so the sums do
-not cancel); short facets, whose coefficients are ~1/S^2, directly on the few (facet, query)
-pairs inside their span. A search over many layer counts then prices each candidate layer
+(z1, z2], with S = z2 - z0. Tall facets (S >= SHORT, no half thinner than NARROW but flat) are
+summed as prefix sums of the halves' polynomial coefficients over the sorted queries, about the
+part's median height (coefficients up to ~w / (SHORT NARROW), so the sums' rounding stays
+~1e-5 mm² on 3DBenchy); short facets, whose coefficients are ~1/S^2, directly on the few
+(facet, query) pairs inside their span. A search over many layer counts then prices each candidate layer
 from two lookups.
 
 This cost is Monge: for a <= a' <= b <= b', cost(a, b) + cost(a', b') <= cost(a, b') +
@@ -33,7 +34,8 @@ from slicer.intersect import facet_table
 from slicer.mesh import per_mesh
 from slicer.schedule.features import FLAT_TOL
 
-SHORT = 0.1  # mm: facets shorter than this are summed directly, per (facet, query) pair
+SHORT = 0.02  # mm: facets shorter than this are summed directly, per (facet, query) pair
+NARROW = 1e-3  # mm: so are facets with a half this thin (its coefficients are ~1 / width)
 _MAX_PAIRS = 2_000_000
 
 
@@ -52,13 +54,15 @@ class SlopeArea:
         self.weight = projected[sloped]
         self.total = float(self.weight.sum())
         span = self.z[:, 2] - self.z[:, 0]
-        self._short = span < SHORT
+        halves = np.stack([self.z[:, 1] - self.z[:, 0], self.z[:, 2] - self.z[:, 1]], axis=1)
+        self._short = (span < SHORT) | np.any((halves > 0) & (halves < NARROW), axis=1)
+        self._short_z, self._short_w = self.z[self._short], self.weight[self._short]
         self._origin = float(np.median(self.z[:, 1])) if len(self.z) else 0.0
         self._tall_terms()
 
     def _tall_terms(self) -> None:
-        """Per tall facet: (start, end, c0, c1, c2) pieces, values c0 + c1 u + c2 u^2 of
-        u = z - origin while start < z <= end, and the step of 1 at z1 (weights applied)."""
+        """Per tall facet two pieces, c0 + c1 u + c2 u^2 of u = z - origin while start < z <=
+        end, and a step of its weight above z1."""
         z, w = self.z[~self._short] - self._origin, self.weight[~self._short]
         z0, z1, z2 = z[:, 0], z[:, 1], z[:, 2]
         span = z2 - z0
@@ -66,41 +70,43 @@ class SlopeArea:
         with np.errstate(divide="ignore", invalid="ignore"):
             k1 = np.where(w1 > 0, w / (span * w1), 0.0)  # lower: k1 (u - z0)^2
             k2 = np.where(w2 > 0, -w / (span * w2), 0.0)  # upper: k2 (z2 - u)^2
-        starts = np.concatenate([z0, z1])
-        ends = np.concatenate([z1, z2])
-        c2 = np.concatenate([k1, k2])
-        c1 = np.concatenate([-2 * k1 * z0, -2 * k2 * z2])
-        c0 = np.concatenate([k1 * z0 ** 2, k2 * z2 ** 2])
-        order_s, order_e = np.argsort(starts), np.argsort(ends)
-        self._starts, self._ends = starts[order_s], ends[order_e]
-        coeffs = np.stack([c0, c1, c2], axis=1)
-        zero = np.zeros((1, 3))
-        self._start_sums = np.concatenate([zero, np.cumsum(coeffs[order_s], axis=0)])
-        self._end_sums = np.concatenate([zero, np.cumsum(coeffs[order_e], axis=0)])
-        order_step = np.argsort(z1)
-        self._steps = z1[order_step]
-        self._step_sums = np.concatenate([[0.0], np.cumsum(w[order_step])])
+        self._starts = np.concatenate([z0, z1])
+        self._ends = np.concatenate([z1, z2])
+        self._coeffs = np.stack([np.concatenate([k1 * z0 ** 2, k2 * z2 ** 2]),
+                                 np.concatenate([-2 * k1 * z0, -2 * k2 * z2]),
+                                 np.concatenate([k1, k2])])
+        self._steps, self._step_w = z1, w
 
     def at(self, zs) -> np.ndarray:
         """G at each height of `zs` (any order)."""
         zs = np.asarray(zs, dtype=float)
-        u = zs - self._origin
-        active = (self._start_sums[np.searchsorted(self._starts, u, side="left")]
-                  - self._end_sums[np.searchsorted(self._ends, u, side="left")])
-        out = active[:, 0] + u * (active[:, 1] + u * active[:, 2])
-        out += self._step_sums[np.searchsorted(self._steps, u, side="left")]
-        return out + self._short_part(zs)
-
-    def _short_part(self, zs: np.ndarray) -> np.ndarray:
-        z, w = self.z[self._short], self.weight[self._short]
         order = np.argsort(zs)
         q = zs[order]
-        done = np.concatenate([[0.0], np.cumsum(w[np.argsort(z[:, 2])])])
-        out = done[np.searchsorted(np.sort(z[:, 2]), q, side="right")]  # facets wholly below
+        u = q - self._origin
+        n = len(q) + 1
+        # no sort of the facets: each event lands in the bin of the first query it affects
+        on = np.searchsorted(u, self._starts, side="right")  # queries above the start
+        off = np.searchsorted(u, self._ends, side="right")  # queries above the end
+        active = np.stack([np.cumsum(np.bincount(on, weights=c, minlength=n)
+                                     - np.bincount(off, weights=c, minlength=n))[:-1]
+                           for c in self._coeffs])
+        out = active[0] + u * (active[1] + u * active[2])
+        steps = np.searchsorted(u, self._steps, side="right")
+        out += np.cumsum(np.bincount(steps, weights=self._step_w, minlength=n))[:-1]
+        out += self._short_part(q)
+        result = np.empty_like(out)
+        result[order] = out
+        return result
+
+    def _short_part(self, q: np.ndarray) -> np.ndarray:
+        """The short facets' share of G at the sorted heights q."""
+        z, w = self._short_z, self._short_w
+        n = len(q) + 1
+        below = np.searchsorted(q, z[:, 2], side="left")  # queries at or above the top: all
+        out = np.cumsum(np.bincount(below, weights=w, minlength=n))[:-1]
         # queries strictly inside a facet's span get its fraction
         first = np.searchsorted(q, z[:, 0], side="right")
-        last = np.searchsorted(q, z[:, 2], side="left")
-        counts = np.maximum(last - first, 0)
+        counts = np.maximum(below - first, 0)
         facets = np.flatnonzero(counts)
         total = np.cumsum(counts[facets])
         lo = 0
@@ -114,9 +120,7 @@ class SlopeArea:
             out += np.bincount(query, weights=w[facet] * _fraction_below(z[facet], q[query]),
                                minlength=len(q))
             lo = hi
-        result = np.empty_like(out)
-        result[order] = out
-        return result
+        return out
 
 
 slope_area = per_mesh(SlopeArea)
