@@ -1,8 +1,9 @@
 """`adahost estimate`, `adahost inspect` and `adahost preview`: know a print before printing it.
 
 estimate: layers, print time (the motion model of slicer.estimate), filament, and the paper's
-costs, uniform and adaptive side by side (its Tables 5 and 8 for your part); a .gcode gets one
-column. inspect: the predicted staircase and feature-height errors of both schedules
+costs, uniform and adaptive side by side (its Tables 5 and 8 for your part), and the optimal
+strategy's schedule at the paper's layer count beside them; a .gcode gets one column. inspect:
+the predicted staircase and feature-height errors of the same schedules
 (slicer.report.accuracy). preview: PNGs of chosen layers' toolpaths and the layer thickness plot.
 """
 from __future__ import annotations
@@ -33,6 +34,16 @@ def _resolve(profile, preset, layer_height, axis, rotate, adaptive, strategy, re
     adaptive_strategy = settings.strategy if settings.strategy != "uniform" else "paper"
     adaptive_settings = apply_overrides(settings, adaptive=True, strategy=adaptive_strategy)
     return printer, uniform, adaptive_settings
+
+
+def _optimal_beside(adaptive_settings):
+    """The optimal schedule to show beside the others (at the paper's layer count), unless the
+    adaptive column is the optimal one already."""
+    if adaptive_settings.strategy == "optimal":
+        return None
+    from host.config import apply_overrides
+
+    return apply_overrides(adaptive_settings, strategy="optimal")
 
 
 def _hms(seconds: float) -> str:
@@ -118,7 +129,9 @@ def _stl_columns(part: Path, machine, uniform, adaptive_settings) -> dict[str, d
 
     mesh = load_stl(part)
     columns = {}
-    for label, settings in (("uniform", uniform), ("adaptive", adaptive_settings)):
+    optimal = _optimal_beside(adaptive_settings)
+    pairs = [("uniform", uniform), ("adaptive", adaptive_settings)]
+    for label, settings in pairs + ([("optimal", optimal)] if optimal else []):
         result = slice_mesh(mesh, settings, machine)
         filament = filament_from_length(result.stats.filament_mm, machine.filament_diameter,
                                         settings.material_density)
@@ -176,6 +189,9 @@ def inspect(part: Annotated[Path, typer.Argument(help="The STL to judge.")],
                         printer.machine)
     schedules = {"uniform": build_schedule(mesh, uniform),
                  "adaptive": build_schedule(mesh, adaptive_settings)}
+    optimal = _optimal_beside(adaptive_settings)
+    if optimal is not None:
+        schedules["optimal"] = build_schedule(mesh, optimal)
     reports = compare(mesh, schedules)
     sections = None
     if exact:
