@@ -73,7 +73,7 @@ def print_command(
     from drivers.flow import RULES
     from host.cli import fail
     from host.files import check_output, check_part, checked_gcode_lines, is_gcode
-    from host.job import GcodeFile, SliceStage, interrupted_while_slicing, sliced_gcode
+    from host.job import GcodeFile, load_part
     from host.ports import PortError, check_port, profile_for_port
     from host.slice_options import resolve_settings
 
@@ -96,27 +96,32 @@ def print_command(
     if serial_log is not None:
         check_output(serial_log, "--serial-log")
     print(f"adahost: printer profile {printer.id} ({why})", file=sys.stderr)
-    if is_gcode(part):
-        gcode = GcodeFile(part, checked_gcode_lines(part), temporary=False)
-    else:
-        stage = SliceStage()
-        try:
-            gcode = sliced_gcode(part, settings, printer.machine, keep=gcode_out,
-                                 progress=stage, jobs=jobs)
-        except KeyboardInterrupt:
-            raise interrupted_while_slicing(part, stage.name, "nothing was sent to the "
-                                            "printer") from None
+    # bad G-code or a broken STL: one line and exit 1 before the printer is touched
+    gcode = GcodeFile(part, checked_gcode_lines(part), temporary=False) if is_gcode(part) \
+        else None
+    mesh = None if gcode else load_part(part)
     log = _open_serial_log(serial_log)
     try:
-        outcome, progress = _connect_and_print(port, baud, one_line, connect_timeout, timeout,
-                                               flow, printer, gcode, log)
+        session, info = _connect(port, baud, one_line, connect_timeout, timeout, flow, printer,
+                                 log)
+        try:
+            if gcode is None:
+                gcode = _heat_and_slice(session, part, mesh, settings, printer, gcode_out, jobs)
+            try:
+                display = _Display(gcode, printer.name)
+                outcome = _run(session, gcode, display, f"connected to "
+                               f"{info.name or 'the printer'} on {port}; printing "
+                               f"{gcode.lines:,} lines")
+            finally:
+                gcode.remove_if_temporary()
+        finally:
+            session.close()
     finally:
-        gcode.remove_if_temporary()
         if log is not None:
             log.close()
             if log.error:
                 print(f"adahost: the serial log stopped: {log.error}", file=sys.stderr)
-    _report(outcome, progress)
+    _report(outcome, display.progress)
 
 
 def _open_serial_log(path: Path | None):
@@ -132,10 +137,27 @@ def _open_serial_log(path: Path | None):
         raise fail(f"--serial-log {path}: {exc.strerror or exc}", exitcodes.IO_ERROR) from None
 
 
-def _connect_and_print(port, baud, one_line, connect_timeout, timeout, flow, printer, gcode,
-                       serial_log=None):
-    """(outcome, last progress event) of the job; one line and an exit for a port that never
-    became a printer."""
+def _heat_and_slice(session, part, mesh, settings, printer, gcode_out, jobs):
+    """Slice while the printer heats to the preset's targets (host/preheat.py); heaters off
+    again when slicing fails or is interrupted."""
+    from host.job import SliceStage, interrupted_while_slicing, sliced_gcode
+    from host.preheat import heat_while
+
+    print(f"adahost: heating to {settings.hotend_temp:g}/{settings.bed_temp:g} C while "
+          f"slicing {part.name}", file=sys.stderr)
+    stage = SliceStage()
+    try:
+        return heat_while(session, settings.hotend_temp, settings.bed_temp,
+                          lambda: sliced_gcode(part, settings, printer.machine, keep=gcode_out,
+                                               progress=stage, jobs=jobs, mesh=mesh))
+    except KeyboardInterrupt:
+        raise interrupted_while_slicing(part, stage.name, "the heaters are off again and no "
+                                        "job line was sent") from None
+
+
+def _connect(port, baud, one_line, connect_timeout, timeout, flow, printer, serial_log=None):
+    """(session, firmware info) of a connected printer; one line and an exit for a port that
+    never became one."""
     from drivers.errors import ConnectionLost
     from drivers.printer import PrinterSession
     from host import exitcodes
@@ -150,22 +172,16 @@ def _connect_and_print(port, baud, one_line, connect_timeout, timeout, flow, pri
                              flow="conservative" if one_line else flow or serial.flow)
     session.serial_log = serial_log
     try:
-        try:
-            info = session.connect(timeout=connect_timeout)
-        except ConnectionLost as exc:
-            better = explain_open_failure(port, str(exc))
-            if better:
-                raise fail(better) from None
-            raise
-        except KeyboardInterrupt:
-            raise fail(f"interrupted while connecting to {port}; nothing was sent to the "
-                       "printer", exitcodes.CANCELLED) from None
-        display = _Display(gcode, printer.name)
-        outcome = _run(session, gcode, display, f"connected to {info.name or 'the printer'} "
-                       f"on {port}; printing {gcode.lines:,} lines")
-    finally:
+        return session, session.connect(timeout=connect_timeout)
+    except ConnectionLost as exc:
+        better = explain_open_failure(port, str(exc))
+        if better:
+            raise fail(better) from None
+        raise
+    except KeyboardInterrupt:
         session.close()
-    return outcome, display.progress
+        raise fail(f"interrupted while connecting to {port}; nothing was sent to the "
+                   "printer", exitcodes.CANCELLED) from None
 
 
 def _report(outcome, progress) -> None:

@@ -70,13 +70,25 @@ def interrupted_while_slicing(stl: Path, stage: str, after: str) -> "BaseExcepti
                 exitcodes.CANCELLED)
 
 
-def sliced_gcode(stl: Path, settings, machine, keep: Path | None = None,
-                 progress=None, jobs: int | None = None) -> GcodeFile:
-    """Slice `stl` into `keep` (or a temporary file next to the system's temp files)."""
-    from host.files import write_gcode_file
-    from slicer.pipeline import slice_file
+def load_part(stl: Path):
+    """The STL's mesh (MeshError, one line naming the file, when it is broken)."""
+    from slicer.mesh import load_stl
 
-    result = slice_file(stl, settings, machine, progress=progress, jobs=jobs)
+    return load_stl(stl)
+
+
+def sliced_gcode(stl: Path, settings, machine, keep: Path | None = None,
+                 progress=None, jobs: int | None = None, mesh=None) -> GcodeFile:
+    """Slice `stl` (or its already loaded `mesh`) into `keep` (or a temporary file next to the
+    system's temp files)."""
+    from host.files import write_gcode_file
+    from slicer.pipeline import slice_file, slice_mesh
+
+    if mesh is None:
+        result = slice_file(stl, settings, machine, progress=progress, jobs=jobs)
+    else:
+        result = slice_mesh(mesh, settings, machine, progress=progress, jobs=jobs,
+                            source=stl.name)
     if keep is not None:
         out, temporary = keep, False
     else:

@@ -100,12 +100,13 @@ def slice_file(path: str | Path, settings: SliceSettings, machine: MachineSpec,
 
 
 def slice_mesh(mesh: Mesh, settings: SliceSettings, machine: MachineSpec,
-               progress: Progress | None = None, jobs: int | None = None) -> SliceResult:
+               progress: Progress | None = None, jobs: int | None = None,
+               source: str | None = None) -> SliceResult:
     """Slice an already loaded mesh (in its own coordinates; it is oriented and placed here)."""
     stages = _Stages(progress, {})
     stages.done = STAGE_WEIGHTS["load"]
     with workers.using(jobs):
-        return _slice(mesh, settings, machine, stages, source=None)
+        return _slice(mesh, settings, machine, stages, source=source)
 
 
 def _slice(mesh: Mesh, settings: SliceSettings, machine: MachineSpec, stages: _Stages,

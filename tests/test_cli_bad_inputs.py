@@ -29,7 +29,9 @@ def command_args(command, tmp_path):
 
 
 def assert_one_error_line(code, stdout, stderr, expected_code=exitcodes.BAD_INPUT):
-    lines = [line for line in stderr.splitlines() if "printer profile" not in line]
+    # the two notes `print` gives before any error: the profile, and heating while slicing
+    lines = [line for line in stderr.splitlines()
+             if "printer profile" not in line and not line.startswith("adahost: heating to ")]
     assert code == expected_code, stderr
     assert len(lines) == 1 and lines[0].startswith("adahost: error: "), stderr
     assert "Traceback" not in stderr and "internal error" not in stderr and stdout == ""

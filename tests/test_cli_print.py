@@ -64,6 +64,8 @@ def test_a_port_that_is_no_printer_is_one_line_before_any_slicing(monkeypatch, c
                                                                    code, says):
     calls = []
     monkeypatch.setattr("slicer.pipeline.slice_file", lambda *a, **k: calls.append(a))
+    monkeypatch.setattr("slicer.pipeline.slice_mesh", lambda *a, **k: calls.append(a))
+    monkeypatch.setattr("host.job.load_part", lambda *a, **k: calls.append(a))
     got, stdout, stderr = run(monkeypatch, capsys, "print", EXAMPLE_STL, "--port", port)
     lines = [line for line in stderr.splitlines() if "printer profile" not in line]
     assert got == code and len(lines) == 1 and says in lines[0], stderr
@@ -157,8 +159,8 @@ def test_ctrl_c_while_slicing_stops_before_the_printer_hears_anything(tmp_path):
     hook = ("import os, signal, sys; import slicer.pipeline as p; real = p.plan_regions; "
             "p.plan_regions = lambda *a, **k: (os.kill(os.getpid(), signal.SIGINT), "
             "real(*a, **k))[1]; from host.cli import main; sys.argv[0] = 'adahost'; main()")
-    for args, after in ((["print", "--port", "sim://generic_marlin"], "nothing was sent to "
-                         "the printer"), (["slice", "-o", tmp_path / "x.gcode"],
+    for args, after in ((["print", "--port", "sim://generic_marlin"], "the heaters are off "
+                         "again and no job line was sent"), (["slice", "-o", tmp_path / "x.gcode"],
                                           "no G-code was written")):
         done = subprocess.run([sys.executable, "-c", hook, *map(str, args), EXAMPLE_STL],
                               capture_output=True, text=True, timeout=120, cwd=ROOT)
