@@ -29,10 +29,8 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.fixture
-def broker(tmp_path):
-    port = _free_port()
-    conf = tmp_path / "mosquitto.conf"
+def start_mosquitto(tmp_path: Path, port: int) -> subprocess.Popen:
+    conf = tmp_path / f"mosquitto-{port}.conf"
     conf.write_text(f"listener {port} 127.0.0.1\nallow_anonymous true\npersistence false\n")
     proc = subprocess.Popen([MOSQUITTO, "-c", str(conf)], stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE)
@@ -45,12 +43,23 @@ def broker(tmp_path):
         except OSError:
             return False
 
+    wait_until(accepting, timeout=30, what="mosquitto accepting connections")
+    return proc
+
+
+def stop_mosquitto(proc: subprocess.Popen) -> None:
+    proc.terminate()
+    proc.wait(10)
+
+
+@pytest.fixture
+def broker(tmp_path):
+    port = _free_port()
+    proc = start_mosquitto(tmp_path, port)
     try:
-        wait_until(accepting, timeout=30, what="mosquitto accepting connections")
         yield port
     finally:
-        proc.terminate()
-        proc.wait(10)
+        stop_mosquitto(proc)
 
 
 class Subscriber:
@@ -136,3 +145,35 @@ def test_no_broker_never_holds_up_a_print(tmp_path):
         assert not d.station.services[0]._connected
     finally:
         d.close()
+
+
+def test_a_broker_that_goes_away_is_retried(tmp_path):
+    port = _free_port()
+    first = start_mosquitto(tmp_path, port)
+    settings = DaemonSettings(
+        server=ServerSettings(), mqtt=MqttSettings(port=port, reconnect_max_s=1),
+        printers=(PrinterSettings(name="alpha", port="sim://generic_marlin?speedup=100"),))
+    d = RunningDaemon(settings, tmp_path / "state")
+    publisher = d.station.services[0]
+    try:
+        wait_until(lambda: publisher._connected, timeout=SLOW_S, what="the first connection")
+        stop_mosquitto(first)
+        wait_until(lambda: not publisher._connected, timeout=SLOW_S, what="the loss noticed")
+        second = start_mosquitto(tmp_path, port)
+        try:
+            watch = Subscriber(port, "octoPrint/alpha/#")
+            try:
+                # back by itself, saying online and the retained state again
+                wait_until(lambda: "online" in watch.on("octoPrint/alpha/mqtt"),
+                           timeout=SLOW_S, what="online again after the broker came back")
+                wait_until(lambda: watch.on("octoPrint/alpha/event/PrinterStateChanged"),
+                           timeout=SLOW_S, what="the state published again")
+            finally:
+                watch.close()
+        finally:
+            d.close()
+            d = None
+            stop_mosquitto(second)
+    finally:
+        if d is not None:
+            d.close()
