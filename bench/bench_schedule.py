@@ -30,7 +30,7 @@ from slicer.settings import SliceSettings  # noqa: E402
 from slicer.report.staircase import staircase_error  # noqa: E402
 
 MODELS = ROOT.parent / "shared" / "models"
-STRATEGIES = ("uniform", "paper", "cusp", "combined")
+STRATEGIES = ("uniform", "paper", "cusp", "combined", "optimal")
 REPEATS = 3
 
 

@@ -11,7 +11,9 @@ Where it is off: skin is solid over a fixed depth in mm, so a thinner layer near
 surface is a skin layer as the calibration layer there was, but the skin band's edge moves by up
 to a layer; corners slow down the same on every layer. The model's total is checked: the chosen
 schedule is sliced and estimated in full, and if that exceeds the budget the model's budget is cut
-by the overshoot (times `MARGIN`) and the schedule is chosen again, up to `ATTEMPTS` times. Of
+by the overshoot (times `MARGIN`) and the schedule is chosen again, up to `ATTEMPTS` times (a
+schedule well under the budget gets a try with more; between a try over and one under, the next
+budget is their secant). Of
 the schedules that fit, the one with the least error wins, the calibration schedule included: so
 with the paper's time as the budget the answer is never worse than the paper's schedule.
 (Measuring the model again on the schedule just sliced was tried: its thicker layers sample the
@@ -30,6 +32,7 @@ from slicer.layers import Layer
 
 ATTEMPTS = 4
 MARGIN = 1.1  # cut the model's budget by 10 % more than the overshoot, so the next try fits
+SLACK = 0.003  # a schedule this close under the budget is not worth another slicing
 
 
 @dataclass(frozen=True)
@@ -95,15 +98,30 @@ def fit_time_budget(schedule: Callable[[float, LayerTimeModel], list[Layer]],
     fits = [TimeFit(calibration, measured, model.total(calibration) + measured.overhead,
                     budget, 0)]
     model_budget = budget - measured.overhead
+    tried: list[tuple[float, float]] = []  # (model budget, full estimate)
     for attempt in range(1, ATTEMPTS + 1):
         layers = schedule(model_budget, model)
         done = estimate(layers)
         fits.append(TimeFit(layers, done, model.total(layers) + measured.overhead, budget,
                             attempt))
-        if fits[-1].met:
+        tried.append((model_budget, done.total))
+        if fits[-1].met and budget - done.total <= SLACK * budget:
             break
-        model_budget -= MARGIN * (done.total - budget)
+        model_budget = _next_budget(tried, budget)
     met = [fit for fit in fits if fit.met]
     if not met:
         return min(fits, key=lambda fit: fit.estimated.total)
     return min(met, key=lambda fit: (error(fit.layers), -fit.attempts))
+
+
+def _next_budget(tried: list[tuple[float, float]], budget: float) -> float:
+    """The next model budget: between the nearest tries over and under the budget (secant),
+    else the last one moved by its miss (cut by MARGIN when over)."""
+    over = [t for t in tried if t[1] > budget]
+    under = [t for t in tried if t[1] <= budget]
+    if over and under:
+        (b0, a0), (b1, a1) = max(under), min(over)
+        if a1 > a0 and b1 > b0:
+            return b0 + (b1 - b0) * (budget - a0) / (a1 - a0) * 0.98
+    b, a = tried[-1]
+    return b - (MARGIN if a > budget else 0.9) * (a - budget)
