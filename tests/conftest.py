@@ -30,11 +30,12 @@ def shared_model(name: str) -> Path:
 
 
 def shared_model_params():
-    """Parametrize over every shared STL; one skipped case with a reason when none exist."""
+    """Parametrize over every shared STL; one skipped case with a reason when none exist.
+    Each case is `slow` (3DBenchy alone is 225k facets): the edit loop leaves them out."""
     if not SHARED_STLS:
         return [pytest.param(None, marks=pytest.mark.skip(
             reason=f"{SHARED_MODELS} not present (only on CI and dev machines)"))]
-    return [pytest.param(p, id=p.stem) for p in SHARED_STLS]
+    return [pytest.param(p, id=p.stem, marks=pytest.mark.slow) for p in SHARED_STLS]
 
 
 @pytest.fixture

@@ -11,8 +11,8 @@ The fault matrix (the stopping faults are in test_print_stopping_faults.py):
   shipped bracket (the two that need no ../shared).
 
 The simulator's record is the judge: every job line executed exactly once and in order.
-Budget: the shared models are 560,000 job lines; the pty prints run two at a time (each waits
-on the link about half the time), which is most of this file's time.
+Budget: the shared models are 560,000 job lines, printed once each wherever pytest-xdist runs
+their test (two prints at a time with `-n 2`), which is most of this file's time.
 """
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
-from conftest import EXAMPLE_STL, SHARED_STLS, shared_model, shared_model_params
+from conftest import EXAMPLE_STL, shared_model, shared_model_params
 from host.job import count_lines
 from print_helpers import (HOUSEKEEPING, RANDOM_FAULTS, assert_exactly_once_in_order,
                            expected_commands, print_file, print_over_pty, sim_url, sliced)
@@ -52,14 +52,18 @@ def print_with_mixed_faults(gcode):
 
 @pytest.fixture(scope="module")
 def mixed_fault_prints(sliced):
-    """{stl: Future of its PrintRun}: every shared model over the pty with all recoverable
-    faults, PTY_WORKERS at a time, the longest jobs first; slicing overlaps the printing."""
+    """start(stl) -> Future of its PrintRun: a model prints over the pty with all recoverable
+    faults when its own test asks, never for a model another xdist worker takes, so each
+    model prints once per run (starting them all here printed every model on every worker)."""
     pool = ThreadPoolExecutor(PTY_WORKERS, thread_name_prefix="pty-print")
     futures = {}
-    try:
-        for stl in sorted(SHARED_STLS, key=lambda p: p.stat().st_size, reverse=True):
+
+    def start(stl):
+        if stl not in futures:
             futures[stl] = pool.submit(print_with_mixed_faults, sliced(stl))
-        yield futures
+        return futures[stl]
+    try:
+        yield start
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
@@ -68,7 +72,7 @@ def mixed_fault_prints(sliced):
 def test_every_shared_model_prints_exactly_once_through_all_recoverable_faults(
         stl, sliced, mixed_fault_prints):
     gcode = sliced(stl)
-    run = mixed_fault_prints[stl].result()
+    run = mixed_fault_prints(stl).result()
     assert run.outcome.state == "done", run.outcome
     assert run.outcome.last_confirmed_line == count_lines(gcode)
     assert_exactly_once_in_order(run.sim, gcode)
@@ -91,6 +95,7 @@ SINGLE = {
 REFUSED_LINES = ("corrupt", "noise", "drop_line")  # the firmware asks for these again
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fault", list(SINGLE))
 @pytest.mark.parametrize("printer", ["generic_marlin", "ultimaker2plus"])
 def test_each_recoverable_fault_alone_still_prints_exactly_once_in_order(fault, printer,

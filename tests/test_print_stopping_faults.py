@@ -46,6 +46,7 @@ def test_a_stopping_fault_ends_every_model_safely(stl, fault, sliced):
     assert_stopped_safely(print_file(url, gcode, timeout=TIMEOUT), gcode, fault)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fault", list(STOPPING))
 def test_a_stopping_fault_over_the_pseudo_terminal(fault, sliced):
     """The same over a real pty, where an unplugged printer is a closed device, not an
