@@ -22,7 +22,8 @@ how it ended and `last_confirmed_line` where. Only `connect` raises ConnectionLo
 """
 from __future__ import annotations
 
-import queue
+import os
+import selectors
 import threading
 import time
 from collections import deque
@@ -32,7 +33,7 @@ from drivers import marlin
 from drivers.errors import ConnectionLost
 from drivers.marlin_parse import hotend_and_bed
 from drivers.print_job import EventCallback, PrintJob, Steer
-from drivers.serial_link import LinkClosed, SerialLink
+from drivers.serial_link import SerialLink
 from drivers.session_events import (FirmwareInfo, FirmwareWarning, JobOutcome, JobState,
                                     LogLine, Progress, SessionEvent, TemperatureReading)
 
@@ -43,11 +44,14 @@ __all__ = ["FirmwareInfo", "FirmwareWarning", "JobOutcome", "JobState", "LogLine
            "PrinterSession", "Progress", "SessionEvent", "TemperatureReading"]
 
 _CLOSE = object()
+_PORT, _WAKE = object(), object()
+MAX_WAIT_S = 0.5  # the loop looks at the clock at least this often
 
 
 class PrinterSession:
-    """One printer on one port. The protocol runs on the session's own thread; every call from
-    outside is handed to that thread through its inbox, so nothing is shared but the queue."""
+    """One printer on one port. The protocol runs on the session's own thread, which reads the
+    port itself (selectors on the port and a wake-up pipe); every call from outside is handed
+    to that thread, so the protocol is never touched by two threads."""
 
     def __init__(self, port: str, baud: int = 250000, command_buffer: int = 8,
                  rx_buffer: int = 128, *, firmware: str = "marlin2", timeout: float = 5.0,
@@ -64,7 +68,10 @@ class PrinterSession:
         self.firmware: FirmwareInfo | None = None
         self.temperatures: TemperatureReading | None = None
         self._history: deque[TemperatureReading] = deque(maxlen=history)
-        self._inbox: queue.SimpleQueue = queue.SimpleQueue()
+        # calls from other threads, run on the session's (a deque's append and popleft are
+        # atomic), each followed by a byte down the wake-up pipe
+        self._calls: deque = deque()
+        self._wake: tuple[int, ...] = ()
         self._link: SerialLink | None = None
         self._thread: threading.Thread | None = None
         self._ready = threading.Event()
@@ -93,10 +100,13 @@ class PrinterSession:
         return self._ready.is_set() and self._lost is None
 
     def connect(self, timeout: float = 10.0) -> FirmwareInfo:
-        link = SerialLink(self.port, self.baud, self._inbox)
+        link = SerialLink(self.port, self.baud)
         link.open()
         self._link = link
-        self._thread = threading.Thread(target=self._pump, name=f"printer-{self.port}",
+        self._wake = os.pipe()
+        for fd in self._wake:
+            os.set_blocking(fd, False)
+        self._thread = threading.Thread(target=self._loop, name=f"printer-{self.port}",
                                         daemon=True)
         self._thread.start()
         self._call(self.protocol.connect)
@@ -163,37 +173,52 @@ class PrinterSession:
         self._call(lambda now: self.protocol.send_command(command))
 
     def close(self) -> None:
-        self._inbox.put(_CLOSE)
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=5.0)
+        self._call(_CLOSE)
+        thread = self._thread
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout=5.0)
         if self._link is not None:
             self._link.close()
+        if thread is None or not thread.is_alive():  # never under a loop that still runs
+            for fd in self._wake:
+                os.close(fd)
+            self._wake = ()
 
     # ------------------------------------------------------------------ the session's thread
 
-    def _call(self, fn: Callable[[float], None]) -> None:
-        self._inbox.put(("call", fn))
+    def _call(self, fn) -> None:
+        """Run `fn(now)` on the session's thread, woken through its pipe."""
+        self._calls.append(fn)
+        if self._wake:
+            try:
+                os.write(self._wake[1], b"!")
+            except (BlockingIOError, OSError):  # a full pipe has woken it already
+                pass
 
-    def _pump(self) -> None:
+    def _loop(self) -> None:
+        """Wait for the port, a call or the protocol's next deadline; then let it send."""
         proto = self.protocol
+        link = self._link
+        on_line = self._received  # (the serial log may be switched on at any time)
+        selector = selectors.DefaultSelector()
+        selector.register(link.fileno(), selectors.EVENT_READ, _PORT)
+        selector.register(self._wake[0], selectors.EVENT_READ, _WAKE)
         try:
             while True:
                 deadline = proto.next_deadline()
-                wait = 0.5 if deadline is None else min(0.5, deadline - time.monotonic())
-                try:
-                    item = self._inbox.get(timeout=wait) if wait > 0 else self._inbox.get_nowait()
-                except queue.Empty:
-                    item = None
-                while item is not None:
-                    if item is _CLOSE:
+                wait = MAX_WAIT_S if deadline is None else min(MAX_WAIT_S,
+                                                                deadline - time.monotonic())
+                for key, _ in selector.select(wait if wait > 0 else 0):
+                    if key.data is _PORT:
+                        try:
+                            link.receive(on_line)
+                        except ConnectionLost as exc:
+                            selector.unregister(link.fileno())
+                            self._lose(str(exc))
+                    elif self._take_calls():
                         proto.connection_lost("the session was closed")
                         self._dispatch(proto.events())
                         return
-                    self._take(item)
-                    try:
-                        item = self._inbox.get_nowait()
-                    except queue.Empty:
-                        item = None
                 now = time.monotonic()
                 proto.poll(now)
                 self._send(now)
@@ -201,26 +226,38 @@ class PrinterSession:
                 if self._lost is not None and proto.state == "disconnected":
                     return
         finally:
+            selector.close()
             self._lost = self._lost or "the printer session stopped"
             self._ready.set()  # wake a connect() that is still waiting
             job = self._job
             if job is not None:
                 self._end(job, JobOutcome("connection_lost", job.lines_confirmed, self._lost))
 
-    def _take(self, item) -> None:
-        if isinstance(item, LinkClosed):
-            self._lost = item.reason
-            self.protocol.connection_lost(item.reason)
-        elif item[0] == "call":
-            item[1](time.monotonic())
-        else:
-            text, at = item
-            serial_log = self.serial_log
-            if serial_log is not None:
-                serial_log.received(text)
-            if self.log_traffic:
-                self._emit(LogLine("received", text))
-            self.protocol.receive_line(text, at)
+    def _take_calls(self) -> bool:
+        """Run the calls handed over; True when one of them closes the session."""
+        try:
+            os.read(self._wake[0], 4096)
+        except BlockingIOError:
+            pass
+        calls = self._calls
+        while calls:
+            fn = calls.popleft()
+            if fn is _CLOSE:
+                return True
+            fn(time.monotonic())
+        return False
+
+    def _received(self, text: str, at: float) -> None:
+        serial_log = self.serial_log
+        if serial_log is not None:
+            serial_log.received(text)
+        if self.log_traffic:
+            self._emit(LogLine("received", text))
+        self.protocol.receive_line(text, at)
+
+    def _lose(self, reason: str) -> None:
+        self._lost = reason
+        self.protocol.connection_lost(reason)
 
     def _send(self, now: float) -> None:
         try:
@@ -239,8 +276,7 @@ class PrinterSession:
         try:
             self._link.write(data)
         except ConnectionLost as exc:
-            self._lost = str(exc)
-            self.protocol.connection_lost(str(exc))
+            self._lose(str(exc))
 
     def _dispatch(self, events: list) -> None:
         job = self._job

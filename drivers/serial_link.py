@@ -1,24 +1,31 @@
-"""The serial port under the protocol: pyserial I/O, one reader thread, a queue of lines.
+"""The serial port under the protocol: pyserial opens it, the session's own loop reads it.
 
 `SerialLink` opens a port (a device path or any pyserial URL, `sim://...` included) exclusively,
-without the DTR pulse that resets Arduino-style boards where the platform lets us, and turns
-what arrives into `(line, time)` items on a queue the owner reads; writes go straight out.
-When the port disappears the queue gets a `LinkClosed` item and every write raises
-ConnectionLost, so the owner learns of an unplugged cable from either side.
+without the DTR pulse that resets Arduino-style boards where the platform lets us. It has a
+file descriptor that is readable when bytes arrive: the tty's own for a device or a pty, else
+(sim://, in-process ports) the read end of a pipe one feeder thread fills from pyserial's
+read(). The session waits on it with `selectors` and calls `receive(on_line)`, which reads what
+arrived and hands over each complete line; there is no reader thread and no queue of lines for
+a tty. A vanished port raises ConnectionLost from `receive` and from `write`, so the owner
+learns of an unplugged cable from either side.
 """
 from __future__ import annotations
 
 import os
-import queue
 import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 from drivers.errors import ConnectionLost
 
 BY_ID_DIR = Path("/dev/serial/by-id")
-_READ_TIMEOUT = 0.05  # s a read may block, so close() is noticed quickly
+_READ_TIMEOUT = 0.05  # s a feeder thread's read may block, so close() is noticed quickly
+_CHUNK = 4096
+# what pyserial says of a tty that reads end-of-file: the device went away
+_EOF_TEXT = ("device reports readiness to read but returned no data (device disconnected or "
+             "multiple access on port?)")
 _handlers_registered = False
 
 
@@ -34,13 +41,6 @@ def register_sim_urls() -> None:
 
 
 @dataclass(frozen=True)
-class LinkClosed:
-    """The last item a link's queue receives: why it stopped."""
-
-    reason: str
-
-
-@dataclass(frozen=True)
 class PortInfo:
     device: str  # /dev/ttyUSB0
     by_id: str  # /dev/serial/by-id/usb-... (stable across replugging), "" when none
@@ -49,14 +49,17 @@ class PortInfo:
 
 
 class SerialLink:
-    def __init__(self, port: str, baud: int, inbox: queue.Queue | None = None) -> None:
+    def __init__(self, port: str, baud: int) -> None:
         self.port = port
         self.baud = baud
-        self.inbox: queue.Queue = inbox if inbox is not None else queue.Queue()
         self._serial = None
-        self._reader: threading.Thread | None = None
+        self._fd = -1  # the tty's descriptor, when writes go straight to it
+        self._read_fd = -1  # what the session waits on: the tty, or the feeder's pipe
+        self._feeder: threading.Thread | None = None
+        self._feed_error = ""
         self._closing = threading.Event()
         self._write_lock = threading.Lock()
+        self._pending = b""  # the start of a line whose end has not arrived
         self.bytes_written = 0
         self.bytes_read = 0
 
@@ -81,9 +84,43 @@ class SerialLink:
         except (serial.SerialException, OSError, ValueError) as exc:
             raise ConnectionLost(f"cannot open {self.port}: {_reason(exc)}") from None
         self._serial = port
-        self._reader = threading.Thread(target=self._read_loop, name=f"serial-{self.port}",
-                                        daemon=True)
-        self._reader.start()
+        fd = getattr(port, "fd", None)  # pyserial's posix ports: a non-blocking descriptor
+        if isinstance(fd, int) and fd >= 0:
+            self._fd = self._read_fd = fd
+        else:
+            self._read_fd, write_end = os.pipe()
+            self._feeder = threading.Thread(target=self._feed, args=(write_end,),
+                                            name=f"serial-{self.port}", daemon=True)
+            self._feeder.start()
+
+    def fileno(self) -> int:
+        """Readable when bytes arrived (or the port went away): what the session waits on."""
+        return self._read_fd
+
+    def receive(self, on_line: Callable[[str, float], None]) -> None:
+        """Read what has arrived and call `on_line(text, time)` for each complete line.
+
+        Raises ConnectionLost when the port is gone (end of file, or an error reading it)."""
+        try:
+            data = os.read(self._read_fd, _CHUNK)
+        except BlockingIOError:
+            return
+        except OSError as exc:
+            raise ConnectionLost(f"{self.port}: {_read_failure(exc)}") from None
+        if not data:
+            raise ConnectionLost(self._feed_error
+                                 or f"{self.port}: {_read_failure(EOFError(_EOF_TEXT))}")
+        self.bytes_read += len(data)
+        if b"\n" not in data and b"\r" not in data:
+            self._pending += data
+            return
+        now = time.monotonic()
+        if self._pending:
+            data = self._pending + data
+        *lines, self._pending = data.replace(b"\r", b"\n").split(b"\n")
+        for raw in lines:
+            if raw:
+                on_line(raw.decode("ascii", "replace"), now)
 
     def write(self, data: bytes) -> None:
         port = self._serial
@@ -91,43 +128,45 @@ class SerialLink:
             raise ConnectionLost(f"{self.port} is closed")
         try:
             with self._write_lock:
-                port.write(data)
+                written = 0
+                if self._fd >= 0:
+                    try:
+                        written = os.write(self._fd, data)
+                    except BlockingIOError:
+                        pass
+                if written < len(data):  # the tty's buffer is full: pyserial waits for room
+                    port.write(data[written:])
         except Exception as exc:  # pyserial raises SerialException, OSError or its timeouts
             raise ConnectionLost(f"{self.port}: write failed: {_reason(exc)}") from None
         self.bytes_written += len(data)
 
     def close(self) -> None:
         self._closing.set()
-        if self._reader is not None and self._reader is not threading.current_thread():
-            self._reader.join(timeout=2.0)
+        if self._feeder is not None and self._feeder is not threading.current_thread():
+            self._feeder.join(timeout=2.0)
+        if self._feeder is not None and self._read_fd >= 0:
+            os.close(self._read_fd)
+            self._read_fd = -1
         if self._serial is not None:
             try:
                 self._serial.close()
             except Exception:  # closing a port that is already gone
                 pass
 
-    def _read_loop(self) -> None:
+    def _feed(self, write_end: int) -> None:
+        """For a port with no descriptor: what pyserial reads goes into the pipe; its end,
+        with the reason kept, tells the session the port is gone."""
         port = self._serial
-        pending = b""
-        reason = "closed"
         try:
             while not self._closing.is_set():
                 data = port.read(max(1, port.in_waiting))
-                if not data:
-                    continue
-                self.bytes_read += len(data)
-                now = time.monotonic()
-                pending += data
-                if b"\n" not in data and b"\r" not in data:
-                    continue
-                *lines, pending = pending.replace(b"\r", b"\n").split(b"\n")
-                for raw in lines:
-                    if raw:
-                        self.inbox.put((raw.decode("ascii", "replace"), now))
+                if data:
+                    os.write(write_end, data)
         except Exception as exc:  # the port went away under us (USB unplugged)
             if not self._closing.is_set():
-                reason = f"{self.port}: {_read_failure(exc)}"
-        self.inbox.put(LinkClosed(reason))
+                self._feed_error = f"{self.port}: {_read_failure(exc)}"
+        finally:
+            os.close(write_end)
 
 
 # What a vanished tty reads as: EOF (pyserial: "device reports readiness to read but returned
