@@ -23,8 +23,8 @@ from __future__ import annotations
 
 from collections import deque
 from itertools import islice
-from dataclasses import dataclass
-from typing import Iterable
+
+from drivers.sent_lines import QUERIES, SentLine, Wait
 
 PROBE_RESERVE = 16  # bytes of `N123456 M105*123\n`
 # Marlin's MAX_CMD_SIZE (Marlin 1.0 to 2.x): a longer line is cut by the firmware, so its
@@ -37,19 +37,6 @@ RULES = ("queue", "ring", "conservative")
 # line faults with more than BUFSIZE lines in flight, the resend handling rewinds to lines the
 # firmware already holds and cascades (each cycle waiting out a probe).
 FIRMWARE_RULES = {"um2": "ring"}
-
-
-@dataclass(frozen=True)
-class SentLine:
-    """A numbered line as it went out, kept so a resend never reads the job again."""
-
-    number: int
-    command: str
-    wire: bytes
-    origin: str  # "job", "user", "host", "handshake", "safety"; "poll", "probe", "fence" (M105)
-    source_index: int | None = None  # 1-based line of the job file, for job lines
-    markers: tuple[tuple[str, float], ...] = ()  # progress comments just before it: ("LAYER", 3)
-    waits: str = ""  # "" for a quick command, "long" (G28, M109...) or "user" (M600, M0)
 
 
 class FlowWindow:
@@ -169,28 +156,32 @@ class FlowWindow:
     def find(self, predicate) -> SentLine | None:
         return next((line for line in self._lines if predicate(line)), None)
 
-    def waits(self) -> set[str]:
-        """The kinds of slow command in flight ("long", "user"), which lengthen the timeout."""
-        return {line.waits for line in self._lines if line.waits}
+    def waits(self) -> set[Wait]:
+        """The kinds of slow command in flight, which lengthen the timeout."""
+        return {line.waits for line in self._lines if line.waits is not Wait.QUICK}
 
+    # Plain loops below, not find(lambda)/any(genexpr): these run twice per line and the
+    # window holds a handful of lines, so the closures and generators were most of their cost.
 
-class SentRing:
-    """The last few hundred numbered lines by number, so a resend is served from memory."""
+    def slowest_wait(self) -> Wait:
+        """The slowest kind of command in flight."""
+        kind = Wait.QUICK
+        for line in self._lines:
+            if line.waits is Wait.USER:
+                return Wait.USER
+            if line.waits is not Wait.QUICK:
+                kind = line.waits
+        return kind
 
-    def __init__(self, size: int = 1024) -> None:
-        self.size = size
-        self._lines: dict[int, SentLine] = {}
+    def query_in_flight(self) -> bool:
+        """An M105 of the host's own (poll, probe, fence) is in flight."""
+        for line in self._lines:
+            if line.origin in QUERIES:
+                return True
+        return False
 
-    def add(self, line: SentLine) -> None:
-        self._lines[line.number] = line
-        self._lines.pop(line.number - self.size, None)
-
-    def get(self, number: int) -> SentLine | None:
-        return self._lines.get(number)
-
-    def clear(self) -> None:
-        self._lines.clear()
-
-    def extend(self, lines: Iterable[SentLine]) -> None:
-        for line in lines:
-            self.add(line)
+    def only_queries_in_flight(self) -> bool:
+        for line in self._lines:
+            if line.origin not in QUERIES:
+                return False
+        return True

@@ -1,120 +1,109 @@
-"""What MarlinProtocol does because time passed: temperature polls, the stall deadline, and
-the numbered M105 probes that find a lost `ok` (or a printer that stopped answering).
+"""What the Marlin protocol does because time passed: when to poll, when silence matters, and
+what to do about it (an early probe, a probe after a timeout, settling the host's own M105s,
+saying hello again, giving up).
 
-A mixin of drivers.marlin.MarlinProtocol, apart because the timeouts are a concern of their
-own; it works on the protocol's clocks (`_last_progress`, `_last_poll`, `_last_temp`,
-`_ok_gap`) and probe counters, which the protocol creates and resets.
+`Deadlines` works on the parts it is given (window, numbering, outbox, liveness, resend
+policy, sender) and answers the protocol with a `Stall`; what concerns the job and the
+connection (reconnect, give up, finish) the protocol carries out.
 """
 from __future__ import annotations
 
-from collections import deque
+from enum import Enum
 
-from drivers.marlin_events import Message
+from drivers.flow import FlowWindow
+from drivers.job_lines import JobLines
+from drivers.liveness import Liveness
+from drivers.marlin_events import POLLING_STATES, SILENT_STATES, State, Stats
+from drivers.marlin_sending import Sender
+from drivers.outbox import Outbox
+from drivers.resend import ResendPolicy
+from drivers.sent_lines import QUERIES, LineNumbers, Origin
 
-QUERIES = ("poll", "probe", "fence")  # origins of the host's own M105 lines
-EARLY_PROBE_FACTOR = 10.0  # an ok this many mean gaps overdue is probed for
-EARLY_PROBE_MIN_S = 0.05
+
+class Stall(Enum):
+    EARLY_PROBE = "early probe"  # an ok long overdue: asked, the clock keeps running
+    RECONNECT = "reconnect"  # a handshake went unanswered: say hello again
+    GIVE_UP = "give up"  # the last probe allowed went unanswered
+    SETTLED = "settled"  # only the host's M105s were owed, and forgotten (a fence goes again)
+    PROBED = "probed"  # no answer for a full timeout: a probe is queued
 
 
 class Deadlines:
-    """Polls, stall deadline and probes of MarlinProtocol (mixed into it)."""
+    def __init__(self, window: FlowWindow, numbers: LineNumbers, outbox: Outbox,
+                 liveness: Liveness, resends: ResendPolicy, sender: Sender,
+                 stats: Stats) -> None:
+        self.window = window
+        self.numbers = numbers
+        self.outbox = outbox
+        self.liveness = liveness
+        self.resends = resends
+        self.sender = sender
+        self.stats = stats
 
-    def poll(self, now: float) -> None:
-        """Temperature polling and the communication timeout; call at next_deadline()."""
-        if self.state in ("idle", "printing"):
-            poll_at = self._next_poll()
-            if poll_at is not None and now >= poll_at:
-                self._host_queue.append(("M105", "poll"))
-                self._last_poll = now
-        deadline = self._stall_deadline()
-        if deadline is not None and now >= deadline:
-            self._on_stall(now)
+    def next_poll(self) -> float | None:
+        """When the next temperature poll is due (None while an M105 of ours is pending)."""
+        if self.outbox.query_waiting() or self.window.query_in_flight():
+            return None
+        return self.liveness.next_poll()
 
-    def next_deadline(self) -> float | None:
-        stall = self._stall_deadline()
-        poll = self._next_poll() if self.state in ("idle", "printing") else None
+    def stall_deadline(self, state: State) -> float | None:
+        """When silence becomes worth acting on (None: nothing owed, or nothing may go out)."""
+        if state in SILENT_STATES:
+            return None
+        if not len(self.window) and not self.numbers.rewound:
+            return None  # nothing owed: lines held back by a rewind still count below
+        return self.liveness.stall_deadline(state is State.CONNECTING,
+                                            self.window.slowest_wait(),
+                                            self.probe_outstanding(), self.sender.busy())
+
+    def next_deadline(self, state: State) -> float | None:
+        """The earliest of the stall deadline and the next poll: when to call poll()."""
+        stall = self.stall_deadline(state)
+        poll = self.next_poll() if state in POLLING_STATES else None
         if stall is None or poll is None:
             return poll if stall is None else stall
         return min(stall, poll)
 
-    def _next_poll(self) -> float | None:
-        if self._query_queued() or self._query_in_flight():
-            return None
-        last = max(self._last_temp, self._last_poll)
-        interval = self.poll_interval * (3 if self._autoreport else 1)
-        return last + interval
+    def probe_outstanding(self) -> bool:
+        """An M105 of the host's own is in flight or waiting to go."""
+        return self.window.query_in_flight() or self.outbox.query_waiting()
 
-    def _stall_deadline(self) -> float | None:
-        if self.state in ("new", "halted", "disconnected"):
-            return None
-        if not len(self.window) and self._cursor >= self._next_number:
-            return None  # nothing owed: lines held back by a rewind still count below
-        waits = self._slowest_wait()
-        if waits == "user":
-            return None
-        if self.state == "connecting":
-            return self._last_progress + min(self.timeout, 2.0)
-        if waits:
-            return self._last_progress + self.long_timeout
-        if self._ok_gap is not None and not self._probe_outstanding():
-            # no move allowance before asking: a probe to a firmware still busy with its
-            # moves just waits its turn in the receive buffer, and an ok lost there would
-            # otherwise cost the whole backlog of moves standing still
-            return self._last_progress + min(self.timeout, self._early_probe_after())
-        return self._last_progress + self._busy() + self.timeout
-
-    def _busy(self) -> float:
-        """Seconds the firmware may stay silent working through moves it took (silent
-        firmware only; the others say `busy:`)."""
-        if self._moves is None:
-            return 0.0
-        return self._moves.backlog(sent.number for sent in self.window)
-
-    def _early_probe_after(self) -> float:
-        """Oks come at a steady pace; one far overdue is probably lost. Asking costs a
-        short M105, while waiting the full timeout leaves a blob on the part."""
-        return max(EARLY_PROBE_MIN_S, EARLY_PROBE_FACTOR * self._ok_gap)
-
-    def _on_stall(self, now: float) -> None:
-        if (self.state != "connecting" and not self.window.waits()
-                and now < self._last_progress + self.timeout + self._busy()):
+    def on_stall(self, now: float, connecting: bool, job: JobLines | None) -> Stall:
+        live = self.liveness
+        window = self.window
+        if (not connecting and not window.waits()
+                and live.only_overdue(now, self.sender.busy())):
             self.stats.early_probes += 1
-            self._probe()  # overdue, not yet timed out: ask, and keep the clock running
-            return
-        self._last_progress = now
+            self.outbox.probe()  # overdue, not yet timed out: ask, and keep the clock running
+            return Stall.EARLY_PROBE
+        live.heard(now)
         # After so long every old copy has arrived: what comes now is no echo, and no copy
         # of a dropped line can still sit in the receive buffer.
         self.resends.forget_echoes()
-        self.window.ghost_bytes = 0
-        self._stray_oks = 0
-        self._stall_pass = self._cursor < self._next_number
-        if self.state == "connecting":
-            self.connect(now)  # the board may have been booting: say hello again
-            return
-        if self._query_in_flight():
+        window.ghost_bytes = 0
+        live.stall_pass = self.numbers.rewound
+        if connecting:
+            return Stall.RECONNECT  # the board may have been booting
+        if window.query_in_flight():
             # a probe that went out; one still queued behind held-back lines asked nothing
-            self._probes_unanswered += 1
-            if self._probes_unanswered >= self.max_probes:
-                waited = self.timeout * (self.max_probes + 1)
-                self.connection_lost(f"the printer stopped answering (nothing for {waited:.0f} s)")
-                return
-            if self._only_queries_in_flight():
-                self._settle_queries()
-                if self._cursor >= self._next_number:
-                    self._maybe_finish()  # only M105s were owed: nothing to probe for
-                    return
-            elif self.window.rule != "queue":
+            if live.probe_unanswered():
+                return Stall.GIVE_UP
+            if window.only_queries_in_flight():
+                self.settle_queries(job)
+                if not self.numbers.rewound:
+                    return Stall.SETTLED  # only M105s were owed: nothing to probe for
+            elif window.rule != "queue":
                 # A live firmware has read a probe that waited a full timeout (a Marlin reads
                 # its serial while the host waits): its bytes no longer hold back the new
                 # probe, which would otherwise never fit a window full of lines whose oks
                 # were lost. Not under "queue", whose count of ring bytes is exact: there the
                 # old probe may still wait behind lines the queue has no room for.
-                self._stale_probe_bytes = sum(len(sent.wire) for sent in self.window
-                                              if sent.origin in QUERIES)
-        self._emit(Message("no answer from the printer: probing with M105", "warning"))
-        self._probe()
+                live.stale_probe_bytes = sum(len(sent.wire) for sent in window
+                                             if sent.origin in QUERIES)
+        self.outbox.probe()
+        return Stall.PROBED
 
-    def _settle_queries(self) -> None:
+    def settle_queries(self, job: JobLines | None) -> None:
         """After a full timeout of silence with only the host's own M105s in flight, forget them.
 
         An `ok T:` retires through the OLDEST M105 in flight, the only thing it proves. With
@@ -132,50 +121,5 @@ class Deadlines:
         for sent in self.window.remove(lambda line: line.origin in QUERIES):
             self.window.ghost_bytes += len(sent.wire)
             self.resends.confirmed(sent.number)
-            if sent.origin == "fence" and self._job is not None:
-                self._job.fenced = False
-
-    def _only_queries_in_flight(self) -> bool:
-        for sent in self.window:
-            if sent.origin not in QUERIES:
-                return False
-        return True
-
-    def _probe(self) -> None:
-        queue = self._host_queue
-        if queue and queue[0][1] == "probe":
-            return
-        # A queued poll is the same M105, but as a poll it waits for room in the window, and
-        # with an ok lost the window never frees: it becomes the probe, which goes first and
-        # may pass the command limit.
-        self._host_queue = deque(q for q in queue if q[1] not in ("poll", "probe"))
-        self._host_queue.appendleft(("M105", "probe"))
-
-    def _probe_outstanding(self) -> bool:
-        """An M105 of the host's own is in flight or waiting to go."""
-        return self._query_in_flight() or self._query_queued()
-
-    # Plain loops below, not window.find(lambda)/any(genexpr): these run twice per line and the
-    # window holds a handful of lines, so the closures and generators were most of their cost.
-
-    def _query_in_flight(self) -> bool:
-        for sent in self.window:
-            if sent.origin in QUERIES:
-                return True
-        return False
-
-    def _query_queued(self) -> bool:
-        for _, origin in self._host_queue:
-            if origin in QUERIES:
-                return True
-        return False
-
-    def _slowest_wait(self) -> str:
-        """"user", "long" or "": the slowest kind of command in flight (window.waits())."""
-        kind = ""
-        for sent in self.window:
-            if sent.waits == "user":
-                return "user"
-            if sent.waits:
-                kind = sent.waits
-        return kind
+            if sent.origin is Origin.FENCE and job is not None:
+                job.fenced = False

@@ -1,10 +1,27 @@
-"""What the Marlin protocol tells its owner (drivers.marlin.MarlinProtocol.events())."""
+"""The Marlin protocol's vocabulary: its states, the events it tells its owner
+(drivers.marlin.MarlinProtocol.events()) and its counters."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Literal
 
 from drivers.firmware_warnings import FirmwareWarning
-from drivers.flow import SentLine
+from drivers.sent_lines import SentLine
+from drivers.session_events import JobState
+
+
+class State(StrEnum):
+    NEW = "new"  # connect() not called yet
+    CONNECTING = "connecting"  # the handshake runs
+    IDLE = "idle"
+    PRINTING = "printing"
+    HALTED = "halted"  # the firmware stopped itself (or M112): a reset must follow
+    DISCONNECTED = "disconnected"
+
+
+SILENT_STATES = frozenset({State.NEW, State.HALTED, State.DISCONNECTED})  # nothing goes out
+POLLING_STATES = frozenset({State.IDLE, State.PRINTING})
 
 
 @dataclass(frozen=True)
@@ -34,12 +51,12 @@ class Message:
     """Something for the log: firmware echo, a non-fatal error, what the protocol did."""
 
     text: str
-    level: str = "info"  # "info" or "warning"
+    level: Literal["info", "warning"] = "info"
 
 
 @dataclass(frozen=True)
 class JobEnded:
-    state: str  # "done", "cancelled", "printer_error", "connection_lost", "reset"
+    state: JobState
     reason: str
     last_confirmed_line: int  # 1-based line of the job; 0 when none was confirmed
     resends: int

@@ -1,58 +1,85 @@
-"""What MarlinProtocol sends next: lines served again after a rewind, the host's own commands,
-then the job, each as long as the flow window (drivers.flow) lets it out.
+"""What the Marlin protocol sends next: lines served again after a rewind, the host's own
+commands, then the job, each as long as the flow window (drivers.flow) lets it out.
 
-A mixin of drivers.marlin.MarlinProtocol, apart because choosing and committing the next line
-is a concern of its own; it works on the protocol's state (window, ring, `_cursor`,
-`_next_number`, `_host_queue`, `_job`), which the protocol creates and resets.
+`Sender` chooses the next line (`next_line`), says whether it may go now (`may_send`) and
+books it once written (`commit`): into the numbering and its ring, the window, the move clock
+of a silent firmware. It works on the parts it is given; when the job cannot go on (a line no
+firmware can take, a file that cannot be read) it says why in `stop_reason`, and when the
+job's lines ran out it sets `drained`, for the protocol to act on.
 """
 from __future__ import annotations
 
-from drivers.flow import MAX_CMD_SIZE, PROBE_RESERVE, SentLine
+from typing import Callable
+
+from drivers.flow import MAX_CMD_SIZE, PROBE_RESERVE, FlowWindow
 from drivers.job_lines import JobLines
-from drivers.marlin_parse import command_code, format_line
-
-# Commands that may keep the firmware from answering for minutes (homing, probing, heating,
-# waiting for moves) and those that wait for a person (filament change, pause for user).
-LONG_COMMANDS = frozenset({"G28", "G29", "G33", "G34", "G35", "G4", "G76", "M109", "M190",
-                           "M191", "M303", "M400", "M48", "M226"})
-USER_WAIT_COMMANDS = frozenset({"M0", "M1", "M600", "M25", "M125"})
+from drivers.liveness import Liveness
+from drivers.marlin_events import Stats
+from drivers.move_time import MoveClock
+from drivers.outbox import Outbox
+from drivers.sent_lines import LineNumbers, Origin, SentLine
 
 
-class Sending:
-    """The next line out and its bookkeeping, for MarlinProtocol (mixed into it)."""
+class Sender:
+    def __init__(self, window: FlowWindow, numbers: LineNumbers, outbox: Outbox,
+                 liveness: Liveness, stats: Stats,
+                 escape: Callable[[str], str] = str) -> None:
+        self.window = window
+        self.numbers = numbers
+        self.outbox = outbox
+        self.liveness = liveness
+        self.stats = stats
+        self.escape = escape  # a job line as the firmware must read it (the UM2's quirks)
+        self.moves: MoveClock | None = None  # for firmware that keeps silent while it moves
+        self.stop_reason = ""
+        self.drained = False
 
-    def bytes_to_send(self, now: float) -> bytes | None:
-        out = self._urgent
-        self._urgent = []
-        if self.state not in ("halted", "disconnected", "new"):
-            was_empty = not len(self.window)
-            while True:
-                sent = self._next_line()
-                if sent is None or not self._may_send(sent):
-                    break
-                self._commit(sent)
-                out.append(sent.wire)
-            if was_empty and len(self.window):
-                self._last_progress = now  # the stall clock starts with the first line out
-        if not out:
+    def next_line(self, job: JobLines | None) -> SentLine | None:
+        """The line that goes out next, built but not yet committed; `job` is None unless
+        the protocol is printing."""
+        numbers = self.numbers
+        if numbers.cursor < numbers.next:
+            return numbers.ring.get(numbers.cursor)
+        first = self.outbox.first()
+        if first is not None:
+            return numbers.build(first[0], first[1])
+        if job is None or job.paused or job.cancelling:
             return None
-        data = b"".join(out)
-        self.stats.bytes_sent += len(data)
-        return data
+        if job.pending is None:
+            try:
+                job.prepare(self.escape)
+            except OSError as exc:
+                self.stop_reason = (f"cannot read the job at line {job.read + 1}: "
+                                    f"{exc.strerror or exc}")
+                return None
+            if job.pending is None:
+                self.drained = True
+                return None
+        command, index, markers = job.pending
+        sent = numbers.build(command, Origin.JOB, index, markers)
+        if not self.window.can_ever_take(len(sent.wire)):
+            # waiting for room that never comes would hang the job; stop it and say where
+            self.stop_reason = (
+                f"line {index} of the job is {len(sent.wire)} bytes with its number and "
+                f"checksum, more than the firmware takes in one line "
+                f"({min(MAX_CMD_SIZE, self.window.rx_buffer - PROBE_RESERVE)} bytes)")
+            return None
+        return sent
 
-    def _may_send(self, sent: SentLine) -> bool:
-        if sent.number > 0 and self._confirmed < 0:
+    def may_send(self, sent: SentLine) -> bool:
+        if sent.number > 0 and self.numbers.confirmed < 0:
             # M110 N0 (always line 0) is not yet acknowledged. Marlin reads ahead into its
             # queue and checks each line's N as it reads, but M110 sets the last line number
             # only when it EXECUTES (queue.cpp, M110.cpp): a line read behind it would be
             # numbered against the old count and asked for again for ever. OctoPrint and
             # Printrun wait for this ok too.
             return False
-        if sent.origin != "probe":
-            if self.window.fits(len(sent.wire)):
+        window = self.window
+        if sent.origin is not Origin.PROBE:
+            if window.fits(len(sent.wire)):
                 return True
-            if (self._stall_pass and self._cursor < self._next_number
-                    and self.window.fits_probe(len(sent.wire))):
+            if (self.liveness.stall_pass and self.numbers.rewound
+                    and window.fits_probe(len(sent.wire))):
                 # after a silence, the lines held back by a rewind go past the command limit
                 # (never past the receive buffer): lines in flight the firmware will never
                 # answer (a copy it took for a duplicate) must not hold back the probe
@@ -61,68 +88,46 @@ class Sending:
                 return True
             return False
         # a probe served again: mind the old copies
-        return self.window.fits_probe(len(sent.wire), ghosts=self._cursor < self._next_number,
-                                      read=self._stale_probe_bytes)
+        return window.fits_probe(len(sent.wire), ghosts=self.numbers.rewound,
+                                 read=self.liveness.stale_probe_bytes)
 
-    def _next_line(self) -> SentLine | None:
-        """The line that goes out next, built but not yet committed."""
-        if self._cursor < self._next_number:
-            return self.ring.get(self._cursor)
-        if self._host_queue:
-            command, origin = self._host_queue[0]
-            return self._build(command, origin)
-        job = self._job
-        if job is None or job.paused or job.cancelling or self.state != "printing":
-            return None
-        if job.pending is None:
-            self._read_job_line(job)
-            if job.pending is None:
-                self._maybe_finish()
-                return None
-        command, index, markers = job.pending
-        sent = self._build(command, "job", index, markers)
-        if not self.window.can_ever_take(len(sent.wire)):
-            # waiting for room that never comes would hang the job; stop it and say where
-            self.cancel(f"line {index} of the job is {len(sent.wire)} bytes with its number "
-                        f"and checksum, more than the firmware takes in one line "
-                        f"({min(MAX_CMD_SIZE, self.window.rx_buffer - PROBE_RESERVE)} bytes)")
-            return None
-        return sent
-
-    def _build(self, command: str, origin: str, index: int | None = None,
-               markers: tuple = ()) -> SentLine:
-        number = self._next_number
-        cached = self._built
-        if cached is not None and cached.number == number and cached.command == command \
-                and cached.origin == origin:
-            return cached
-        code = command_code(command)
-        waits = "user" if code in USER_WAIT_COMMANDS else "long" if code in LONG_COMMANDS else ""
-        self._built = SentLine(number, command, format_line(number, command), origin, index,
-                               markers, waits)
-        return self._built
-
-    def _commit(self, sent: SentLine) -> None:
-        if self._cursor < self._next_number:
-            self._cursor += 1  # a line served again from the ring
-        else:
-            if sent.origin == "job":
-                self._job.pending = None
+    def commit(self, sent: SentLine, job: JobLines | None) -> None:
+        """The line was handed out to be written."""
+        if self.numbers.commit(sent):  # a new line, not one served again from the ring
+            if sent.origin is Origin.JOB:
+                job.pending = None
             else:
-                self._host_queue.popleft()
-            self.ring.add(sent)
-            if self._moves is not None:
-                self._moves.sent(sent.number, sent.command)
-            self._next_number += 1
-            self._cursor = self._next_number
-        if sent.origin == "probe":
+                self.outbox.pop_first()
+            if self.moves is not None:
+                self.moves.sent(sent.number, sent.command)
+        if sent.origin is Origin.PROBE:
             self.stats.probes += 1
-            self._stale_probe_bytes = 0
+            self.liveness.stale_probe_bytes = 0
         self.window.add(sent)
         self.stats.lines_sent += 1
 
-    def _read_job_line(self, job: JobLines) -> None:
-        try:
-            job.prepare(self._escaped)
-        except OSError as exc:
-            self.cancel(f"cannot read the job at line {job.read + 1}: {exc.strerror or exc}")
+    def take_stop_reason(self) -> str:
+        reason, self.stop_reason = self.stop_reason, ""
+        return reason
+
+    def take_drained(self) -> bool:
+        drained, self.drained = self.drained, False
+        return drained
+
+    # ---------------------------------------------------------------- the move clock
+
+    def restart(self, moves: MoveClock | None) -> None:
+        self.moves = moves
+        self.stop_reason = ""
+        self.drained = False
+
+    def acknowledged(self, number: int) -> None:
+        if self.moves is not None:
+            self.moves.acknowledged(number)
+
+    def busy(self) -> float:
+        """Seconds the firmware may stay silent working through moves it took (silent
+        firmware only; the others say `busy:`)."""
+        if self.moves is None:
+            return 0.0
+        return self.moves.backlog(sent.number for sent in self.window)

@@ -10,8 +10,18 @@ so that ok is never taken for a line's.
 from __future__ import annotations
 
 from collections import deque
+from enum import Enum
 
-NEVER_SENT, STALE, ECHO, REWIND, RESET = "never-sent", "stale", "echo", "rewind", "reset"
+
+class Decision(Enum):
+    """What to do about one `Resend: k`."""
+
+    NEVER_SENT = "never-sent"  # k was never sent: ignore (and say so)
+    STALE = "stale"  # an old request arriving late, for a line already confirmed: ignore
+    ECHO = "echo"  # another request caused by the fault already being served: ignore
+    REWIND = "rewind"  # send again from k
+    RESET = "reset"  # the firmware lost its numbering: stop the job
+
 
 
 class ResendPolicy:
@@ -58,7 +68,7 @@ class ResendPolicy:
 
     # the request itself ----------------------------------------------------------------------
     def decide(self, number: int, confirmed: int, next_number: int, kept: bool,
-               horizon: int) -> str:
+               horizon: int) -> Decision:
         """What to do about `Resend: number`, given the last line confirmed and the next new one.
 
         A request for a line the host counted as confirmed is, once, an old reply arriving late
@@ -68,23 +78,23 @@ class ResendPolicy:
         numbering (a reset whose banner got lost) and must not be fed the job again.
         """
         if number >= next_number:
-            return NEVER_SENT
+            return Decision.NEVER_SENT
         if number <= confirmed:
             self._stale_repeats = self._stale_repeats + 1 if number == self._stale_number else 1
             self._stale_number = number
             near = number > 1 and number > confirmed - horizon and kept
             if near and self._stale_repeats >= (3 if number in self._served else 2):
                 self._stale_number, self._stale_repeats = None, 0
-                return REWIND
+                return Decision.REWIND
             if not near and self._stale_repeats >= 3:
-                return RESET
-            return STALE
+                return Decision.RESET
+            return Decision.STALE
         if number == self.target and self._bare:
-            return ECHO  # the same request printed twice, not a new fault
+            return Decision.ECHO  # the same request printed twice, not a new fault
         if number == self.target and self.echo_budget > 0:
             self.echo_budget -= 1
-            return ECHO
-        return REWIND
+            return Decision.ECHO
+        return Decision.REWIND
 
     def rewound(self, number: int, dropped: int) -> None:
         """The protocol rewound to `number`, dropping that many lines from the window."""

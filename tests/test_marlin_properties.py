@@ -121,9 +121,9 @@ class Run:
             fw.replies.appendleft(text[:i] + "#" + text[i + 1:])
         elif kind == "duplicate_resend" and fw.replies and fw.replies[0].startswith("Resend"):
             fw.replies.appendleft(fw.replies[0])
-        elif kind == "stale_resend" and self.proto._confirmed > 1:
+        elif kind == "stale_resend" and self.proto.numbers.confirmed > 1:
             self.stale += 1
-            self.read(f"Resend: {1 + arg % self.proto._confirmed}")
+            self.read(f"Resend: {1 + arg % self.proto.numbers.confirmed}")
             self.read("ok")
         elif kind == "noise":
             self.read(arg)

@@ -406,7 +406,7 @@ def test_a_second_probe_goes_out_when_lost_oks_fill_the_window_and_a_probe_is_lo
     second = numbered(proto.bytes_to_send(11.0))
     assert [c for _, c in second] == ["M105"] and second[0][0] == first[0][0] + 1
     proto.receive_line(TEMPERATURE_OK, 11.1)  # taken for the first probe: all four done
-    assert proto.state == "printing" and proto._confirmed == first[0][0]
+    assert proto.state == "printing" and proto.numbers.confirmed == first[0][0]
     proto.receive_line("ok", 11.2)  # never mind the pairing: the job goes on
     assert numbered(proto.bytes_to_send(11.2))
 
@@ -603,7 +603,7 @@ def test_temperatures_are_polled_only_without_auto_report():
     assert temps[0].readings["T"] == (20.0, 0.0)
     # with auto-report on, reports keep polling away
     proto.capabilities["AUTOREPORT_TEMP"] = True
-    proto._autoreport = True
+    proto.liveness.autoreport = True
     for t in range(4, 20, 2):
         proto.receive_line(" T:20.00 /0.00 B:20.00 /0.00 @:0 B@:0", float(t))
         proto.poll(float(t) + 0.1)
