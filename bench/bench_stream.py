@@ -8,11 +8,20 @@ latency it prints the streaming host beside one-line-at-a-time sending, the link
 receive buffer must obey (window bytes over the round trip).
 
     .venv/bin/python bench/bench_stream.py [--lines 2000] [--baud 250000] [--latencies 0,2]
+    .venv/bin/python bench/bench_stream.py --cli [--lines 20000] [--tree OTHER_CHECKOUT]
+
+`--cli` measures what a user runs instead: the whole `adahost print job.gcode --port PTY`
+process (start-up, the G-code file check, connecting, streaming, the report), its CPU from
+wait4's rusage, per job line, at 0 ms latency; the start-up alone (a 20-line job) is printed
+beside it. `--tree` runs the same measurement, interleaved, with another checkout's code
+(e.g. a worktree of main), so both figures come from the same run under the same load.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
+import tempfile
 import sys
 import time
 from pathlib import Path
@@ -64,6 +73,58 @@ def run(latency_ms: float, baud: int, lines: list[str], one_line: bool,
             "resends": stats.resend_requests}
 
 
+def server(latency_ms: float, baud: int) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-c", SERVER, f"latency_ms={latency_ms}",
+                             f"baud={baud}", "speedup=1", "boot_ms=200"],
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT)
+
+
+def run_cli(tree: Path, gcode: Path, count: int, baud: int) -> dict:
+    """Wall and CPU (user + system, from rusage) of one `adahost print` process."""
+    sim = server(0, baud)
+    try:
+        path = sim.stdout.readline().strip()
+        env = dict(os.environ, PYTHONPATH=str(tree))
+        t0 = time.perf_counter()
+        proc = subprocess.Popen([sys.executable, "-m", "host.cli", "print", str(gcode),
+                                 "--port", path, "--profile", "generic_marlin", "--baud",
+                                 str(baud)], cwd=tree, env=env, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE)
+        _, status, usage = os.wait4(proc.pid, 0)
+        wall = time.perf_counter() - t0
+        errors = proc.stderr.read().decode()
+        proc.stderr.close()
+    finally:
+        sim.stdin.close()
+        sim.wait(timeout=10)
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise SystemExit(f"adahost print failed in {tree}: {errors.strip()[-300:]}")
+    cpu = usage.ru_utime + usage.ru_stime
+    return {"lines_s": count / wall, "cpu_us": 1e6 * cpu / count, "cpu_s": cpu}
+
+
+def main_cli(args, lines: list[str], link_limit: float) -> None:
+    trees = [("this tree", ROOT)] + ([("--tree", Path(args.tree).resolve())] if args.tree else [])
+    with tempfile.TemporaryDirectory(prefix="bench_stream_") as tmp:
+        job, tiny = Path(tmp) / "job.gcode", Path(tmp) / "tiny.gcode"
+        job.write_text("\n".join(lines) + "\n")
+        tiny.write_text("\n".join(lines[:20]) + "\n")
+        print(f"`adahost print` over a pty at 0 ms latency, {len(lines)} lines, median of "
+              f"{args.repeat}; load average {os.getloadavg()[0]:.1f} at the start")
+        print(f"{'code':>10} {'lines/s':>8} {'of link':>8} {'cpu us/l':>9} {'start-up s':>11}")
+        results = {name: [] for name, _ in trees}
+        for _ in range(args.repeat):  # interleaved, so both see the same load
+            for name, tree in trees:
+                results[name].append((run_cli(tree, job, len(lines), args.baud),
+                                      run_cli(tree, tiny, 20, args.baud)))
+        for name, runs in results.items():
+            runs.sort(key=lambda r: r[0]["cpu_us"])
+            full, start = runs[len(runs) // 2]
+            print(f"{name:>10} {full['lines_s']:>8.0f} {full['lines_s'] / link_limit:>8.0%}"
+                  f" {full['cpu_us']:>9.1f} {start['cpu_s']:>11.2f}")
+        print(f"load average {os.getloadavg()[0]:.1f} at the end")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--lines", type=int, default=2000)
@@ -73,6 +134,10 @@ def main() -> None:
                         help="the window rule (drivers.flow); queue: lines beyond BUFSIZE fit RX")
     parser.add_argument("--latencies", default="0,2,8,16",
                         help="USB latencies in ms, comma-separated")
+    parser.add_argument("--cli", action="store_true",
+                        help="measure the whole `adahost print` process (0 ms latency)")
+    parser.add_argument("--tree", help="with --cli: also measure this checkout's code")
+    parser.add_argument("--repeat", type=int, default=3, help="with --cli: runs per tree")
     args = parser.parse_args()
     lines = job(args.lines)
     mean_bytes = sum(len(format_line(1000 + i, c)) for i, c in enumerate(lines)) / len(lines)
@@ -83,6 +148,9 @@ def main() -> None:
         window += 4 * mean_bytes
     print(f"# {args.baud} baud = {bytes_s:.0f} B/s, {mean_bytes:.1f} B/line: link limit "
           f"{link_limit:.0f} lines/s; window {window:.0f} B ({args.flow}) of a 128 B receive buffer, BUFSIZE 4")
+    if args.cli:
+        main_cli(args, lines, link_limit)
+        return
     print(f"{'latency':>8} {'stream l/s':>11} {'of link':>8} {'window lim':>11} {'of window':>10}"
           f" {'cpu us/l':>9} {'resends':>8} {'1-line l/s':>11} {'speed-up':>9}")
     for latency in (float(ms) for ms in args.latencies.split(",")):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Literal
+from typing import Literal, NamedTuple
 
 from drivers.firmware_warnings import FirmwareWarning
 from drivers.sent_lines import SentLine
@@ -33,9 +33,10 @@ class Ready:
     info: dict[str, str]
 
 
-@dataclass(frozen=True)
-class Confirmed:
-    """The firmware acknowledged a line (its `ok` arrived, or a later M105's did)."""
+class Confirmed(NamedTuple):
+    """The firmware acknowledged a line (its `ok` arrived, or a later M105's did).
+
+    (A NamedTuple, immutable like the dataclasses here: there is one per line.)"""
 
     line: SentLine
 

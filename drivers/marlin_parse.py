@@ -114,6 +114,7 @@ class OkReply:
     temperatures: dict[str, tuple[float, float | None]] | None = None
 
 
+_PLAIN_OK = OkReply()  # immutable: one for every plain `ok`
 _ADVANCED_OK = re.compile(r"\bN(\d+)\s+P(\d+)\s+B(\d+)")
 
 
@@ -125,7 +126,7 @@ def parse_ok(line: str) -> OkReply | None:
     if rest and not rest[0].isspace() and rest[0] != ":":
         return None  # a word that begins with "ok", not an acknowledgement
     if not rest.strip():
-        return OkReply()
+        return _PLAIN_OK
     advanced = _ADVANCED_OK.search(rest)
     temperatures = parse_temperatures(rest)
     if advanced is None:

@@ -29,10 +29,12 @@ import time
 from collections import deque
 from typing import TYPE_CHECKING, Callable, Iterable
 
-from drivers import marlin
+from drivers.marlin import MarlinProtocol
 from drivers.errors import ConnectionLost
+from drivers.marlin_events import Confirmed, JobEnded, Message, Ready, State, Temperatures
 from drivers.marlin_parse import hotend_and_bed
 from drivers.print_job import EventCallback, PrintJob, Steer
+from drivers.sent_lines import Origin
 from drivers.serial_link import SerialLink
 from drivers.session_events import (FirmwareInfo, FirmwareWarning, JobOutcome, JobState,
                                     LogLine, Progress, SessionEvent, TemperatureReading)
@@ -61,7 +63,7 @@ class PrinterSession:
         self.port = port
         self.baud = baud
         self.log_traffic = log_traffic
-        self.protocol = marlin.MarlinProtocol(
+        self.protocol = MarlinProtocol(
             command_buffer, rx_buffer, firmware=firmware, timeout=timeout,
             long_timeout=long_timeout, poll_interval=poll_interval, learn_buffer=learn_buffer,
             flow=flow)
@@ -211,19 +213,19 @@ class PrinterSession:
                 for key, _ in selector.select(wait if wait > 0 else 0):
                     if key.data is _PORT:
                         try:
-                            link.receive(on_line)
+                            link.receive(on_line, time.monotonic())
                         except ConnectionLost as exc:
                             selector.unregister(link.fileno())
                             self._lose(str(exc))
                     elif self._take_calls():
                         proto.connection_lost("the session was closed")
-                        self._dispatch(proto.events())
+                        self._dispatch(proto.events(), time.monotonic())
                         return
                 now = time.monotonic()
                 proto.poll(now)
                 self._send(now)
-                self._dispatch(proto.events())
-                if self._lost is not None and proto.state == "disconnected":
+                self._dispatch(proto.events(), now)
+                if self._lost is not None and proto.state is State.DISCONNECTED:
                     return
         finally:
             selector.close()
@@ -278,26 +280,27 @@ class PrinterSession:
         except ConnectionLost as exc:
             self._lose(str(exc))
 
-    def _dispatch(self, events: list) -> None:
+    def _dispatch(self, events: list, now: float) -> None:
         job = self._job
         for event in events:
-            if isinstance(event, marlin.Confirmed):
-                if job is not None and job.tracker is not None and event.line.origin == "job":
-                    job.confirmed(event.line, time.monotonic())
-            elif isinstance(event, marlin.Temperatures):
-                self._temperatures(event)
-            elif isinstance(event, marlin.Message):
-                self._emit(LogLine("info", event.text))
-                if self.serial_log is not None and event.level == "warning":
-                    self.serial_log.note(event.text)
-            elif isinstance(event, FirmwareWarning):
-                self._emit(event)
-            elif isinstance(event, marlin.Ready):
-                self._on_ready(event)
-            elif isinstance(event, marlin.JobEnded) and job is not None:
-                self._end(job, job.ended(event, time.monotonic()))
+            match event:
+                case Confirmed(line=line):
+                    if job is not None and job.tracker is not None and line.origin is Origin.JOB:
+                        job.confirmed(line, now)
+                case Temperatures():
+                    self._temperatures(event)
+                case Message(text=text, level=level):
+                    self._emit(LogLine("info", text))
+                    if self.serial_log is not None and level == "warning":
+                        self.serial_log.note(text)
+                case FirmwareWarning():
+                    self._emit(event)
+                case Ready():
+                    self._on_ready(event)
+                case JobEnded() if job is not None:
+                    self._end(job, job.ended(event, now))
 
-    def _on_ready(self, ready: marlin.Ready) -> None:
+    def _on_ready(self, ready: Ready) -> None:
         if "ultimaker2" in ready.firmware_name.lower():
             self.protocol.use_firmware("um2")  # its quirks, whatever the profile said
         raw = " ".join(f"{k}:{v}" for k, v in ready.info.items())
@@ -305,7 +308,7 @@ class PrinterSession:
         self.protocol.send_command("M105")  # temperatures at once, not at the first poll
         self._ready.set()
 
-    def _temperatures(self, event: marlin.Temperatures) -> None:
+    def _temperatures(self, event: Temperatures) -> None:
         (hotend, hotend_target), bed = hotend_and_bed(event.readings)
         last = self.temperatures
         if hotend_target is None:  # M109's wait lines carry no target: keep the last one

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import os
 import threading
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -97,8 +96,9 @@ class SerialLink:
         """Readable when bytes arrived (or the port went away): what the session waits on."""
         return self._read_fd
 
-    def receive(self, on_line: Callable[[str, float], None]) -> None:
-        """Read what has arrived and call `on_line(text, time)` for each complete line.
+    def receive(self, on_line: Callable[[str, float], None], now: float) -> None:
+        """Read what has arrived (by `now`) and call `on_line(text, now)` for each complete
+        line.
 
         Raises ConnectionLost when the port is gone (end of file, or an error reading it)."""
         try:
@@ -114,7 +114,6 @@ class SerialLink:
         if b"\n" not in data and b"\r" not in data:
             self._pending += data
             return
-        now = time.monotonic()
         if self._pending:
             data = self._pending + data
         *lines, self._pending = data.replace(b"\r", b"\n").split(b"\n")
