@@ -11,7 +11,7 @@ from __future__ import annotations
 import threading
 from typing import Callable, Iterable, Literal, Protocol
 
-from drivers.flow import SentLine
+from drivers.sent_lines import SentLine
 from drivers.marlin_events import JobEnded
 from drivers.progress import ProgressTracker
 from drivers.session_events import JobOutcome, Progress, SessionEvent

@@ -7,7 +7,7 @@ moves stretch it instead of leaving it stuck at an optimistic figure.
 """
 from __future__ import annotations
 
-from drivers.flow import SentLine
+from drivers.sent_lines import SentLine
 from drivers.marlin_parse import command_code, parse_m73
 from drivers.session_events import Progress
 
