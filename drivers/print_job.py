@@ -37,6 +37,7 @@ class PrintJob:
         self._on_event = on_event
         self.tracker: ProgressTracker | None = None
         self._finished = threading.Event()
+        self._streaming = threading.Event()  # the session's thread took the job and sent
         self._outcome: JobOutcome | None = None
         self._progress: Progress | None = None
         self._progress_at = 0.0
@@ -47,6 +48,10 @@ class PrintJob:
         """The outcome once the job has ended; None if `timeout` seconds pass first."""
         self._finished.wait(timeout)
         return self._outcome
+
+    def wait_started(self, timeout: float) -> bool:
+        """Whether the job's first lines went out (or it ended) within `timeout` seconds."""
+        return self._streaming.wait(timeout) or self._finished.is_set()
 
     @property
     def done(self) -> bool:
@@ -79,6 +84,9 @@ class PrintJob:
     def started(self, now: float) -> None:
         self.tracker = ProgressTracker(self.total_lines, now)
 
+    def streaming(self) -> None:
+        self._streaming.set()
+
     @property
     def lines_confirmed(self) -> int:
         return self.tracker.lines_confirmed if self.tracker is not None else 0
@@ -103,6 +111,7 @@ class PrintJob:
         self._outcome = outcome
         self.emit(outcome)
         self._finished.set()
+        self._streaming.set()
 
     def _report(self, progress: Progress) -> None:
         self._progress = progress

@@ -48,6 +48,7 @@ __all__ = ["FirmwareInfo", "FirmwareWarning", "JobOutcome", "JobState", "LogLine
 _CLOSE = object()
 _PORT, _WAKE = object(), object()
 MAX_WAIT_S = 0.5  # the loop looks at the clock at least this often
+_START_CHECK_S = 0.1  # start_job looks this often whether the session's thread still runs
 
 
 class PrinterSession:
@@ -108,10 +109,12 @@ class PrinterSession:
         self._wake = os.pipe()
         for fd in self._wake:
             os.set_blocking(fd, False)
+        # the handshake starts before the session's thread does: no other thread touches the
+        # protocol yet, and its first line goes out before any reply is read
+        self.protocol.connect(time.monotonic())
         self._thread = threading.Thread(target=self._loop, name=f"printer-{self.port}",
                                         daemon=True)
         self._thread.start()
-        self._call(self.protocol.connect)
         if not self._ready.wait(timeout) or self._lost is not None:
             reason = self._lost or (f"{self.port}: no answer from the printer within "
                                     f"{timeout:g} s (is it on, and is {self.baud} baud right?)")
@@ -122,7 +125,9 @@ class PrinterSession:
 
     def start_job(self, lines: Iterable[str], total_lines: int | None = None,
                   on_event: EventCallback | None = None) -> PrintJob:
-        """Start streaming `lines` (read lazily) and return at once with the job's handle."""
+        """Start streaming `lines` (read lazily) and return with the job's handle as soon as
+        its first lines are on the wire (or it ended), so a cancel that follows always finds
+        the job running."""
         job = PrintJob(self, lines, total_lines, on_event)
         with self._job_lock:
             if self._job is not None:
@@ -133,6 +138,10 @@ class PrinterSession:
                 return job
             self._job = job
         self._call(lambda now: self._start(job, now))
+        thread = self._thread
+        while thread is not threading.current_thread() and not job.wait_started(_START_CHECK_S):
+            if thread is None or not thread.is_alive():
+                break  # the loop ended: it has ended the job too
         return job
 
     def run_job(self, lines: Iterable[str], total_lines: int | None = None,
@@ -207,6 +216,13 @@ class PrinterSession:
         selector.register(self._wake[0], selectors.EVENT_READ, _WAKE)
         try:
             while True:
+                # first what goes out (the handshake before anything is read), then the wait
+                now = time.monotonic()
+                proto.poll(now)
+                self._send(now)
+                self._dispatch(proto.events(), now)
+                if self._lost is not None and proto.state is State.DISCONNECTED:
+                    return
                 deadline = proto.next_deadline()
                 wait = MAX_WAIT_S if deadline is None else min(MAX_WAIT_S,
                                                                 deadline - time.monotonic())
@@ -221,12 +237,6 @@ class PrinterSession:
                         proto.connection_lost("the session was closed")
                         self._dispatch(proto.events(), time.monotonic())
                         return
-                now = time.monotonic()
-                proto.poll(now)
-                self._send(now)
-                self._dispatch(proto.events(), now)
-                if self._lost is not None and proto.state is State.DISCONNECTED:
-                    return
         finally:
             selector.close()
             self._lost = self._lost or "the printer session stopped"
@@ -327,6 +337,8 @@ class PrinterSession:
             self.protocol.start_job(job.lines)
         except RuntimeError as exc:  # the printer is halted or still greeting
             self._end(job, JobOutcome("printer_error", 0, f"cannot start the job: {exc}"))
+        self._send(now)
+        job.streaming()
 
     def _end(self, job: PrintJob, outcome: JobOutcome) -> None:
         """The job is over: the session is free again before anyone waiting hears so."""
