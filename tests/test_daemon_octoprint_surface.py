@@ -4,6 +4,7 @@ commands, printer profiles, and SockJS's long-polling transport a browser falls 
 from __future__ import annotations
 
 import json
+import time
 
 from daemon_helpers import daemon, printers  # noqa: F401  (fixtures)
 from daemon_helpers import gcode_file, prusaslicer_upload, wait_until
@@ -86,3 +87,25 @@ def test_sockjs_info_and_long_polling(daemon):
     wait_until(polled, what="history over long polling")
     assert daemon.client.post("/sockjs/000/nosuch/xhr_send", content="[]").status_code == 404
     assert daemon.client.get("/printers/gamma/sockjs/info").status_code == 404
+
+
+def test_sockjs_xhr_streaming(daemon):
+    user = daemon.client.post("/api/login", json={"passive": True}).json()
+    frames = []
+    with daemon.client.stream("POST", "/sockjs/000/streamed/xhr_streaming") as response:
+        assert response.status_code == 200
+        lines = response.iter_lines()
+        assert next(lines) == "h" * 2048 and next(lines) == "o"
+        deadline = time.monotonic() + 60  # heartbeats come every 25 s: the check runs
+        for line in lines:
+            assert time.monotonic() < deadline, "no history over xhr_streaming"
+            if not line.startswith("a"):
+                continue
+            frames.extend(json.loads(line[1:]))
+            if any("connected" in f for f in frames) and len(frames) == 1:
+                auth = json.dumps([json.dumps({"auth": f"{user['name']}:{user['session']}"})])
+                assert daemon.client.post("/sockjs/000/streamed/xhr_send",
+                                          content=auth).status_code == 204
+            if any("history" in f for f in frames):
+                break
+    assert "connected" in frames[0] and any("history" in f for f in frames)

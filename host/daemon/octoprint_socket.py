@@ -1,5 +1,6 @@
 """The push socket's transports, as an ASGI layer in front of the app: a raw websocket, SockJS
-over a websocket, and SockJS long polling (what a browser's SockJS client falls back to).
+over a websocket, and SockJS's xhr_streaming and long polling (what a browser's SockJS
+client falls back to, in that order).
 
 It sits outside FastAPI's routing because a socket carries no API key (the client
 authenticates inside it with the passive login's session) and SockJS's framing is not
@@ -23,6 +24,7 @@ log = logging.getLogger("adahost.push")
 HEARTBEAT_S = 25.0  # SockJS's own interval: proxies keep an idle socket open
 POLL_S = 20.0  # a long poll answers "h" after this long without frames
 POLL_SESSION_S = 30.0  # a polling session no one polls for this long is closed
+STREAM_BYTES = 128 * 1024  # SockJS's limit for one xhr_streaming response
 
 
 class PushSockets:
@@ -58,8 +60,7 @@ class PushSockets:
             return await self._poll(scope, receive, send, printer, session_id)
         if transport == "xhr_send":
             return await self._poll_send(scope, receive, send, session_id)
-        return await self._refuse(scope, receive, send, 404,
-                                  "xhr_streaming is not offered; use websocket or xhr")
+        return await self._stream(scope, receive, send, printer, session_id)
 
     async def _refuse(self, scope, receive, send, status: int, message: str) -> None:
         log.info("refused push %s %s: %s", scope["type"], scope["path"], message)
@@ -146,6 +147,53 @@ class PushSockets:
         seen[0] = time.monotonic()
         await _text("a[" + ",".join(batch) + "]\n")(scope, receive, send)
 
+    async def _stream(self, scope, receive, send, printer: str, session_id: str) -> None:
+        """SockJS xhr_streaming: one long response of frames, ended after STREAM_BYTES so a
+        browser does not keep it all in memory (the client then opens the next one)."""
+        entry = self._polling.get(session_id)
+        fresh = entry is None
+        if fresh:
+            client = self.push.open(printer, sockjs=True)
+            if client is None:
+                return await _text('c[2010,"too many push clients"]\n')(scope, receive, send)
+            entry = self._polling[session_id] = (client, [time.monotonic()])
+        client, seen = entry
+        await send({"type": "http.response.start", "status": 200, "headers": [
+            (b"content-type", b"application/javascript; charset=UTF-8"),
+            (b"cache-control", b"no-store")]})
+        # the prelude makes browsers hand over the response as it arrives
+        await send({"type": "http.response.body", "body": b"h" * 2048 + b"\n",
+                    "more_body": True})
+        if fresh:
+            await send({"type": "http.response.body", "body": b"o\n", "more_body": True})
+        sent = 0
+        gone = asyncio.create_task(_disconnected(receive))
+        try:
+            while sent < STREAM_BYTES and not gone.done():
+                seen[0] = time.monotonic()
+                getter = asyncio.create_task(client.frames.get())
+                done, _ = await asyncio.wait({getter, gone}, timeout=HEARTBEAT_S,
+                                             return_when=asyncio.FIRST_COMPLETED)
+                if getter not in done:
+                    getter.cancel()
+                    if gone.done():
+                        break
+                    body = b"h\n"
+                else:
+                    batch = [getter.result()]
+                    while not client.frames.empty():
+                        batch.append(client.frames.get_nowait())
+                    body = ("a[" + ",".join(batch) + "]\n").encode()
+                await send({"type": "http.response.body", "body": body, "more_body": True})
+                sent += len(body)
+            if not gone.done():
+                await send({"type": "http.response.body", "body": b"", "more_body": False})
+        except OSError:
+            pass  # the browser went mid-write; the session expires like a polling one
+        finally:
+            gone.cancel()
+            seen[0] = time.monotonic()
+
     async def _poll_send(self, scope, receive, send, session_id: str) -> None:
         entry = self._polling.get(session_id)
         if entry is None:
@@ -164,6 +212,11 @@ class PushSockets:
         for message in messages:
             self.push.receive(entry[0], message)
         await Response(status_code=204)(scope, receive, send)
+
+
+async def _disconnected(receive) -> None:
+    while (await receive())["type"] != "http.disconnect":
+        pass
 
 
 def _text(body: str, status: int = 200) -> Response:
