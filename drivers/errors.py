@@ -1,17 +1,13 @@
-"""Errors of the printer side; each message is one line a user can act on."""
+"""Errors of the printer side that are raised, each message one line a user can act on.
+
+A job's own end (done, cancelled, a firmware fault, a reset) is its JobOutcome, not an
+exception: only what keeps a session from talking to the printer at all is raised.
+"""
 
 
 class DriverError(Exception):
-    """Talking to the printer failed."""
+    """Talking to the printer failed (the CLI exits 4; ConnectionLost exits 5)."""
 
 
 class ConnectionLost(DriverError):
-    """The port went away or the firmware stopped answering."""
-
-
-class FirmwareError(DriverError):
-    """The firmware reported a fatal error (halted, thermal runaway, kill())."""
-
-
-class PrinterReset(DriverError):
-    """The printer restarted in mid-job and forgot its state."""
+    """The port cannot be opened, went away, or the firmware stopped answering."""

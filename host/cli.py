@@ -2,19 +2,43 @@
 
 Command modules import only typer and the standard library at module level; numpy, trimesh,
 shapely and pyserial are imported inside the commands so `adahost --help` stays instant.
+Commands and their helpers raise (host.errors, slicer.errors, drivers.errors, OSError); this
+module is the one place that turns an error into `adahost: error: ...` and an exit code.
 """
 from __future__ import annotations
 
 import os
 import sys
 
+import click
 import typer
+import typer.core
 
 from host import exitcodes
+
+
+class _Commands(typer.core.TyperGroup):
+    """The command group; a command's error that is the user's or the printer's ends here as
+    one line and its exit code, for the console script and for in-process callers alike."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
+            raise
+        except Exception as exc:
+            if os.environ.get("ADAHOST_DEBUG"):
+                raise
+            code = report_error(exc)
+            if code is None:
+                raise  # a bug: main() says so in one line
+            raise typer.Exit(code) from None
+
 
 app = typer.Typer(
     name="adahost",
     help="Adaptive slicing and Marlin streaming for Raspberry Pi print stations.",
+    cls=_Commands,
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -38,29 +62,34 @@ def _register_commands() -> None:
         module.register(app)
 
 
-def fail(message: str, code: int = exitcodes.BAD_INPUT) -> "typer.Exit":
-    """Print one line to stderr and return the Exit to raise."""
-    print(f"adahost: error: {message}", file=sys.stderr)
-    return typer.Exit(code)
-
-
 def _exit_code_for(exc: BaseException) -> int | None:
     """The exit code for an exception that is the user's or the printer's, not a bug."""
     from pydantic import ValidationError
 
-    from drivers.errors import ConnectionLost, DriverError, FirmwareError, PrinterReset
+    from drivers.errors import ConnectionLost, DriverError
     from host.config import ConfigError
+    from host.errors import HostError
     from slicer.errors import SliceError
 
+    if isinstance(exc, HostError):
+        return exc.exit_code
     if isinstance(exc, (SliceError, ConfigError, ValidationError)):
         return exitcodes.BAD_INPUT
     if isinstance(exc, ConnectionLost):
         return exitcodes.CONNECTION_LOST
-    if isinstance(exc, (FirmwareError, PrinterReset, DriverError)):
+    if isinstance(exc, DriverError):
         return exitcodes.PRINTER_ERROR
     if isinstance(exc, OSError):
         return exitcodes.IO_ERROR
     return None
+
+
+def report_error(exc: BaseException) -> int | None:
+    """Say a user's or printer's error in one line on stderr; its exit code (None: a bug)."""
+    code = _exit_code_for(exc)
+    if code is not None:
+        print(f"adahost: error: {_one_line(exc)}", file=sys.stderr)
+    return code
 
 
 def _one_line(exc: BaseException) -> str:
@@ -81,12 +110,11 @@ def main() -> None:
     except Exception as exc:  # the last line of defence: one line, never a traceback
         if os.environ.get("ADAHOST_DEBUG"):
             raise
-        code = _exit_code_for(exc)
+        code = report_error(exc)
         if code is None:
             print(f"adahost: internal error: {type(exc).__name__}: {_one_line(exc)} "
                   "(set ADAHOST_DEBUG=1 for the traceback)", file=sys.stderr)
             raise SystemExit(exitcodes.INTERNAL) from None
-        print(f"adahost: error: {_one_line(exc)}", file=sys.stderr)
         raise SystemExit(code) from None
 
 

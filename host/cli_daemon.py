@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import json
 import os
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import typer
 
-from host import exitcodes
+from host.errors import BadInput, DaemonUnreachable, FileError
 
 StateDir = typer.Option(None, "--state-dir", envvar="ADAHOST_STATE_DIR",
                         help="Daemon state directory (default: $STATE_DIRECTORY or "
@@ -68,7 +67,7 @@ class _Client:
             try:
                 api_key = (directory / "api_key").read_text().strip()
             except OSError:
-                raise _fail(f"no API key: give --api-key or $ADAHOST_API_KEY (or run as the "
+                raise BadInput(f"no API key: give --api-key or $ADAHOST_API_KEY (or run as the "
                             f"daemon's user; {directory / 'api_key'} is not readable)") from None
         self.url, self.key = url.rstrip("/"), api_key
 
@@ -91,17 +90,11 @@ class _Client:
                 message = json.loads(exc.read())["error"]
             except (ValueError, KeyError, TypeError):
                 message = exc.reason
-            raise _fail(f"the daemon refused: {message} (HTTP {exc.code})") from None
+            raise BadInput(f"the daemon refused: {message} (HTTP {exc.code})") from None
         except (urllib.error.URLError, OSError) as exc:
             reason = getattr(exc, "reason", exc)
-            raise _fail(f"cannot reach the daemon at {self.url}: {reason}",
-                        exitcodes.CONNECTION_LOST) from None
+            raise DaemonUnreachable(f"cannot reach the daemon at {self.url}: {reason}") from None
         return json.loads(data) if data else None
-
-
-def _fail(message: str, code: int = exitcodes.BAD_INPUT) -> typer.Exit:
-    print(f"adahost: error: {message}", file=sys.stderr)
-    return typer.Exit(code)
 
 
 def _percent(job: dict | None) -> str:
@@ -166,7 +159,7 @@ def submit(part: Path = typer.Argument(..., help="An STL (sliced by the daemon) 
     try:
         data = part.read_bytes()
     except OSError as exc:
-        raise _fail(f"{part}: {exc.strerror}", exitcodes.IO_ERROR) from None
+        raise FileError(f"{part}: {exc.strerror}") from None
     params: dict[str, Any] = {"filename": part.name}
     if printer:
         params["printer"] = printer

@@ -261,7 +261,7 @@ def preview(part: Annotated[Path, typer.Argument(help="An STL to slice, or a G-c
             adaptive: AdaptiveOpt = None, strategy: StrategyOpt = None,
             region: RegionOpt = None, set_: SetOpt = None, support: SupportOpt = None) -> None:
     """PNG previews: chosen layers' walls, skin, infill and travel; the layer thickness plot."""
-    from host.cli import fail
+    from host.errors import BadInput
     from host.slice_options import resolve_settings
     from slicer.report.preview import pick_layers, plot_toolpaths
 
@@ -282,16 +282,16 @@ def preview(part: Annotated[Path, typer.Argument(help="An STL to slice, or a G-c
         heights = {i: layer.top for i, layer in enumerate(result.layers)}
         schedule = result.layers
     if count == 0:
-        raise fail(f"{part}: no layers to preview")
+        raise BadInput(f"{part}: no layers to preview")
     try:
         chosen = pick_layers(layers, count)
     except ValueError as exc:
-        raise fail(f"--layers: {exc}") from None
+        raise BadInput(f"--layers: {exc}") from None
     plot_toolpaths(moves, chosen, output, heights, title=part.name, travel=travel)
     print(f"toolpaths of layers {', '.join(map(str, chosen))} written to {output}")
     if thickness is not None:
         if schedule is None:
-            raise fail("--thickness needs an STL (a G-code file has no schedule)")
+            raise BadInput("--thickness needs an STL (a G-code file has no schedule)")
         _thickness_figure(result.mesh, settings, thickness, part.name)
         print(f"layer thickness plot written to {thickness}")
 

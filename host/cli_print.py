@@ -71,26 +71,23 @@ def print_command(
         "printer, with the time, to FILE (appended).", show_default=False)] = None,
 ) -> None:
     from drivers.flow import RULES
-    from host.cli import fail
+    from host.errors import BadInput
     from host.files import check_output, check_part, checked_gcode_lines, is_gcode
     from host.job import GcodeFile, load_part
-    from host.ports import PortError, check_port, profile_for_port
+    from host.ports import check_port, profile_for_port
     from host.slice_options import resolve_settings
 
     check_part(part)
     for name, value in (("--baud", baud), ("--connect-timeout", connect_timeout),
                         ("--timeout", timeout)):
         if value is not None and value <= 0:
-            raise fail(f"{name} {value:g}: must be more than 0")
+            raise BadInput(f"{name} {value:g}: must be more than 0")
     if flow is not None and flow not in RULES:
-        raise fail(f"--flow {flow}: must be one of {', '.join(RULES)}")
+        raise BadInput(f"--flow {flow}: must be one of {', '.join(RULES)}")
     profile, why = profile_for_port(port, profile)
     printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
                                          strategy, region, set_, support=support)
-    try:
-        check_port(port)
-    except PortError as exc:
-        raise fail(str(exc), exc.code) from None
+    check_port(port)
     if gcode_out is not None:
         check_output(gcode_out, "--gcode-out")
     if serial_log is not None:
@@ -128,13 +125,12 @@ def _open_serial_log(path: Path | None):
     if path is None:
         return None
     from drivers.serial_log import SerialLog
-    from host import exitcodes
-    from host.cli import fail
+    from host.errors import FileError
 
     try:
         return SerialLog(path)
     except OSError as exc:
-        raise fail(f"--serial-log {path}: {exc.strerror or exc}", exitcodes.IO_ERROR) from None
+        raise FileError(f"--serial-log {path}: {exc.strerror or exc}") from None
 
 
 def _heat_and_slice(session, part, mesh, settings, printer, gcode_out, jobs):
@@ -160,8 +156,7 @@ def _connect(port, baud, one_line, connect_timeout, timeout, flow, printer, seri
     never became one."""
     from drivers.errors import ConnectionLost
     from drivers.printer import PrinterSession
-    from host import exitcodes
-    from host.cli import fail
+    from host.errors import BadInput, Interrupted
     from host.ports import explain_open_failure
 
     serial = printer.serial
@@ -176,12 +171,12 @@ def _connect(port, baud, one_line, connect_timeout, timeout, flow, printer, seri
     except ConnectionLost as exc:
         better = explain_open_failure(port, str(exc))
         if better:
-            raise fail(better) from None
+            raise BadInput(better) from None
         raise
     except KeyboardInterrupt:
         session.close()
-        raise fail(f"interrupted while connecting to {port}; nothing was sent to the "
-                   "printer", exitcodes.CANCELLED) from None
+        raise Interrupted(f"interrupted while connecting to {port}; nothing was sent to the "
+                          "printer") from None
 
 
 def _report(outcome, progress) -> None:

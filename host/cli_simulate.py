@@ -20,25 +20,25 @@ def register(app: typer.Typer) -> None:
 
 
 def _pairs(items: list[str] | None, what: str) -> dict[str, str]:
-    from host.cli import fail
+    from host.errors import BadInput
 
     pairs = {}
     for item in items or ():
         name, sep, value = item.partition("=")
         if not sep or not name.strip():
-            raise fail(f"{what} '{item}': expected name=value")
+            raise BadInput(f"{what} '{item}': expected name=value")
         pairs[name.strip()] = value.strip()
     return pairs
 
 
 def _check_link(link: Path) -> None:
     """The symlink may replace an old symlink, never a file or folder someone keeps there."""
-    from host.cli import fail
+    from host.errors import BadInput
 
     if link.exists() and not link.is_symlink():
-        raise fail(f"--link {link}: exists and is not a symlink; choose another path")
+        raise BadInput(f"--link {link}: exists and is not a symlink; choose another path")
     if not link.parent.is_dir():
-        raise fail(f"--link {link}: the folder {link.parent} does not exist")
+        raise BadInput(f"--link {link}: the folder {link.parent} does not exist")
 
 
 def simulate_command(
@@ -63,7 +63,7 @@ def simulate_command(
 ) -> None:
     from drivers.sim.options import SimOptionError, SimOptions
     from drivers.sim.pty_server import PtyServer
-    from host.cli import fail
+    from host.errors import BadInput
 
     settings = _pairs(option, "--option")
     settings.update(_pairs(fault, "--fault"))
@@ -72,16 +72,16 @@ def simulate_command(
     try:
         options = SimOptions.parse(profile, settings)
     except SimOptionError as exc:
-        raise fail(str(exc)) from None
+        raise BadInput(str(exc)) from None
     if speedup <= 0:
-        raise fail(f"--speedup must be > 0, not {speedup}")
+        raise BadInput(f"--speedup must be > 0, not {speedup}")
     if link is not None:
         _check_link(link)
     server = PtyServer(options, link=link)
     try:
         path = server.start()
     except OSError as exc:
-        raise fail(f"cannot open a pseudo-terminal: {exc.strerror}") from None
+        raise BadInput(f"cannot open a pseudo-terminal: {exc.strerror}") from None
     print(path, flush=True)
     if not quiet:
         spec = server.simulator.spec

@@ -1,15 +1,15 @@
 """The files commands take and write: a part checked before any slow work, an output path
 checked before slicing, and G-code written whole or not at all.
 
-Each check exits with one line naming the option or file (host.cli.fail); what only shows
-while writing (a full disk) is an OSError that names the file, which host/cli.py main()
-turns into exit 6.
+Each check raises a host.errors type whose one line names the option or file; what only
+shows while writing (a full disk) is an FileError that names the file and what is left. The
+CLI (host/cli.py) reports them; the daemon can call the same checks.
 """
 from __future__ import annotations
 
 from pathlib import Path
 
-from host import exitcodes
+from host.errors import BadInput, FileError
 
 GCODE_SUFFIXES = (".gcode", ".gco", ".g", ".nc")
 
@@ -19,16 +19,14 @@ def is_gcode(path: Path) -> bool:
 
 
 def check_part(part: Path, gcode_ok: bool = True, any_suffix: bool = False) -> None:
-    """Exit 1 with one line unless `part` is a file we can take (before any slow work)."""
-    from host.cli import fail
-
+    """BadInput unless `part` is a file we can take (checked before any slow work)."""
     kinds = "an STL or a G-code file" if gcode_ok else "an STL file"
     if part.is_dir():
-        raise fail(f"{part}: is a directory, not {kinds}")
+        raise BadInput(f"{part}: is a directory, not {kinds}")
     if not part.exists():
-        raise fail(f"{part}: no such file")
+        raise BadInput(f"{part}: no such file")
     if not (any_suffix or part.suffix.lower() == ".stl" or (gcode_ok and is_gcode(part))):
-        raise fail(f"{part}: expected {kinds} (.stl" + (", .gcode" if gcode_ok else "") + ")")
+        raise BadInput(f"{part}: expected {kinds} (.stl" + (", .gcode" if gcode_ok else "") + ")")
 
 
 def check_submittable(part: Path) -> None:
@@ -43,16 +41,16 @@ def check_submittable(part: Path) -> None:
 
 def check_output(out: Path, option: str) -> None:
     """Refuse an output path that cannot take a file, before slicing rather than after."""
-    from host.cli import fail
-
     if out.is_dir():
-        raise fail(f"{option} {out}: is a directory; give a file name")
+        raise BadInput(f"{option} {out}: is a directory; give a file name")
     if not out.parent.is_dir():
-        raise fail(f"{option} {out}: the folder {out.parent} does not exist", exitcodes.IO_ERROR)
+        raise FileError(f"{option} {out}: the folder {out.parent} does not exist")
 
 
-def write_gcode_file(result, out: Path, progress=None) -> int:
-    """The sliced G-code into `out`; its line count. OSError names `out` and says what is left.
+def write_gcode_file(result, out: Path, progress=None, temporary: bool = False) -> int:
+    """The sliced G-code into `out`; its line count. A failed write is the one FileError that
+    names `out` and says what is left (`temporary`: a file of our own choosing, so the
+    message says how to put it elsewhere).
 
     A regular file is written whole or not at all (slicer.pipeline.write_gcode's temporary
     file, renamed when complete). A device or pipe (`-o /dev/full`, a fifo) is written
@@ -67,8 +65,9 @@ def write_gcode_file(result, out: Path, progress=None) -> int:
         return write_gcode(result, out, progress=progress)
     except OSError as exc:
         left = "" if special else "; no G-code file was left"
-        raise OSError(exc.errno, f"cannot write the G-code: {exc.strerror}{left}",
-                      str(out)) from None
+        where = (" (a temporary file; --gcode-out PATH puts the G-code elsewhere)"
+                 if temporary else "")
+        raise FileError(f"{out}: cannot write the G-code: {exc.strerror}{left}{where}") from None
 
 
 def _write_straight(result, out: Path) -> int:
@@ -90,20 +89,18 @@ def check_plot_path(path: Path, option: str) -> Path:
     command can report the real name; a format matplotlib cannot write is refused, and so is
     a device (writing /dev/full would create /dev/full.png).
     """
-    from host.cli import fail
-
     if path.is_dir():
-        raise fail(f"{option} {path}: is a directory; give a file name such as "
+        raise BadInput(f"{option} {path}: is a directory; give a file name such as "
                    f"{path / 'layers.png'}")
     if path.exists() and not path.is_file():
-        raise fail(f"{option} {path}: not a regular file")
+        raise BadInput(f"{option} {path}: not a regular file")
     if not path.suffix:
         path = path.with_suffix(".png")
     from matplotlib.backend_bases import FigureCanvasBase
 
     formats = FigureCanvasBase.get_supported_filetypes()
     if path.suffix[1:].lower() not in formats:
-        raise fail(f"{option} {path}: cannot draw a '{path.suffix}' file (use .png, .svg or "
+        raise BadInput(f"{option} {path}: cannot draw a '{path.suffix}' file (use .png, .svg or "
                    ".pdf)")
     check_output(path, option)
     return path
@@ -115,19 +112,17 @@ _CHUNK = 1 << 20
 
 
 def checked_gcode_lines(path: Path) -> int:
-    """The line count of a G-code file to print, refusing (exit 1, one line) what no printer
+    """The line count of a G-code file to print, refusing (BadInput) what no printer
     can take: an empty file, binary data, or a command longer than the firmware reads.
 
     Read in 1 MB chunks; only the rare long lines are looked at one by one (a comment may be
     long: the host strips it before sending).
     """
-    from host.cli import fail
-
     count, last, carry = 0, b"\n", b""
     with path.open("rb") as fh:
         while chunk := fh.read(_CHUNK):
             if b"\0" in chunk:
-                raise fail(f"{path}: binary data (NUL bytes), not a G-code text file")
+                raise BadInput(f"{path}: binary data (NUL bytes), not a G-code text file")
             rows = (carry + chunk).split(b"\n")
             carry = rows.pop()
             for k, row in enumerate(rows):
@@ -138,7 +133,7 @@ def checked_gcode_lines(path: Path) -> int:
         _check_command_length(path, count + 1, carry)
     total = count + (last != b"\n")
     if total == 0:
-        raise fail(f"{path}: empty G-code file, nothing to print")
+        raise BadInput(f"{path}: empty G-code file, nothing to print")
     return total
 
 
@@ -146,8 +141,6 @@ def _check_command_length(path: Path, number: int, row: bytes) -> None:
     if len(row) > MAX_COMMAND_CHARS:
         command = row.split(b";", 1)[0].strip()
         if len(command) > MAX_COMMAND_CHARS:
-            from host.cli import fail
-
-            raise fail(f"{path}: line {number:,} is a command of {len(command)} characters; "
+            raise BadInput(f"{path}: line {number:,} is a command of {len(command)} characters; "
                        f"Marlin reads at most {MAX_COMMAND_CHARS} (96 with the line number "
                        "and checksum)")

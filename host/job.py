@@ -45,9 +45,13 @@ def count_lines(path: Path) -> int:
 
 
 def file_lines(path: Path) -> Iterator[str]:
-    """The file's lines, read as they are needed."""
-    with path.open("r", encoding="ascii", errors="replace", newline=None) as fh:
-        yield from fh
+    """A G-code job's lines as the CLI and the daemon both stream them: read as they are
+    needed, split at "\n" only (as count_lines counts them, so line N is the file's line N),
+    the line ending stripped, UTF-8 with anything undecodable replaced (comments may be in any
+    language; what reaches the printer is ASCII either way)."""
+    with path.open("rb") as fh:
+        for raw in fh:
+            yield raw.rstrip(b"\r\n").decode("utf-8", "replace")
 
 
 class SliceStage:
@@ -64,10 +68,9 @@ class SliceStage:
 
 
 def interrupted_while_slicing(stl: Path, stage: str, after: str) -> "BaseException":
-    from host.cli import fail
+    from host.errors import Interrupted
 
-    return fail(f"interrupted while slicing {stl.name} (at the {stage} stage); {after}",
-                exitcodes.CANCELLED)
+    return Interrupted(f"interrupted while slicing {stl.name} (at the {stage} stage); {after}")
 
 
 def load_part(stl: Path):
@@ -96,14 +99,10 @@ def sliced_gcode(stl: Path, settings, machine, keep: Path | None = None,
         os.close(fd)
         out, temporary = Path(name), True
     try:
-        lines = write_gcode_file(result, out)
-    except BaseException as exc:
-        if not temporary:
-            raise
-        out.unlink(missing_ok=True)
-        if isinstance(exc, OSError):
-            raise OSError(exc.errno, f"{exc.strerror} (a temporary file; --gcode-out PATH "
-                          "puts the G-code elsewhere)", exc.filename) from None
+        lines = write_gcode_file(result, out, temporary=temporary)
+    except BaseException:
+        if temporary:
+            out.unlink(missing_ok=True)
         raise
     return GcodeFile(out, lines, temporary)
 

@@ -14,16 +14,13 @@ import urllib.parse
 from pathlib import Path
 
 from host import exitcodes
+from host.errors import HostError
 
 FALLBACK_PROFILE = "generic_marlin"
 
 
-class PortError(ValueError):
-    """`--port` names nothing we can print on; `code` is the exit code it deserves."""
-
-    def __init__(self, message: str, code: int) -> None:
-        super().__init__(message)
-        self.code = code
+class PortError(HostError):
+    """`--port` names nothing we can print on; `exit_code` is the exit code it deserves."""
 
 
 def is_sim(port: str) -> bool:

@@ -19,6 +19,7 @@ from host.daemon import api_control, api_ui, api_v1, dashboard, octoprint, seria
 from host.daemon.auth import presented_key, require_key
 from host.daemon.errors import StationError
 from host.daemon.station import Station
+from host.errors import HostError
 
 log = logging.getLogger("adahost.daemon")
 
@@ -83,6 +84,11 @@ def create_app(station: Station, api_key: str, max_upload_bytes: int) -> FastAPI
     async def _station_error(request: Request, exc: StationError) -> JSONResponse:
         _log_refusal(request, exc.status, str(exc))
         return _error(exc.status, str(exc))
+
+    @app.exception_handler(HostError)
+    async def _host_error(request: Request, exc: HostError) -> JSONResponse:
+        _log_refusal(request, exc.http_status, str(exc))
+        return _error(exc.http_status, str(exc))
 
     @app.exception_handler(HTTPException)
     async def _http_error(request: Request, exc: HTTPException) -> JSONResponse:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import re
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -51,12 +50,6 @@ def scan_gcode(path: Path) -> tuple[int, int, float | None]:
             elif raw[:1] == b";" and estimate is None:
                 estimate = estimated_seconds(raw)
     return count, heat_line, estimate
-
-
-def gcode_lines(path: Path) -> Iterator[str]:
-    with path.open("r", encoding="utf-8", errors="replace") as fh:
-        for line in fh:
-            yield line.rstrip("\r\n")
 
 
 class ProgressRecorder:

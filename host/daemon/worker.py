@@ -30,11 +30,12 @@ from host.config import PrinterProfile
 from host.daemon.events import EventHub
 from host.daemon.printer_session import (SessionFactory, SessionLike, SliceFailed,
                                          SliceRequest, Slicer, open_printer_session)
-from host.daemon.recorder import ProgressRecorder, gcode_lines, scan_gcode
+from host.daemon.recorder import ProgressRecorder, scan_gcode
 from host.daemon.scripts import HeadPosition, render
 from host.daemon.settings import PrinterSettings
 from host.daemon.jobstate import ACTIVE, FINISHED, ON_PRINTER, JobState
 from host.daemon.store import ANY_PRINTER, Job, JobStore
+from host.job import file_lines
 
 log = logging.getLogger("adahost.printer")
 LinkState = Literal["offline", "connecting", "idle", "busy", "error", "closed"]
@@ -370,7 +371,7 @@ class PrinterWorker:
         from drivers.session_events import JobOutcome
 
         events: queue.SimpleQueue = queue.SimpleQueue()
-        lines = self._head.follow(gcode_lines(gcode)) if self._head else gcode_lines(gcode)
+        lines = self._head.follow(file_lines(gcode)) if self._head else file_lines(gcode)
         session.start_job(lines, total_lines=total, on_event=events.put)
         while not isinstance(event := events.get(), JobOutcome):
             tracker(event)
