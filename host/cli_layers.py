@@ -70,9 +70,12 @@ def layers_command(
         pareto = check_plot_path(pareto, "--pareto")
     raw = load_stl(stl)
     mesh = place_on_bed(orient(raw, settings.axis, settings.rotate_deg), printer.machine)
-    plan = plan_schedule(mesh, settings)
+    timed = settings.strategy == "optimal" and settings.target_time_s is not None
+    # with a time budget the schedule comes from slicing (below); the plan gives the rest
+    plan = plan_schedule(mesh, settings.model_copy(update={"target_time_s": None})
+                         if timed else settings)
     time_fit = None
-    if settings.strategy == "optimal" and settings.target_time_s is not None:
+    if timed:
         from dataclasses import replace
 
         from slicer.pipeline import slice_mesh
