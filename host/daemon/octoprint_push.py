@@ -4,7 +4,8 @@ and OctoPrint's own `octoprint_client` keep open to follow a printer.
     /sockjs/websocket                      raw websocket, one JSON object per text frame
     /sockjs/info                           SockJS's transport probe
     /sockjs/{server}/{session}/websocket   SockJS over a websocket ("o", "h", "a[...]" frames)
-    /sockjs/{server}/{session}/xhr         SockJS long polling, with .../xhr_send
+    /sockjs/{server}/{session}/xhr         SockJS long polling (and xhr_streaming), with
+                                           .../xhr_send
     /printers/{name}/sockjs/...            the same for each printer of the station
 
 A client gets `connected`, authenticates with `{"auth": "name:session"}` (the passive login's
