@@ -251,3 +251,20 @@ def test_a_job_pauses_resumes_shows_its_layers_and_cancels(browser, station, tmp
                              if "long.gcode" in e["text"] and e["state"] == "cancelled"],
          "the cancelled job in the history")
     wait(browser, lambda b: jog.is_enabled(), "the controls enabled again")
+
+
+def test_without_an_event_stream_the_page_polls_and_stays_current(browser, station):
+    # a browser (or a proxy) without server-sent events: the page must fall back to polling
+    script = browser.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument",
+                                     {"source": "delete window.EventSource;"})
+    try:
+        browser.get(station.url + "/")
+        wait(browser, lambda b: b.find_element(By.ID, "link-state").text == "polling",
+             "the page to say it polls")
+        station.client.post("/api/v1/printers/beta/control",
+                            json={"action": "temperature", "heater": "hotend", "target": 77})
+        wait(browser, lambda b: "/ 77" in in_card(b, "beta", "hotend-temp").text,
+             "the new target seen by polling")
+    finally:
+        browser.execute_cdp_cmd("Page.removeScriptToEvaluateOnNewDocument",
+                                {"identifier": script["identifier"]})
