@@ -357,6 +357,8 @@ def main() -> None:
     ap.add_argument("--push", type=int, default=0, help="measure N push-socket clients "
                     "over --printers streaming printers instead")
     ap.add_argument("--printers", type=int, default=4)
+    ap.add_argument("--client", choices=("page", "sse"), default="page", help="with "
+                    "--dashboard: the page in Chromium, or only its event stream")
     args = ap.parse_args()
     if args.dashboard:
         return dashboard_main(args)
@@ -438,10 +440,10 @@ def dashboard_main(args) -> None:
         gcode = Path(tmp) / "segments.gcode"
         lines = make_gcode(gcode, args.lines)
         print(f"job: {lines} lines of short G1 segments, printer {port}; {args.pairs} pairs of "
-              f"{args.window:g} s windows without / with the dashboard open")
+              f"{args.window:g} s windows without / with the dashboard ({args.client}) open")
         daemon = Daemon(Path(tmp) / "state", port, args.profile)
         try:
-            dashboard_windows(daemon, gcode, args.window, args.pairs)
+            dashboard_windows(daemon, gcode, args.window, args.pairs, args.client)
         finally:
             daemon.close()
 

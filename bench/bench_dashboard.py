@@ -1,8 +1,8 @@
 """What an open dashboard costs the daemon: CPU per streamed line with none open and with one
 open (the real page in headless Chromium, signed in, on the live event stream).
 
-    .venv/bin/python bench/bench_daemon.py --dashboard [--speedup 10] [--lines 40000]
-        [--window 5] [--pairs 3]
+    .venv/bin/python bench/bench_daemon.py --dashboard [--speedup 10] [--lines 60000]
+        [--window 8] [--pairs 4] [--client page|sse]
 
 One job streams to the simulated printer; windows of `--window` seconds alternate without
 and with the dashboard (a browser opened before its window starts and closed after, so its
@@ -10,12 +10,16 @@ start-up and first load are not charged to the window), `--pairs` times, and the
 divided by the lines the printer confirmed in each window. The browser runs in its own
 processes, so its CPU is not the daemon's; on a loaded 2-core machine it still competes for
 the cores, which is why the rate of the stream is printed too. Figures are printed, never
-asserted. Needs selenium and Debian's chromium + chromium-driver.
+asserted. Needs selenium and Debian's chromium + chromium-driver. `--client sse` opens only
+the page's event stream, from a small httpx reader in a child process: what the stream alone
+costs, apart from a browser busy drawing on the same two cores.
 """
 from __future__ import annotations
 
 import shutil
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 
@@ -53,6 +57,26 @@ class Dashboard:
         shutil.rmtree(self.profile, ignore_errors=True)
 
 
+SSE_READER = """
+import sys, httpx
+with httpx.stream("GET", sys.argv[1] + "/api/v1/events", headers={"X-Api-Key": sys.argv[2]},
+                  timeout=None) as r:
+    for line in r.iter_lines():
+        pass
+"""
+
+
+class EventStreamOnly:
+    """Just the dashboard's event stream, read by a child process."""
+
+    def __init__(self, url: str, key: str):
+        self.proc = subprocess.Popen([sys.executable, "-c", SSE_READER, url, key])
+
+    def close(self) -> None:
+        self.proc.kill()
+        self.proc.wait()
+
+
 def window(daemon, job_id: int, seconds: float) -> tuple[float, float]:
     """(lines/s, daemon CPU us per confirmed line) over one window."""
     t0, n0 = time.perf_counter(), daemon.job(job_id)["lines_confirmed"]
@@ -64,7 +88,7 @@ def window(daemon, job_id: int, seconds: float) -> tuple[float, float]:
     return lines / (t1 - t0), 1e6 * (cpu1 - cpu0) / lines
 
 
-def dashboard_windows(daemon, gcode, seconds: float, pairs: int) -> None:
+def dashboard_windows(daemon, gcode, seconds: float, pairs: int, client: str = "page") -> None:
     job_id = daemon.submit(gcode)
     while daemon.job(job_id)["lines_confirmed"] < 100:
         time.sleep(0.02)
@@ -72,7 +96,7 @@ def dashboard_windows(daemon, gcode, seconds: float, pairs: int) -> None:
     for _ in range(pairs):
         without.append(window(daemon, job_id, seconds))
         cpu0 = daemon.cpu
-        page = Dashboard(daemon.url, daemon.key)
+        page = (Dashboard if client == "page" else EventStreamOnly)(daemon.url, daemon.key)
         time.sleep(SETTLE_S)  # the page's first requests (lists, the layer index) are over
         load_cpu.append(daemon.cpu - cpu0)
         try:
@@ -82,11 +106,12 @@ def dashboard_windows(daemon, gcode, seconds: float, pairs: int) -> None:
     state = daemon.job(job_id)["state"]
     if state != "printing":
         print(f"  !! the job was {state} by the end: use more --lines")
-    for label, runs in (("no dashboard  ", without), ("one dashboard ", with_page)):
+    opened = "one dashboard " if client == "page" else "event stream  "
+    for label, runs in (("no dashboard  ", without), (opened, with_page)):
         rates, cpus = zip(*runs)
         print(f"  {label}: {statistics.mean(rates):7.0f} lines/s, daemon CPU per line "
               f"{statistics.mean(cpus):6.1f} us (windows: "
               + ", ".join(f"{c:.1f}" for c in cpus) + ")")
     ratio = statistics.mean(c for _, c in with_page) / statistics.mean(c for _, c in without)
-    print(f"  CPU per line with the dashboard open: x{ratio:.3f} of none open; "
-          f"the page's first load cost the daemon {1e3 * statistics.mean(load_cpu):.0f} ms CPU")
+    print(f"  CPU per line with the {opened.strip()} open: x{ratio:.3f} of none open; "
+          f"opening it cost the daemon {1e3 * statistics.mean(load_cpu):.0f} ms CPU")

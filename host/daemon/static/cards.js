@@ -1,7 +1,7 @@
 // One card per printer: state, temperatures, chart, the job in progress and its buttons.
 import { api } from "./api.js";
 import { TempChart } from "./chart.js";
-import { $, clock, duration, ON_PRINTER, PAUSED, RUNNING, temp } from "./util.js";
+import { $, clock, duration, ON_PRINTER, PAUSED, RUNNING, setHidden, setText, temp } from "./util.js";
 
 export class PrinterCard {
   constructor(name, app) {
@@ -9,7 +9,7 @@ export class PrinterCard {
     this.app = app;
     this.node = $("#card-template").content.firstElementChild.cloneNode(true);
     this.node.dataset.printer = name;
-    $(".name", this.node).textContent = name;
+    setText($(".name", this.node), name);
     this.chart = new TempChart($("canvas", this.node));
     this.status = null;
     this.progress = null; // the latest progress event, fresher than the status's job
@@ -46,14 +46,14 @@ export class PrinterCard {
     const oldJob = this.job;
     this.status = status;
     if (!status.job || (oldJob && oldJob.id !== status.job.id)) this.progress = null;
-    $(".profile", this.node).textContent = status.profile_name || status.profile;
+    setText($(".profile", this.node), status.profile_name || status.profile);
     if (status.temperature) this.showTemperature(status.temperature);
     this.render();
   }
 
   showTemperature(t) {
-    $("[data-testid=hotend-temp]", this.node).textContent = temp(t.hotend, t.hotend_target);
-    $("[data-testid=bed-temp]", this.node).textContent = temp(t.bed, t.bed_target);
+    setText($("[data-testid=hotend-temp]", this.node), temp(t.hotend, t.hotend_target));
+    setText($("[data-testid=bed-temp]", this.node), temp(t.bed, t.bed_target));
     if (this.status) this.status.temperature = t;
   }
 
@@ -67,11 +67,11 @@ export class PrinterCard {
     const s = this.status;
     if (!s) return;
     const state = $("[data-testid=printer-state]", this.node);
-    state.textContent = s.state;
-    state.className = `state ${s.state}`;
+    setText(state, s.state);
+    if (state.className !== `state ${s.state}`) state.className = `state ${s.state}`;
     const reason = $(".reason", this.node);
-    reason.textContent = s.error || "";
-    reason.hidden = !s.error;
+    setText(reason, s.error || "");
+    setHidden(reason, !s.error);
     const job = s.job;
     this.node.classList.toggle("no-job", !job);
     const p = this.progress || {};
@@ -81,23 +81,25 @@ export class PrinterCard {
     const layer = p.layer ?? job?.layer, layers = p.layer_count ?? job?.layer_count;
     const remaining = p.remaining_s ?? job?.remaining_s;
     const waiting = !job && s.bed_clear === false;
-    $(".jobname", this.node).textContent = job ? `#${job.id} ${job.name}`
+    setText($(".jobname", this.node), job ? `#${job.id} ${job.name}`
       : waiting ? `take the part off the bed${s.queued ? `: ${s.queued} queued` : ""}`
-      : s.queued ? `${s.queued} queued` : "no job";
-    $(".clear-bed", this.node).hidden = !waiting;
-    $(".fill", this.node).style.width = fraction === null ? "0" : `${(fraction * 100).toFixed(1)}%`;
-    $("[data-testid=job-progress]", this.node).textContent =
-      job ? (fraction === null ? job.state : `${Math.floor(fraction * 100)} %`) : "–";
-    $("[data-testid=job-layer]", this.node).textContent =
-      job && layer !== null && layer !== undefined ? `layer ${layer + 1}${layers ? ` of ${layers}` : ""}` : "";
+      : s.queued ? `${s.queued} queued` : "no job");
+    setHidden($(".clear-bed", this.node), !waiting);
+    const width = fraction === null ? "0px" : `${(fraction * 100).toFixed(1)}%`;
+    const fill = $(".fill", this.node);
+    if (fill.style.width !== width) fill.style.width = width;
+    setText($("[data-testid=job-progress]", this.node),
+            !job ? "–" : fraction === null ? job.state : `${Math.floor(fraction * 100)} %`);
+    setText($("[data-testid=job-layer]", this.node), job && layer !== null && layer !== undefined
+      ? `layer ${layer + 1}${layers ? ` of ${layers}` : ""}` : "");
     const now = Date.now() / 1000;
-    $(".elapsed", this.node).textContent = job?.started ? `elapsed ${duration(now - job.started)}` : "";
+    setText($(".elapsed", this.node), job?.started ? `elapsed ${duration(now - job.started)}` : "");
     const onPrinter = job && ON_PRINTER.has(job.state);
-    $(".remaining", this.node).textContent = onPrinter && remaining != null ? `${duration(remaining)} left` : "";
-    $(".finish", this.node).textContent = onPrinter && remaining != null ? `done at ${clock(now + remaining)}` : "";
-    $(".pause", this.node).hidden = !(job && RUNNING.has(job.state));
-    $(".resume", this.node).hidden = !(job && PAUSED.has(job.state));
-    $("[data-testid=cancel-job]", this.node).hidden = !job || job.state === "cancelling";
-    $(".reconnect", this.node).hidden = !["error", "offline", "closed"].includes(s.state);
+    setText($(".remaining", this.node), onPrinter && remaining != null ? `${duration(remaining)} left` : "");
+    setText($(".finish", this.node), onPrinter && remaining != null ? `done at ${clock(now + remaining)}` : "");
+    setHidden($(".pause", this.node), !(job && RUNNING.has(job.state)));
+    setHidden($(".resume", this.node), !(job && PAUSED.has(job.state)));
+    setHidden($("[data-testid=cancel-job]", this.node), !job || job.state === "cancelling");
+    setHidden($(".reconnect", this.node), !["error", "offline", "closed"].includes(s.state));
   }
 }

@@ -83,6 +83,9 @@ export class Controls {
 
   // enable what the selected printer allows now
   setState(status) {
+    const key = `${this.app.selected} ${status?.state} ${!!status?.job}`;
+    if (key === this.stateKey) return; // called on every progress event: only act on change
+    this.stateKey = key;
     const connected = status && !["offline", "connecting", "error", "closed"].includes(status.state);
     const busy = !!(status && status.job);
     for (const b of $$("#controls button, #controls input, #controls select, #terminal button, #terminal input")) {
