@@ -52,6 +52,10 @@ class Dashboard:
         WebDriverWait(self.driver, 30).until(
             lambda d: d.find_element(By.ID, "link-state").text == "live")
 
+    def cpu(self) -> float:
+        """CPU seconds of the browser's processes (chromedriver and every chromium below it)."""
+        return tree_cpu(self.driver.service.process.pid)
+
     def close(self) -> None:
         self.driver.quit()
         shutil.rmtree(self.profile, ignore_errors=True)
@@ -72,9 +76,37 @@ class EventStreamOnly:
     def __init__(self, url: str, key: str):
         self.proc = subprocess.Popen([sys.executable, "-c", SSE_READER, url, key])
 
+    def cpu(self) -> float:
+        return tree_cpu(self.proc.pid)
+
     def close(self) -> None:
         self.proc.kill()
         self.proc.wait()
+
+
+def tree_cpu(root: int) -> float:
+    """user+system CPU seconds of a process and all its descendants (Linux /proc)."""
+    from pathlib import Path
+
+    from bench_daemon import cpu_seconds
+
+    parents: dict[int, int] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parents[int(stat.parent.name)] = int(fields[1])
+    tree, total = {root}, 0.0
+    for pid in sorted(parents):  # children have higher pids than parents, mostly
+        if parents[pid] in tree:
+            tree.add(pid)
+    for pid in tree:
+        try:
+            total += cpu_seconds(pid)
+        except OSError:
+            pass
+    return total
 
 
 def window(daemon, job_id: int, seconds: float) -> tuple[float, float]:
@@ -92,7 +124,7 @@ def dashboard_windows(daemon, gcode, seconds: float, pairs: int, client: str = "
     job_id = daemon.submit(gcode)
     while daemon.job(job_id)["lines_confirmed"] < 100:
         time.sleep(0.02)
-    without, with_page, load_cpu = [], [], []
+    without, with_page, load_cpu, client_cpu = [], [], [], []
     for _ in range(pairs):
         without.append(window(daemon, job_id, seconds))
         cpu0 = daemon.cpu
@@ -100,7 +132,9 @@ def dashboard_windows(daemon, gcode, seconds: float, pairs: int, client: str = "
         time.sleep(SETTLE_S)  # the page's first requests (lists, the layer index) are over
         load_cpu.append(daemon.cpu - cpu0)
         try:
+            page_cpu0 = page.cpu()
             with_page.append(window(daemon, job_id, seconds))
+            client_cpu.append((page.cpu() - page_cpu0) / seconds)
         finally:
             page.close()
     state = daemon.job(job_id)["state"]
@@ -114,4 +148,5 @@ def dashboard_windows(daemon, gcode, seconds: float, pairs: int, client: str = "
               + ", ".join(f"{c:.1f}" for c in cpus) + ")")
     ratio = statistics.mean(c for _, c in with_page) / statistics.mean(c for _, c in without)
     print(f"  CPU per line with the {opened.strip()} open: x{ratio:.3f} of none open; "
-          f"opening it cost the daemon {1e3 * statistics.mean(load_cpu):.0f} ms CPU")
+          f"opening it cost the daemon {1e3 * statistics.mean(load_cpu):.0f} ms CPU; the "
+          f"client itself used {100 * statistics.mean(client_cpu):.0f} % of a core meanwhile")
