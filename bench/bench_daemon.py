@@ -361,6 +361,7 @@ def main() -> None:
                     "--dashboard: the page in Chromium, or only its event stream")
     args = ap.parse_args()
     if args.dashboard:
+        from bench_dashboard import dashboard_main
         return dashboard_main(args)
     if args.push:
         with tempfile.TemporaryDirectory(prefix="bench_push_") as tmp, \
@@ -430,22 +431,6 @@ def main() -> None:
             daemon.close()
         if args.profile:
             print(f"profile of the daemon: {args.profile}")
-
-
-def dashboard_main(args) -> None:
-    from bench_dashboard import dashboard_windows
-
-    with tempfile.TemporaryDirectory(prefix="bench_daemon_") as tmp, \
-            simulated_printer(args.printer, args.speedup, Path(tmp)) as port:
-        gcode = Path(tmp) / "segments.gcode"
-        lines = make_gcode(gcode, args.lines)
-        print(f"job: {lines} lines of short G1 segments, printer {port}; {args.pairs} pairs of "
-              f"{args.window:g} s windows without / with the dashboard ({args.client}) open")
-        daemon = Daemon(Path(tmp) / "state", port, args.profile)
-        try:
-            dashboard_windows(daemon, gcode, args.window, args.pairs, args.client)
-        finally:
-            daemon.close()
 
 
 if __name__ == "__main__":

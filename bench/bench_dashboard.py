@@ -22,6 +22,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 FLAGS = ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
          "--disable-component-update", "--disable-sync", "--no-first-run",
@@ -86,8 +87,6 @@ class EventStreamOnly:
 
 def tree_cpu(root: int) -> float:
     """user+system CPU seconds of a process and all its descendants (Linux /proc)."""
-    from pathlib import Path
-
     from bench_daemon import cpu_seconds
 
     parents: dict[int, int] = {}
@@ -150,3 +149,19 @@ def dashboard_windows(daemon, gcode, seconds: float, pairs: int, client: str = "
     print(f"  CPU per line with the {opened.strip()} open: x{ratio:.3f} of none open; "
           f"opening it cost the daemon {1e3 * statistics.mean(load_cpu):.0f} ms CPU; the "
           f"client itself used {100 * statistics.mean(client_cpu):.0f} % of a core meanwhile")
+
+
+def dashboard_main(args) -> None:
+    from bench_daemon import Daemon, make_gcode, simulated_printer
+
+    with tempfile.TemporaryDirectory(prefix="bench_daemon_") as tmp, \
+            simulated_printer(args.printer, args.speedup, Path(tmp)) as port:
+        gcode = Path(tmp) / "segments.gcode"
+        lines = make_gcode(gcode, args.lines)
+        print(f"job: {lines} lines of short G1 segments, printer {port}; {args.pairs} pairs of "
+              f"{args.window:g} s windows without / with the dashboard ({args.client}) open")
+        daemon = Daemon(Path(tmp) / "state", port, args.profile)
+        try:
+            dashboard_windows(daemon, gcode, args.window, args.pairs, args.client)
+        finally:
+            daemon.close()
