@@ -274,3 +274,9 @@ def test_an_upload_is_estimated_and_printed_from_the_stored_file(daemon, printer
     options = daemon.client.get("/api/v1/ui/options").json()
     assert [p["name"] for p in options["printers"]] == ["alpha", "beta"]
     assert "cusp" in options["strategies"] and "paper" in options["presets"]
+    import typing
+
+    from slicer.settings import SliceSettings
+
+    support = SliceSettings.model_fields.get("support")  # the supports work's setting
+    assert options["supports"] == (list(typing.get_args(support.annotation)) if support else [])
