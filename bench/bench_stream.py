@@ -15,6 +15,14 @@ process (start-up, the G-code file check, connecting, streaming, the report), it
 wait4's rusage, per job line, at 0 ms latency; the start-up alone (a 20-line job) is printed
 beside it. `--tree` runs the same measurement, interleaved, with another checkout's code
 (e.g. a worktree of main), so both figures come from the same run under the same load.
+
+    .venv/bin/python bench/bench_stream.py --firmware [--lines 3000]
+
+`--firmware` streams short `G4 P0` lines and tiny relative moves to real Marlin
+(../shared/firmware/marlin-linux behind a pty, tests/real_marlin.py starts and stops it)
+beside the simulator on a pty (at --baud, and at 2 Mbaud where its link no longer limits),
+each streamed and one line at a time. The firmware's own ping-pong limit for `G4 P0` is
+about 5,700 lines/s (its README); over a pty no baud rate limits it.
 """
 from __future__ import annotations
 
@@ -125,6 +133,74 @@ def main_cli(args, lines: list[str], link_limit: float) -> None:
         print(f"load average {os.getloadavg()[0]:.1f} at the end")
 
 
+def firmware_jobs(count: int) -> dict[str, list[str]]:
+    # tiny moves: 2 steps each (under MIN_STEPS_PER_SEGMENT, so Marlin's planner folds them
+    # into the next and they take no time); the simulator plans each as a very short move
+    return {"G4 P0": ["G4 P0"] * count,
+            "tiny moves": ["G91"] + [f"G1 X{0.025 if i % 2 else -0.025:.3f} F6000"
+                                     for i in range(count - 2)] + ["G90"]}
+
+
+def run_on(port: str, lines: list[str], one_line: bool) -> dict:
+    session = PrinterSession(port, baud=115200, command_buffer=1 if one_line else 4,
+                             rx_buffer=128, learn_buffer=not one_line, poll_interval=60,
+                             flow="conservative")
+    session.connect(timeout=20)
+    try:
+        t0 = time.perf_counter()
+        outcome = session.run_job(lines, total_lines=len(lines))
+        wall = time.perf_counter() - t0
+        stats = session.protocol.stats
+    finally:
+        session.close()
+    assert outcome.state == "done", outcome
+    return {"lines_s": len(lines) / wall, "resends": stats.resend_requests}
+
+
+def sim_run(baud: int, lines: list[str], one_line: bool) -> dict:
+    server = subprocess.Popen([sys.executable, "-c", SERVER, f"baud={baud}", "speedup=1",
+                               "boot_ms=200"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                              text=True, cwd=ROOT)
+    try:
+        return run_on(server.stdout.readline().strip(), lines, one_line)
+    finally:
+        server.stdin.close()
+        server.wait(timeout=10)
+
+
+def median_of(runs: list[dict]) -> dict:
+    ordered = sorted(runs, key=lambda r: r["lines_s"])
+    return {"lines_s": ordered[len(ordered) // 2]["lines_s"],
+            "resends": sum(r["resends"] for r in runs)}
+
+
+def compare_with_firmware(count: int, baud: int, repeats: int = 3) -> None:
+    sys.path.insert(0, str(ROOT / "tests"))
+    from real_marlin import RealMarlin, skip_reason
+
+    reason = skip_reason()
+    if reason:
+        raise SystemExit(f"bench_stream: {reason}")
+    print(f"# {count} lines a job, median of {repeats} runs; simulator on a pty (its link at the "
+          "baud given), real Marlin on a pty (no baud limit); conservative window, BUFSIZE 4, "
+          f"RX 128; load average {os.getloadavg()[0]:.1f}")
+    print(f"{'job':>11} {'printer':>22} {'stream l/s':>11} {'1-line l/s':>11} {'resends':>8}")
+    for name, lines in firmware_jobs(count).items():
+        rows = [(f"simulator {baud}", lambda ln, one: sim_run(baud, ln, one)),
+                ("simulator 2000000", lambda ln, one: sim_run(2_000_000, ln, one))]
+        for label, runner in rows:
+            stream = median_of([runner(lines, False) for _ in range(repeats)])
+            single = median_of([runner(lines[:count // 3], True) for _ in range(repeats)])
+            print(f"{name:>11} {label:>22} {stream['lines_s']:>11.0f} {single['lines_s']:>11.0f}"
+                  f" {stream['resends'] + single['resends']:>8}")
+        with tempfile.TemporaryDirectory() as tmp, RealMarlin(Path(tmp)) as marlin:
+            stream = median_of([run_on(marlin.port, lines, False) for _ in range(repeats)])
+            single = median_of([run_on(marlin.port, lines[:count // 3], True)
+                                for _ in range(repeats)])
+        print(f"{name:>11} {'real Marlin (pty)':>22} {stream['lines_s']:>11.0f}"
+              f" {single['lines_s']:>11.0f} {stream['resends'] + single['resends']:>8}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--lines", type=int, default=2000)
@@ -138,7 +214,12 @@ def main() -> None:
                         help="measure the whole `adahost print` process (0 ms latency)")
     parser.add_argument("--tree", help="with --cli: also measure this checkout's code")
     parser.add_argument("--repeat", type=int, default=3, help="with --cli: runs per tree")
+    parser.add_argument("--firmware", action="store_true",
+                        help="G4 P0 and tiny moves: real Marlin beside the simulator")
     args = parser.parse_args()
+    if args.firmware:
+        compare_with_firmware(args.lines, args.baud, args.repeat)
+        return
     lines = job(args.lines)
     mean_bytes = sum(len(format_line(1000 + i, c)) for i, c in enumerate(lines)) / len(lines)
     bytes_s = args.baud / 10

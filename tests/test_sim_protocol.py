@@ -201,6 +201,7 @@ def test_um2_has_no_m108_to_end_a_heater_wait():
 def test_m112_halts_until_reset():
     with pty_printer("marlin2") as (server, port):
         send(port, "G4 S30", "M112")  # the emergency parser acts mid-dwell
+        assert readline(port) == "echo:M112 Shutdown"  # as the real firmware says
         assert readline(port) == "Error:Printer halted. kill() called!"
         assert server.simulator.state == "halted"
         send(port, "M105")

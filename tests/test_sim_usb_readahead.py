@@ -50,3 +50,22 @@ def test_a_session_connects_and_prints_over_native_usb():
     assert (outcome.state, outcome.reason, outcome.resends) == ("done", "", 0)
     ran = [c for c in simulator.record.commands() if c.startswith("G1")]
     assert ran == job
+
+
+def test_a_move_of_fewer_steps_than_a_segment_is_folded_into_the_next():
+    """Marlin's planner plans no segment under MIN_STEPS_PER_SEGMENT (6) steps: its distance
+    goes with the next one, and M114's Count (the planner's position) lags until then (seen
+    on the real firmware, tests/test_real_marlin.py)."""
+    from drivers.sim.simulator import Simulator
+
+    sim = Simulator("generic_marlin", boot_time=0.0)
+    job = ["G92 X0 Y0 Z0", "G91", "G1 X0.05 F6000", "M114", "G1 X0.05", "M114", "G1 X0.0125",
+           "M400", "M114"]
+    sim.host_write("".join(f"{line}\n" for line in job).encode(), 0.0)
+    sim.run_until(10.0)
+    counts = [text for _, way, text in sim.transcript if way == "<" and "Count" in text]
+    assert [c.split("Count ")[1] for c in counts] == ["X:0 Y:0 Z:0", "X:8 Y:0 Z:0",
+                                                        "X:8 Y:0 Z:0"]
+    assert [c.split(" Y:")[0] for c in counts] == ["X:0.05", "X:0.10", "X:0.11"]
+    planned = [e for e in sim.record if e.command.startswith("G1")]
+    assert [e.end > e.start for e in planned] == [False, True, False]

@@ -19,6 +19,8 @@ if TYPE_CHECKING:
     from drivers.sim.record import Executed
 
 MOVES = frozenset({"G0", "G1", "G2", "G3"})
+STEPS_PER_MM = (80.0, 80.0, 400.0, 93.0)  # M114's Count below, and the banner's M92
+MIN_STEPS_PER_SEGMENT = 6  # Marlin 2 Configuration_adv.h (Marlin 1.0: DROP_SEGMENTS 5)
 _WORD = re.compile(r"([A-Za-z])\s*([-+]?(?:\d+\.?\d*|\.\d+))?")
 TEMP_HYSTERESIS = 3.0
 HOTEND_OVERSHOOT = 15.0  # Marlin 2 limits M104 targets to HEATER_0_MAXTEMP - 15
@@ -81,12 +83,18 @@ def g_move(f: "Firmware", p: dict, entry: "Executed", clockwise: bool | None = N
     chords = [target] if clockwise is None else arc_targets(f.position, target, p, clockwise)
     queued = False
     for chord in chords:
-        delta = tuple(t - c for t, c in zip(chord, f.position))
+        delta = tuple(t - c + u for t, c, u in zip(chord, f.position, f.unplanned))
         if delta[3]:
             delta = extrusion_checked(f, delta)
+        f.position = chord
+        if max(abs(round(d * s)) for d, s in zip(delta, STEPS_PER_MM)) < MIN_STEPS_PER_SEGMENT:
+            # planner.cpp: a segment of fewer steps is not planned, and its distance goes
+            # with the next one (planner.position stays); M114's Count lags meanwhile
+            f.unplanned = list(delta)
+            continue
+        f.unplanned = [0.0, 0.0, 0.0, 0.0]
         yield from f.wait_planner_slot()
         queued |= f.planner.add_move(delta, f.feedrate * f.feed_pct / 100.0, f.now, entry)
-        f.position = chord
     if not queued:
         entry.start = entry.end = f.now
     return not f.fw.ok_moves_on_receive
@@ -128,6 +136,7 @@ def g_home(f: "Firmware", p: dict, entry):
         t += trapezoid_time(0, 0, v, a, dist) if dist > 0 else 0.0
         t += trapezoid_time(0, 0, v, a, bump[axis]) + trapezoid_time(0, 0, v / 2, a, bump[axis])
         f.position[axis] = home
+        f.unplanned[axis] = 0.0
     yield from f.sleep_until(t)
     return True
 
@@ -159,8 +168,10 @@ def g_set_position(f: "Firmware", p: dict, entry):
     for i, axis in enumerate("XYZE"):
         if p.get(axis) is not None:
             f.position[i] = p[axis]
+            f.unplanned[i] = 0.0  # the planner's position is set too
     if not any(a in p for a in "XYZE"):
         f.position = [0.0, 0.0, 0.0, 0.0]
+        f.unplanned = [0.0, 0.0, 0.0, 0.0]
     return True
     yield
 
@@ -298,8 +309,10 @@ def m_line_number(f: "Firmware", p: dict, entry):
 
 def m_position(f: "Firmware", p: dict, entry):
     x, y, z, e = f.position
-    f.emit(f"X:{x:.2f} Y:{y:.2f} Z:{z:.2f} E:{e:.2f} Count X:{round(x * 80)} "
-           f"Y:{round(y * 80)} Z:{round(z * 400)}")
+    # Count is the planner's position (report_current_position_projected): without a
+    # segment folded into the next one
+    cx, cy, cz = (round((c - u) * s) for c, u, s in zip(f.position[:3], f.unplanned, STEPS_PER_MM))
+    f.emit(f"X:{x:.2f} Y:{y:.2f} Z:{z:.2f} E:{e:.2f} Count X:{cx} Y:{cy} Z:{cz}")
     return True
     yield
 

@@ -69,6 +69,7 @@ class Firmware:
         self.last_n = 0
         x, y, z = self.machine.bed
         self.position = [x / 2, y / 2, min(10.0, z), 0.0]  # where the carriage happens to be
+        self.unplanned = [0.0, 0.0, 0.0, 0.0]  # mm of segments too short to plan, carried on
         self.relative = False
         self.e_relative = False
         self.feedrate = 1500.0 / 60.0  # Marlin's power-on feedrate, mm/s
@@ -126,6 +127,7 @@ class Firmware:
                 self.last_n = result.line_number
             if self.fw.kill_on_read and line.lstrip(" ") == "M112":
                 # get_serial_commands(): strcmp(command, "M112") == 0 -> kill(), before queueing
+                self.emit("echo:M112 Shutdown")
                 self.emit("Error:Printer halted. kill() called!")
                 self.halt_requested = True
                 return

@@ -22,6 +22,7 @@ BOOT_TIME = 1.0  # s from reset to `start` (the bootloader waits for an upload f
 _M112 = re.compile(rb"^\s*(N\d+\s*)?M112(\D|$)")
 _M108 = re.compile(rb"^\s*(N\d+\s*)?M108(\D|$)")
 ERR_KILLED = "Error:Printer halted. kill() called!"
+ECHO_M112 = "echo:M112 Shutdown"  # Marlin 2: kill(M112_KILL_STR) says why, then ERR_KILLED
 ERR_RUNAWAY = "Error:Thermal Runaway, system stopped! Heater_ID: 0"
 
 
@@ -175,6 +176,7 @@ class Simulator:
             return
         if self._kill_times and self._kill_times[0] <= now:
             self._kill_times.pop(0)
+            self._emit(ECHO_M112, now)  # kill(M112_KILL_STR): seen on the real firmware
             self._halt(ERR_KILLED)
             return
         if self.firmware.next_periodic() <= now:
