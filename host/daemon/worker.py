@@ -10,9 +10,8 @@ a reconnect, because resetting a halted board on our own could hide a real hazar
 The session calls `on_event` on its protocol thread, the one that feeds the printer, so the
 callback only queues the event: the worker thread records it (SQLite, the event hub) while
 the protocol thread goes back to streaming, however busy the store is with API requests.
-What status requests read (`status`, `live`, `link`) is kept in memory by the worker, so
-answering them touches neither SQLite nor a lock the streaming threads take.
-"""
+What status requests read (`status`, `live`, `link`) is kept in memory by the worker:
+answering them touches neither SQLite nor a lock the streaming threads take."""
 from __future__ import annotations
 
 import logging
