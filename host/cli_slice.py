@@ -71,6 +71,8 @@ def slice_command(
         raise interrupted_while_slicing(stl, bar.stage_name, "no G-code was written"
                                         ) from None
     summary = _summary(result, printer, out, lines)
+    for warning in result.warnings:  # what will not print, said once each, also with --json
+        print(f"adahost: warning: {warning}", file=sys.stderr)
     if as_json:
         print(json.dumps(summary))
     else:
@@ -135,6 +137,7 @@ def _summary(result, printer, out: Path, lines: int) -> dict:
         "gcode_lines": lines,
         "facets": result.mesh.facet_count,
         "repairs": list(result.mesh.repairs),
+        "warnings": list(result.warnings),
         "timings_s": {k: round(v, 4) for k, v in result.timings.items()},
         **_time_fit(result.time_fit),
     }
@@ -171,6 +174,8 @@ def _print_table(summary: dict) -> None:
             ("slicing", f"{sum(summary['timings_s'].values()):.2f} s")]
     if summary["repairs"]:
         rows.insert(0, ("repaired", "; ".join(summary["repairs"])))
+    if summary["warnings"]:
+        rows.insert(0, ("not printed", f"{len(summary['warnings'])} thin wall(s), see above"))
     if "time_budget_s" in summary:
         met = "met" if summary["time_budget_met"] else "NOT met: the fastest schedule tried"
         rows.insert(3, ("time budget", f"{_hms(summary['time_budget_s'])}, {met}; the "

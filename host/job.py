@@ -6,6 +6,7 @@ The G-code is always a file streamed line by line; a 100 MB job is never held in
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -92,6 +93,8 @@ def sliced_gcode(stl: Path, settings, machine, keep: Path | None = None,
     else:
         result = slice_mesh(mesh, settings, machine, progress=progress, jobs=jobs,
                             source=stl.name)
+    for warning in result.warnings:  # what will not print, said before the print starts
+        print(f"adahost: warning: {warning}", file=sys.stderr)
     if keep is not None:
         out, temporary = keep, False
     else:

@@ -39,3 +39,6 @@ class LayerPaths:
     support_loops: list = field(default_factory=list)  # closed (N, 2) support outlines
     support_interface: np.ndarray = field(default_factory=_no_segments)  # (I, 2, 2) dense
     support_interface_loops: list = field(default_factory=list)  # closed (N, 2) outlines
+    thin_walls: list = field(default_factory=list)  # open (N, 2) centre lines of thin walls
+    thin_widths: np.ndarray = field(default_factory=lambda: np.zeros(0))  # mm, one per line
+    too_thin: object = None  # shapely geometry of walls too thin to print, or None

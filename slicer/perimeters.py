@@ -8,14 +8,13 @@ region is what is left inside the inner edge of the last wall (`wall_count` line
 All layers are offset together: one vectorised shapely call per wall depth over every island of
 every layer, never a Python loop per layer.
 
-Thin regions: an island (or a part of one) narrower than a line width has no room for a loop
-centred half a line inside it, so it gets nothing; the offset simply comes out empty there. What
-the offset leaves behind and would only retrace itself is dropped as well: specks of less than a
-quarter line width squared, and hairlines whose mean width (2 * area / perimeter) is under a
-quarter line width, for a loop around those would put twice the plastic in the same place.
-Where such a loop is dropped, the strip it would have covered (up to a line wide) is handed on
-as a gap, for the region stage to fill with solid lines, so a wall 2.5 lines thick is not left
-hollow in the middle.
+Thin regions: the outer loop goes only where the part is at least 1.5 line widths wide (an
+opening of its centre region by a quarter line); what it leaves (walls from the nozzle's width
+up, and anything thinner) is handed on as `thin`, for slicer/thinwalls.py to print as single
+centre lines or report. Deeper loops that would only retrace themselves (specks under a quarter
+line width squared, hairlines whose mean width 2 * area / perimeter is under a quarter line) are
+dropped, and the strip such a loop would have covered is handed on as a gap, for the region
+stage to fill with solid lines, so a wall 2.5 lines thick is not left hollow in the middle.
 """
 from __future__ import annotations
 
@@ -29,6 +28,7 @@ import shapely
 from slicer.moves import WALL_INNER, WALL_OUTER
 from slicer.paths import Loop
 from slicer.settings import SliceSettings
+from slicer.thinwalls import THIN_OPENING, thin_regions
 from slicer.workers import elementwise
 
 # Loops are simplified to this (mm): far below what a 0.4 mm line can show, and it drops the
@@ -37,6 +37,7 @@ SIMPLIFY_TOLERANCE = 0.01
 # Mitred corners keep square holes square; the limit bevels the offset at needle-sharp reflex
 # corners so it never shoots a spike far into the material.
 MITRE_LIMIT = 2.0
+GAP_MIN_AREA = 1e-6  # mm²
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,7 @@ class LayerWalls:
     loops: list[Loop]  # outer-to-inner per island; exteriors counter-clockwise, holes clockwise
     inner: shapely.MultiPolygon  # the region inside the last wall (empty if nothing fits)
     gaps: shapely.Geometry = shapely.MultiPolygon()  # between walls, too narrow for a loop
+    thin: shapely.Geometry = shapely.MultiPolygon()  # too narrow for the outer loop
 
 
 def wall_count(settings: SliceSettings) -> int:
@@ -88,18 +90,32 @@ def plan_walls(sections: Sequence, settings: SliceSettings,
     island_no = _index_within_group(island_layer)
 
     loops: list[list[Loop]] = [[] for _ in range(n_layers)]
-    dropped: list[tuple[np.ndarray, np.ndarray]] = []
+    gap_parts: list[tuple[np.ndarray, np.ndarray]] = []
+    thin = np.empty(0, dtype=object)
     region = simplify_regions(islands, tolerance)
     for depth in range(count):
         # each wall offsets the last one: short offsets of simplified rings are several times
         # cheaper than one long offset of the finely tessellated outline, and equal up to the
         # tolerance (mitre joins)
-        step = 0.5 * w if depth == 0 else w
-        region = simplify_regions(offset_regions(region, -step), tolerance)
+        if depth == 0:
+            # the outer loop leaves out what is narrower than 1.5 lines: a loop there would lay
+            # two lines into one line's room; those parts print as thin walls
+            edge = region  # the simplified islands: the overlay below costs per vertex
+            eroded = offset_regions(region, -(0.5 + THIN_OPENING) * w)
+            region = simplify_regions(offset_regions(eroded, THIN_OPENING * w), tolerance)
+        else:
+            edge = offset_regions(region, -0.5 * w)  # the inner edge of the loop before
+            region = simplify_regions(offset_regions(edge, -0.5 * w), tolerance)
         pieces, piece_island = shapely.get_parts(region, return_index=True)
         keep = _printable(pieces, w)
-        dropped.append((pieces[~keep], piece_island[~keep]))
         pieces, piece_island = pieces[keep], piece_island[keep]
+        # what this loop and everything inside it leaves of the room inside the loop before:
+        # thin walls (depth 0) or the gaps between loops, each printed as a centre line
+        left = thin_regions(edge, pieces, piece_island, w)
+        if depth == 0:
+            thin = left
+        else:
+            gap_parts.append((left, np.arange(len(left))))
         kind = WALL_OUTER if depth == 0 else WALL_INNER
         for points, island in _ring_points(pieces, piece_island):
             loops[island_layer[island]].append(
@@ -110,32 +126,18 @@ def plan_walls(sections: Sequence, settings: SliceSettings,
     for layer_loops in loops:
         # outer walls first within an island, the order the toolpath stage starts from
         layer_loops.sort(key=lambda loop: (loop.island, loop.depth))
-    gaps = _gaps(dropped, islands, island_layer, n_layers, w)
-    return [LayerWalls(loops=lp, inner=inr, gaps=gap) for lp, inr, gap in zip(loops, inner, gaps)]
-
-
-def _gaps(dropped, islands: np.ndarray, island_layer: np.ndarray, n_layers: int,
-          line_width: float) -> list:
-    """Per layer, the strips the dropped loops would have covered: each dropped centre-line
-    region grown by half a line width. It lies a line inside the wall before it, so a round
-    growth (unlike a mitred one, whose corners reach further) stays clear of that wall; the
-    clip to the island takes care of the simplification's hundredths."""
     gaps = [shapely.MultiPolygon()] * n_layers
-    pieces = np.concatenate([p for p, _ in dropped]) if dropped else np.empty(0, dtype=object)
-    if len(pieces) == 0:
-        return gaps
-    island = np.concatenate([i for _, i in dropped])
-    layer = island_layer[island]
-    strips = elementwise(shapely.intersection,
-                         elementwise(shapely.buffer, pieces, 0.5 * line_width, quad_segs=4),
-                         islands[island])
-    order = np.argsort(layer, kind="stable")
-    layer, strips = layer[order], strips[order]
-    bounds = np.flatnonzero(np.r_[True, layer[1:] != layer[:-1], True])
-    for s, e in zip(bounds[:-1], bounds[1:]):
-        # strips of different depths may touch; a union keeps the layer's gaps one valid shape
-        gaps[layer[s]] = shapely.union_all(strips[s:e])
-    return gaps
+    if gap_parts:
+        parts, part = shapely.get_parts(np.concatenate([p for p, _ in gap_parts]),
+                                        return_index=True)
+        owner = np.concatenate([i for _, i in gap_parts])[part]
+        real = shapely.area(parts) > GAP_MIN_AREA  # not the overlay's zero-area slivers
+        parts, owner = parts[real], owner[real]
+        gaps = _group_multipolygons(parts, island_layer[owner], n_layers)
+    thin_by_layer = _group_multipolygons(thin, island_layer, n_layers) if len(thin) else \
+        [shapely.MultiPolygon()] * n_layers
+    return [LayerWalls(loops=lp, inner=inr, gaps=gap, thin=th)
+            for lp, inr, gap, th in zip(loops, inner, gaps, thin_by_layer)]
 
 
 def _islands(sections: Sequence) -> tuple[np.ndarray, np.ndarray]:
@@ -190,6 +192,8 @@ def _group_multipolygons(parts: np.ndarray, group: np.ndarray, n: int) -> list:
     polys, poly_part = shapely.get_parts(parts, return_index=True)
     keep = (shapely.get_type_id(polys) == 3) & ~shapely.is_empty(polys)
     polys, poly_group = polys[keep], group[poly_part[keep]]
+    order = np.argsort(poly_group, kind="stable")  # shapely wants the indices ascending
+    polys, poly_group = polys[order], poly_group[order]
     out = [shapely.MultiPolygon()] * n
     if len(polys):
         present = np.unique(poly_group)

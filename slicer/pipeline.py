@@ -29,6 +29,7 @@ from slicer.regions import plan_regions
 from slicer.schedule import build_schedule
 from slicer.settings import MachineSpec, SliceSettings
 from slicer.supports import SupportPlan, plan_overhangs_and_supports
+from slicer.thinwalls import thin_wall_warnings
 from slicer.toolpath import plan_moves
 
 Progress = Callable[[str, float], None]
@@ -55,6 +56,7 @@ class SliceResult:
     source: str | None = None  # the STL's file name
     time_fit: object = None
     supports: SupportPlan | None = None  # the support areas and lines (None: support off)  # optimal strategy with a time budget: slicer.time_budget.TimeFit
+    warnings: list[str] = field(default_factory=list)  # one line each: what will not print
 
     def _meta(self) -> dict:
         return {"move_times": self.move_times, "stats": self.stats, "source": self.source}
@@ -124,13 +126,17 @@ def _slice(mesh: Mesh, settings: SliceSettings, machine: MachineSpec, stages: _S
         sections, layer_paths, moves, starts, times, support = _toolpaths(
             placed, layers, settings, machine, stages.run)
     stats = job_stats(moves, layers, settings, machine, times)
+    warnings = thin_wall_warnings([p.too_thin for p in layer_paths if p.too_thin is not None],
+                                  [p.layer for p in layer_paths if p.too_thin is not None],
+                                  settings.narrowest_wall)
     if stages.progress:
         stages.progress("sliced", 1.0)
     return SliceResult(mesh=placed, settings=settings, machine=machine, layers=list(layers),
                        sections=list(sections), layer_paths=list(layer_paths), moves=moves,
                        layer_starts=starts, move_times=times, stats=stats,
                        timings=stages.timings, source=source, time_fit=time_fit,
-                       supports=support if settings.support != "off" else None)
+                       supports=support if settings.support != "off" else None,
+                       warnings=warnings)
 
 
 def _toolpaths(placed: Mesh, layers: list[Layer], settings: SliceSettings,

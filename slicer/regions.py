@@ -7,8 +7,8 @@ so the benchmark can time each one.
 
 Infill and skin are clipped to the inner region grown by `infill_overlap` line widths into the
 last wall, so they bond with it. The skin area grows by the same overlap into the sparse infill
-next to it. Gaps between walls too narrow for another loop (slicer/perimeters.py) are filled
-with solid lines as well. Thin layers are not combined for sparse infill: every layer gets its
+next to it. Thin walls (too narrow for the outer loop) and the gaps between loops too narrow
+for another loop get centre lines at their own width (slicer/thinwalls.py). Thin layers are not combined for sparse infill: every layer gets its
 own lines, at its own thickness (the toolpath stage extrudes for each layer's thickness).
 """
 from __future__ import annotations
@@ -28,9 +28,12 @@ from slicer.perimeters import LayerWalls, offset_regions, plan_walls
 from slicer.settings import SliceSettings
 from slicer.skins import drop_narrow, intersect_regions, solid_regions, subtract_regions
 from slicer.supports import SupportPlan, no_support
+from slicer.thinwalls import gap_fill, plan_thin_walls
 
 # Raster pieces shorter than this fraction of a line width are dropped: printed, they are blobs.
 MIN_SEGMENT_WIDTHS = 0.5
+# Gaps between loops narrower than this (line widths) are left: the lines around them close them
+GAP_FILL_WIDTHS = 0.25
 # Skin narrower than this fraction of a line width is section noise along steep walls.
 MIN_SKIN_WIDTHS = 0.5
 
@@ -50,9 +53,19 @@ class RegionStages:
     overhang: np.ndarray | None = None  # per layer, the section over air (slicer/supports.py)
     supports: SupportPlan | None = None
     bridges: Bridges | None = None
+    thin: tuple | None = None  # (lines, widths, too thin) per layer (slicer/thinwalls.py)
 
     def plan_walls(self) -> None:
         self.walls = plan_walls(self.sections, self.settings)
+
+    def plan_thin_walls(self) -> None:
+        w = self.settings.extrusion_width
+        lines, widths, too_thin = plan_thin_walls([lw.thin for lw in self.walls],
+                                                  self.settings.narrowest_wall, w)
+        # gaps between loops get a centre line down to GAP_FILL_WIDTHS wide, never a report
+        gap_lines, gap_widths = gap_fill([lw.gaps for lw in self.walls], GAP_FILL_WIDTHS * w, w)
+        self.thin = ([a + b for a, b in zip(lines, gap_lines)],
+                     [np.r_[a, b] for a, b in zip(widths, gap_widths)], too_thin)
 
     def plan_skin_areas(self) -> None:
         s = self.settings
@@ -67,11 +80,6 @@ class RegionStages:
         self.skin_area = solid.copy()
         self.skin_area[has_skin] = intersect_regions(offset_regions(solid[has_skin], overlap),
                                                      grown[has_skin])
-        gaps = np.empty(len(self.walls), dtype=object)
-        gaps[:] = [lw.gaps for lw in self.walls]
-        has_gap = ~shapely.is_empty(gaps)
-        # gaps between walls are filled solid, like skin
-        self.skin_area[has_gap] = shapely.union(self.skin_area[has_gap], gaps[has_gap])
         sparse = inner.copy()
         sparse[has_skin] = subtract_regions(inner[has_skin], solid[has_skin])
         # what is left between skin and walls may be a hairline; a raster line falling along it
@@ -114,7 +122,11 @@ class RegionStages:
         sup = self.supports or no_support(n)
         br = self.bridges or no_bridges(n)
         over = self.overhang
+        lines, widths, too_thin = self.thin or ([[]] * n, [np.zeros(0)] * n,
+                                                [shapely.MultiPolygon()] * n)
         return [LayerPaths(index=i, layer=layer, walls=self.walls[i].loops,
+                           thin_walls=lines[i], thin_widths=widths[i],
+                           too_thin=None if too_thin[i].is_empty else too_thin[i],
                            infill=self.infill[i], skin=self.skin[i],
                            infill_angle=layer_angle(i, self.settings),
                            bridges=br.lines[i],
@@ -149,6 +161,7 @@ def plan_regions(sections: Sequence, layers: Sequence[Layer], settings: SliceSet
         raise SliceError(f"region stages got {len(sections)} sections for {len(layers)} layers")
     stages = RegionStages(sections, layers, settings, overhang=overhang, supports=supports)
     stages.plan_walls()
+    stages.plan_thin_walls()
     stages.plan_skin_areas()
     stages.plan_bridges()
     stages.plan_lines()

@@ -45,11 +45,12 @@ def plan_moves(layer_paths: Sequence[LayerPaths], settings: SliceSettings, machi
     if sections is not None and len(sections) != len(layer_paths):
         raise ValueError(f"{len(sections)} sections for {len(layer_paths)} layers")
     pos = None
-    points, kinds, counts = [], [], []
+    points, kinds, counts, widths = [], [], [], []
     for n, paths in enumerate(layer_paths):
-        pts, k = _ordered_strokes(paths, settings, machine, pos, skirt=(n == 0))
+        pts, k, wf = _ordered_strokes(paths, settings, machine, pos, skirt=(n == 0))
         points.append(pts)
         kinds.append(k)
+        widths.append(wf)
         counts.append(len(pts))
         if len(pts):
             pos = pts[-1]
@@ -57,14 +58,16 @@ def plan_moves(layer_paths: Sequence[LayerPaths], settings: SliceSettings, machi
         return mv.empty(), np.zeros(len(layer_paths) + 1, dtype=np.int64)
     order = np.repeat(np.arange(len(layer_paths)), counts)  # layer position of each point
     moves, row_layer = _rows(np.concatenate(points), np.concatenate(kinds), order, layer_paths,
-                             sections, settings, machine)
+                             sections, settings, machine, np.concatenate(widths))
     starts = np.searchsorted(row_layer, np.arange(len(layer_paths) + 1))
     return moves, starts.astype(np.int64)
 
 
 def _ordered_strokes(paths: LayerPaths, settings: SliceSettings, machine: MachineSpec,
-                     start: np.ndarray | None, skirt: bool) -> tuple[np.ndarray, np.ndarray]:
-    """All points of the layer in printing order; kinds[i] is TRAVEL where a stroke begins."""
+                     start: np.ndarray | None,
+                     skirt: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All points of the layer in printing order; kinds[i] is TRAVEL where a stroke begins;
+    the line width of each point's move in line widths (thin walls are not one wide)."""
     pos = start
     parts: list[tuple[np.ndarray, np.ndarray]] = []
     if skirt and settings.skirt_loops:
@@ -75,6 +78,12 @@ def _ordered_strokes(paths: LayerPaths, settings: SliceSettings, machine: Machin
     for loop, first in _wall_order(paths.walls, pos):
         pts = _closed_from(loop.points, first)
         parts.append((pts, _stroke_kinds(len(pts), loop.kind)))
+        pos = pts[-1]
+    thin_at = len(parts)
+    thin_widths = []
+    for pts, width in _thin_wall_order(paths.thin_walls, paths.thin_widths, pos):
+        parts.append((pts, _stroke_kinds(len(pts), mv.WALL_OUTER)))
+        thin_widths.append(np.full(len(pts), width / settings.extrusion_width))
         pos = pts[-1]
     for segments, kind in ((paths.bridges, mv.BRIDGE), (paths.skin, mv.SKIN),
                            (paths.infill, mv.INFILL)):
@@ -94,9 +103,29 @@ def _ordered_strokes(paths: LayerPaths, settings: SliceSettings, machine: Machin
             parts.append((pts, np.tile(np.array([mv.TRAVEL, kind], np.uint8), len(pts) // 2)))
             pos = pts[-1]
     if not parts:
-        return np.zeros((0, 2)), np.zeros(0, np.uint8)
+        return np.zeros((0, 2)), np.zeros(0, np.uint8), np.zeros(0)
+    widths = [np.ones(len(p)) for p, _ in parts]
+    widths[thin_at:thin_at + len(thin_widths)] = thin_widths
     return (np.concatenate([p for p, _ in parts]),
-            np.concatenate([k for _, k in parts]))
+            np.concatenate([k for _, k in parts]), np.concatenate(widths))
+
+
+def _thin_wall_order(lines: Sequence[np.ndarray], widths: np.ndarray,
+                     pos: np.ndarray | None) -> list[tuple[np.ndarray, float]]:
+    """Thin walls' centre lines nearest end first, each run from that end."""
+    left = list(range(len(lines)))
+    out = []
+    while left:
+        here = np.zeros(2) if pos is None else pos
+        d = [min(np.hypot(*(lines[i][0] - here)), np.hypot(*(lines[i][-1] - here)))
+             for i in left]
+        i = left.pop(int(np.argmin(d)))
+        line = np.asarray(lines[i], float)
+        if np.hypot(*(line[-1] - here)) < np.hypot(*(line[0] - here)):
+            line = line[::-1]
+        out.append((line, float(widths[i])))
+        pos = line[-1]
+    return out
 
 
 def _stroke_kinds(n: int, kind: int) -> np.ndarray:
@@ -271,7 +300,8 @@ def extrusion_per_mm(settings: SliceSettings, machine: MachineSpec, thickness: f
 
 def _rows(pts: np.ndarray, kinds: np.ndarray, layer_of: np.ndarray,
           layer_paths: Sequence[LayerPaths], sections: Sequence | None,
-          settings: SliceSettings, machine: MachineSpec) -> tuple[np.ndarray, np.ndarray]:
+          settings: SliceSettings, machine: MachineSpec,
+          line_widths: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The move rows of the whole job from its points in order, and each row's layer position.
 
     A row per point, travels expanded with the layer change's Z move and, where the rule says,
@@ -302,6 +332,8 @@ def _rows(pts: np.ndarray, kinds: np.ndarray, layer_of: np.ndarray,
     speed = np.where(kinds == mv.BRIDGE, settings.bridge_speed, speed)
     speed = np.where(kinds == mv.OVERHANG, np.minimum(speed, settings.overhang_speed), speed)
     flow = np.where(kinds == mv.BRIDGE, settings.bridge_flow, 1.0)
+    if line_widths is not None:
+        flow = flow * line_widths
     idx = np.arange(n)
     keys, cols = [], []
 

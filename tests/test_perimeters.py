@@ -179,7 +179,7 @@ def test_self_intersecting_input_is_repaired_not_half_dropped():
 
 
 @pytest.mark.parametrize("angle", [0.0, 90.0])
-def test_gap_left_by_a_dropped_loop_is_filled_solid(angle):
+def test_gap_left_by_a_dropped_loop_is_filled_with_a_centre_line(angle):
     from slicer.layers import Layer
     from slicer.regions import plan_regions
 
@@ -191,9 +191,12 @@ def test_gap_left_by_a_dropped_loop_is_filled_solid(angle):
     (paths,) = plan_regions([strip], [Layer(0.0, 0.2)],
                             SliceSettings(infill_angles=(angle,), top_thickness=0,
                                           bottom_thickness=0))
-    assert len(paths.infill) == 0 and len(paths.skin)
-    lines = shapely.linestrings(paths.skin)
-    assert shapely.covers(result.gaps.buffer(1e-6), lines).all()
+    assert len(paths.infill) == 0 and len(paths.skin) == 0
+    # down the gap's middle and back, half the gap's width each way (slicer/thinwalls.py)
+    assert len(paths.thin_walls) == 1 and paths.thin_widths == pytest.approx([0.225], abs=0.01)
+    line = shapely.LineString(paths.thin_walls[0])
+    assert result.gaps.buffer(1e-6).covers(line) and line.length > 2 * (20 - 0.8 - 0.45)
+    assert np.ptp(paths.thin_walls[0][:, 0]) < 0.1  # a sliver around x = 0.625
 
 
 def test_regions_with_room_for_all_walls_have_no_gaps():
