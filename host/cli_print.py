@@ -137,13 +137,14 @@ def _heat_and_slice(session, part, mesh, settings, printer, gcode_out, jobs):
     """Slice while the printer heats to the preset's targets (host/preheat.py); heaters off
     again when slicing fails or is interrupted."""
     from host.job import SliceStage, interrupted_while_slicing, sliced_gcode
-    from host.preheat import heat_while
+    from host.preheat import heat_targets, heat_while
 
-    print(f"adahost: heating to {settings.hotend_temp:g}/{settings.bed_temp:g} C while "
-          f"slicing {part.name}", file=sys.stderr)
+    hotend, bed = heat_targets(settings)
+    print(f"adahost: heating to {hotend:g}/{bed:g} C while slicing {part.name}",
+          file=sys.stderr)
     stage = SliceStage()
     try:
-        return heat_while(session, settings.hotend_temp, settings.bed_temp,
+        return heat_while(session, hotend, bed,
                           lambda: sliced_gcode(part, settings, printer.machine, keep=gcode_out,
                                                progress=stage, jobs=jobs, mesh=mesh))
     except KeyboardInterrupt:

@@ -39,9 +39,31 @@ def run_small_job(session, commands) -> bool:
     return outcome.state == "done"
 
 
+def heat_targets(settings) -> tuple[float, float]:
+    """(hotend, bed) the start G-code waits for: the first layer's, where the preset has them."""
+    hotend = getattr(settings, "first_layer_hotend_temp", None)
+    bed = getattr(settings, "first_layer_bed_temp", None)
+    return (settings.hotend_temp if hotend is None else hotend,
+            settings.bed_temp if bed is None else bed)
+
+
+def preset_targets(preset: str, overrides=()) -> tuple[float, float]:
+    """heat_targets of a preset with its key=value overrides; (0, 0), no preheating, when they
+    do not load: the slicer will say why in its own words."""
+    from host.config import apply_overrides, load_preset
+
+    try:
+        settings = apply_overrides(load_preset(preset), list(overrides))
+    except Exception:
+        return 0.0, 0.0
+    return heat_targets(settings)
+
+
 def heat_while(session, hotend: float, bed: float, work: Callable[[], T]) -> T:
     """Start heating, run `work` (the slicing), and switch the heaters off again if it fails or
-    is interrupted (the exception is raised on)."""
+    is interrupted (the exception is raised on). Without a session `work` just runs."""
+    if session is None:
+        return work()
     run_small_job(session, heat_commands(hotend, bed))
     try:
         return work()

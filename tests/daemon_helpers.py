@@ -64,11 +64,19 @@ class FakeSession:
             raise ConnectionLost(self.connect_error)
         return FirmwareInfo(name="FakeMarlin")
 
-    def start_job(self, lines, total_lines=None, on_event=None) -> threading.Thread:
-        """As PrinterSession.start_job: returns at once; the JobOutcome is the last event."""
-        job = threading.Thread(target=lambda: on_event(self.run_job(lines, total_lines,
-                                                                    on_event)), daemon=True)
-        job.start()
+    def start_job(self, lines, total_lines=None, on_event=None) -> "FakeJob":
+        """As PrinterSession.start_job: returns a handle at once; the JobOutcome is the last
+        event and what the handle's wait() returns."""
+        job = FakeJob(self)
+        on_event = on_event or (lambda event: None)
+
+        def run() -> None:
+            outcome = self.run_job(lines, total_lines, on_event)
+            job.outcome = outcome
+            job.finished.set()
+            on_event(outcome)
+
+        threading.Thread(target=run, daemon=True).start()
         return job
 
     def run_job(self, lines, total_lines=None, on_event=None) -> JobOutcome:
@@ -116,6 +124,26 @@ class FakeSession:
 
     def close(self) -> None:
         self.closed = True
+
+
+class FakeJob:
+    """The handle of a FakeSession job (drivers.print_job.PrintJob's contract, in part)."""
+
+    def __init__(self, session: FakeSession):
+        self.session = session
+        self.outcome: JobOutcome | None = None
+        self.finished = threading.Event()
+
+    @property
+    def done(self) -> bool:
+        return self.finished.is_set()
+
+    def wait(self, timeout: float | None = None) -> JobOutcome | None:
+        self.finished.wait(timeout)
+        return self.outcome
+
+    def cancel(self) -> None:
+        self.session.cancel()
 
 
 class FakePrinters:

@@ -11,8 +11,9 @@ import stat
 import httpx
 import pytest
 from daemon_helpers import daemon, printers  # noqa: F401  (fixtures)
-from daemon_helpers import (FakePrinters, RunningDaemon, commands_of, gcode_file,
+from daemon_helpers import (FakePrinters, RunningDaemon, commands_of, fake_slicer, gcode_file,
                             prusaslicer_upload, two_printer_settings, wait_until)
+from host.daemon.worker import SliceFailed
 
 
 def test_api_key_is_required_and_checked(daemon):
@@ -211,7 +212,39 @@ def test_stl_job_is_sliced_then_printed(daemon, printers, example_stl):
     done = daemon.wait_job(r.json()["id"], "done", "failed")
     assert done["state"] == "done", done["reason"]
     executed = printers.latest("beta").executed
-    assert executed == commands_of(daemon.server.state_dir / "gcode" / f"job-{done['id']}.gcode")
+    # the preset's targets went to the printer before slicing, then the job ran whole
+    assert executed == ["M140 S60", "M104 S200",
+                        *commands_of(daemon.server.state_dir / "gcode" / f"job-{done['id']}.gcode")]
+
+
+def test_the_printer_heats_while_an_stl_is_sliced_and_cools_when_slicing_fails(tmp_path,
+                                                                               example_stl):
+    seen_while_slicing = []
+
+    def slicer(request, cancel):
+        seen_while_slicing.append(list(printers.latest("alpha").executed))
+        if request.source.read_bytes().startswith(b"broken"):
+            raise SliceFailed("the part does not fit")
+        fake_slicer(request, cancel)
+
+    printers = FakePrinters()
+    d = RunningDaemon(two_printer_settings(), tmp_path / "state", session_factory=printers,
+                      slicer=slicer)
+    try:
+        wait_until(lambda: d.station.workers["alpha"].link == "idle", what="alpha connected")
+        good = d.client.post("/api/v1/jobs", params={"filename": "a.stl", "printer": "alpha"},
+                             content=example_stl.read_bytes()).json()["id"]
+        assert d.wait_job(good, "done", "failed")["state"] == "done"
+        assert d.client.post("/api/v1/printers/alpha/clear").status_code == 200
+        bad = d.client.post("/api/v1/jobs", params={"filename": "b.stl", "printer": "alpha"},
+                            content=b"broken" + example_stl.read_bytes()).json()["id"]
+        failed = d.wait_job(bad, "failed", "done")
+    finally:
+        d.close()
+    assert seen_while_slicing[0] == ["M140 S60", "M104 S200"]
+    assert failed["state"] == "failed" and "does not fit" in failed["reason"]
+    executed = printers.latest("alpha").executed
+    assert executed[-4:] == ["M140 S60", "M104 S200", "M104 S0", "M140 S0"]
 
 
 def test_bad_preset_override_is_refused_at_submit(daemon, example_stl):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import pytest
 import trimesh
 from daemon_helpers import RunningDaemon, commands_of, gcode_file, prusaslicer_upload, wait_until
+from host.preheat import heat_commands, preset_targets
 
 from drivers.sim import protocol_sim
 from host.daemon.settings import DaemonSettings, PrinterSettings, ServerSettings
@@ -73,7 +74,9 @@ def test_prusaslicer_uploads_print_on_two_simulated_printers(tmp_path, sim_ports
             assert final["state"] == "done", final["reason"]
         sliced = d.server.state_dir / "gcode" / f"job-{stl_job.id}.gcode"
         assert len(commands_of(sliced)) > 200  # a real sliced part, not an empty job
-        assert job_commands(sim_ports[um2][-1]) == commands_of(sliced)
+        # heated while slicing: the preset's targets first, then the job whole
+        assert job_commands(sim_ports[um2][-1]) == [*heat_commands(*preset_targets("uniform")),
+                                                    *commands_of(sliced)]
         assert job_commands(sim_ports[marlin][-1]) == commands_of(part)
         assert d.job(gcode_job.id)["lines_confirmed"] == len(part.read_text().splitlines())
     finally:

@@ -35,12 +35,11 @@ from host.daemon.settings import PrinterSettings
 from host.daemon.jobstate import ACTIVE, FINISHED, ON_PRINTER, JobState
 from host.daemon.store import ANY_PRINTER, Job, JobStore
 from host.job import file_lines
+from host.preheat import heat_while, preset_targets
 
 log = logging.getLogger("adahost.printer")
 LinkState = Literal["offline", "connecting", "idle", "busy", "error", "closed"]
-HEAT_COMMANDS = ("M109", "M190")  # lines that block while heating: the job is "heating" until
 IDLE_CHECK_S = 1.0
-
 
 JobChange = Callable[..., Job | None]  # Station.change: (job_id, to, expect=None, **fields)
 
@@ -384,7 +383,8 @@ class PrinterWorker:
                                preset=job.options.get("preset") or self.settings.preset,
                                overrides=tuple(job.options.get("overrides", ())))
         try:
-            self._slicer(request, self._cancel_slicing)
+            heat_while(self.session, *preset_targets(request.preset, request.overrides),
+                       lambda: self._slicer(request, self._cancel_slicing))  # heat meanwhile
         except SliceFailed as exc:
             if self._stopping.is_set():  # nothing reached the printer: slice again next start
                 self.change(job.id, JobState.QUEUED, expect=JobState.SLICING, started=None)
