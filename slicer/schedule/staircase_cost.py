@@ -16,7 +16,7 @@ G is exact, per facet the piecewise quadratic area fraction the measure uses (ar
 (z - z0)^2 / (S w1) on the lower half (z0, z1], 1 - (z2 - z)^2 / (S w2) on the upper half
 (z1, z2], with S = z2 - z0. Tall facets (S >= SHORT, no half thinner than NARROW but flat) are
 summed as prefix sums of the halves' polynomial coefficients over the sorted queries, about the
-part's median height (coefficients up to ~w / (SHORT NARROW), so the sums' rounding stays
+part's mid-height (coefficients up to ~w / (SHORT NARROW), so the sums' rounding stays
 ~1e-5 mm² on 3DBenchy); short facets, whose coefficients are ~1/S^2, directly on the few
 (facet, query) pairs inside their span. A search over many layer counts then prices each candidate layer
 from two lookups.
@@ -47,35 +47,38 @@ class SlopeArea:
         # product, from the facet table slicing shares (corners already sorted by z)
         table = facet_table(mesh)
         xy, z = table.xy, table.z
-        e1, e2 = xy[:, 1] - xy[:, 0], xy[:, 2] - xy[:, 0]
-        projected = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
-        sloped = (z[:, 2] - z[:, 0] > FLAT_TOL) & (projected > 0)
+        x0, y0 = xy[:, 0, 0], xy[:, 0, 1]
+        projected = 0.5 * np.abs((xy[:, 1, 0] - x0) * (xy[:, 2, 1] - y0)
+                                 - (xy[:, 1, 1] - y0) * (xy[:, 2, 0] - x0))
+        lo, mid, hi = z[:, 0], z[:, 1], z[:, 2]
+        sloped = np.flatnonzero((hi - lo > FLAT_TOL) & (projected > 0))
+        lo, mid, hi = lo[sloped], mid[sloped], hi[sloped]
         self.z = z[sloped]
         self.weight = projected[sloped]
         self.total = float(self.weight.sum())
-        span = self.z[:, 2] - self.z[:, 0]
-        halves = np.stack([self.z[:, 1] - self.z[:, 0], self.z[:, 2] - self.z[:, 1]], axis=1)
-        self._short = (span < SHORT) | np.any((halves > 0) & (halves < NARROW), axis=1)
+        w1, w2 = mid - lo, hi - mid
+        self._short = ((hi - lo < SHORT) | ((w1 > 0) & (w1 < NARROW))
+                       | ((w2 > 0) & (w2 < NARROW)))
         self._short_z, self._short_w = self.z[self._short], self.weight[self._short]
-        self._origin = float(np.median(self.z[:, 1])) if len(self.z) else 0.0
+        self._origin = 0.5 * float(mid.min() + mid.max()) if len(mid) else 0.0
         self._tall_terms()
 
     def _tall_terms(self) -> None:
-        """Per tall facet two pieces, c0 + c1 u + c2 u^2 of u = z - origin while start < z <=
-        end, and a step of its weight above z1."""
+        """Per tall facet three events, at z0, z1 and z2, each adding coefficients of
+        c0 + c1 u + c2 u^2 (u = z - origin) for the queries above it: the lower piece
+        k1 (u - z0)^2 from z0, swapped at z1 for w + k2 (z2 - u)^2, which leaves w above z2."""
         z, w = self.z[~self._short] - self._origin, self.weight[~self._short]
         z0, z1, z2 = z[:, 0], z[:, 1], z[:, 2]
         span = z2 - z0
         w1, w2 = z1 - z0, z2 - z1
         with np.errstate(divide="ignore", invalid="ignore"):
-            k1 = np.where(w1 > 0, w / (span * w1), 0.0)  # lower: k1 (u - z0)^2
-            k2 = np.where(w2 > 0, -w / (span * w2), 0.0)  # upper: k2 (z2 - u)^2
-        self._starts = np.concatenate([z0, z1])
-        self._ends = np.concatenate([z1, z2])
-        self._coeffs = np.stack([np.concatenate([k1 * z0 ** 2, k2 * z2 ** 2]),
-                                 np.concatenate([-2 * k1 * z0, -2 * k2 * z2]),
-                                 np.concatenate([k1, k2])])
-        self._steps, self._step_w = z1, w
+            k1 = np.where(w1 > 0, w / (span * w1), 0.0)
+            k2 = np.where(w2 > 0, -w / (span * w2), 0.0)
+        lower = (k1 * z0 ** 2, -2 * k1 * z0, k1)
+        upper = (k2 * z2 ** 2, -2 * k2 * z2, k2)
+        self._events = np.concatenate([z0, z1, z2])
+        self._coeffs = [np.concatenate([lo, up - lo + (w if c == 0 else 0.0), -up])
+                        for c, (lo, up) in enumerate(zip(lower, upper))]
 
     def at(self, zs) -> np.ndarray:
         """G at each height of `zs` (any order)."""
@@ -84,16 +87,11 @@ class SlopeArea:
         q = zs[order]
         u = q - self._origin
         n = len(q) + 1
-        # no sort of the facets: each event lands in the bin of the first query it affects
-        on = np.searchsorted(u, self._starts, side="right")  # queries above the start
-        off = np.searchsorted(u, self._ends, side="right")  # queries above the end
-        active = np.stack([np.cumsum(np.bincount(on, weights=c, minlength=n)
-                                     - np.bincount(off, weights=c, minlength=n))[:-1]
-                           for c in self._coeffs])
-        out = active[0] + u * (active[1] + u * active[2])
-        steps = np.searchsorted(u, self._steps, side="right")
-        out += np.cumsum(np.bincount(steps, weights=self._step_w, minlength=n))[:-1]
-        out += self._short_part(q)
+        # no sort of the facets: each event lands in the bin of the first query above it
+        bins = np.searchsorted(u, self._events, side="right")
+        c0, c1, c2 = (np.cumsum(np.bincount(bins, weights=c, minlength=n))[:-1]
+                      for c in self._coeffs)
+        out = c0 + u * (c1 + u * c2) + self._short_part(q)
         result = np.empty_like(out)
         result[order] = out
         return result
