@@ -58,15 +58,26 @@ export class Controls {
     if (entry.seq && entry.seq <= (this.seen[printer] || 0)) return;
     if (entry.seq) this.seen[printer] = entry.seq;
     const lines = (this.lines[printer] ||= []);
-    lines.push(entry);
+    const last = lines[lines.length - 1];
+    if (last && last.direction === entry.direction && last.text === entry.text) {
+      last.repeat = (last.repeat || 1) + 1; // a firmware that repeats itself takes one line
+      if (printer === this.app.selected && this.log.lastElementChild)
+        this.log.lastElementChild.textContent = this.lineText(last);
+      return;
+    }
+    lines.push({ ...entry });
     if (lines.length > KEEP_LINES) lines.shift();
-    if (printer === this.app.selected) this.appendLine(entry);
+    if (printer === this.app.selected) this.appendLine(lines[lines.length - 1]);
+  }
+
+  lineText(entry) {
+    const prefix = entry.direction === "sent" ? "> " : entry.direction === "error" ? "! " : "";
+    return prefix + entry.text + (entry.repeat > 1 ? `  (×${entry.repeat})` : "");
   }
 
   appendLine(entry) {
     const atBottom = this.log.scrollTop + this.log.clientHeight >= this.log.scrollHeight - 4;
-    const prefix = entry.direction === "sent" ? "> " : entry.direction === "error" ? "! " : "";
-    this.log.append(el("div", { class: entry.direction }, prefix + entry.text));
+    this.log.append(el("div", { class: entry.direction }, this.lineText(entry)));
     while (this.log.childElementCount > KEEP_LINES) this.log.firstElementChild.remove();
     if (atBottom) this.log.scrollTop = this.log.scrollHeight;
   }
