@@ -93,7 +93,7 @@ def test_pause_resume_and_cancel_send_the_profile_scripts(daemon, printers, tmp_
     session = printers.latest("alpha")
     session.hold_at = 12
     job = _submit(daemon, gcode_file(tmp_path / "p.gcode", moves=60), printer="alpha")
-    wait_until(session.held.is_set, what="the job at line 12")
+    daemon.wait_at_gate("alpha", session)
     assert daemon.client.post("/api/job", json={"command": "pause",
                                                 "action": "pause"}).status_code == 204
     assert daemon.wait_job(job["id"], "paused")["state"] == "paused"
@@ -128,7 +128,7 @@ def test_m112_reports_error_at_once_until_reconnected(daemon, printers, tmp_path
     first = printers.latest("alpha")
     first.hold_at = 5
     job = _submit(daemon, gcode_file(tmp_path / "e.gcode"), printer="alpha")
-    wait_until(first.held.is_set, what="the job on alpha")
+    daemon.wait_at_gate("alpha", first)
     assert daemon.client.post("/api/printer/command", json={"command": "M112"}).status_code == 204
     # at once, no wait: the answer right after the command already says Error
     assert daemon.client.get("/api/connection").json()["current"]["state"].startswith("Error")
@@ -150,7 +150,7 @@ def test_the_log_has_one_line_per_job_start_end_cancel_refusal_and_reconnect(
     session = printers.latest("alpha")
     session.hold_at = 4
     job = _submit(daemon, gcode_file(tmp_path / "logged.gcode"), printer="alpha")
-    wait_until(session.held.is_set, what="the job on alpha")
+    daemon.wait_at_gate("alpha", session)
     daemon.client.post(f"/api/v1/jobs/{job['id']}/cancel").raise_for_status()
     daemon.wait_job(job["id"], "cancelled")
     assert daemon.client.post(f"/api/v1/jobs/{job['id']}/cancel").status_code == 409

@@ -42,8 +42,7 @@ def test_jogging_is_refused_while_a_job_streams(daemon, printers, tmp_path):
     session = printers.latest("alpha")
     session.hold_at = 3
     prusaslicer_upload(daemon.client, gcode_file(tmp_path / "busy.gcode"))
-    wait_until(session.held.is_set, what="the job on alpha")
-    wait_until(lambda: daemon.station.active_job("alpha") is not None, what="the job recorded")
+    daemon.wait_at_gate("alpha", session, "heating")  # M109 is line 4
     refused = daemon.client.post("/api/printer/printhead", json={"command": "jog", "x": 1})
     assert refused.status_code == 409 and "printing" in refused.json()["error"]
     session.release.set()
