@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from slicer import moves as mv
+from slicer.cooling import fan_byte, layer_fan
 from slicer.errors import SliceError
 from slicer.jobstats import JobStats, job_stats
 from slicer.layers import Layer
@@ -62,6 +63,8 @@ def gcode_blocks(moves: np.ndarray, layer_starts: np.ndarray, layers: Sequence[L
     elapsed = np.concatenate([[0.0], np.cumsum(times)]) if times is not None else None
     total = stats.time_s
     state = _FieldState()
+    fan = layer_fan(settings, len(layers))
+    bridge_fan = fan_byte(settings.bridge_fan_percent)
     for first, last in _batches(layer_starts):
         lo, hi = int(layer_starts[first]), int(layer_starts[last])
         pieces = _format_pieces(moves[lo:hi], state, layer_starts[first:last + 1] - lo)
@@ -71,11 +74,48 @@ def gcode_blocks(moves: np.ndarray, layer_starts: np.ndarray, layers: Sequence[L
             before = float(elapsed[at]) if elapsed is not None else total * n / len(layers)
             head = [f";LAYER:{n}", f";Z:{_num(layer.top)}", f";HEIGHT:{_num(layer.thickness)}",
                     f"M73 P{_percent(before, total)} R{_minutes_left(before, total)}"]
-            if n == 1 and settings.fan_percent > 0:
-                head.append(f"M106 S{round(255 * settings.fan_percent / 100)}")
+            if fan[n] != (fan[n - 1] if n else 0):
+                head.append(_fan_command(fan[n]))
+            if n == 1:
+                head += _after_first_layer(settings)
+            if bridge_fan != fan[n] and ";TYPE:BRIDGE" in piece:
+                piece = _with_bridge_fan(piece, bridge_fan, int(fan[n]))
             yield "\n".join(head) + "\n" + piece
     yield "M73 P100 R0\nM107\n"
     yield _template(machine.end_gcode, "end_gcode", settings, machine)
+
+
+def _fan_command(value: int) -> str:
+    return f"M106 S{int(value)}" if value > 0 else "M107"
+
+
+def _after_first_layer(settings: SliceSettings) -> list[str]:
+    """The printing temperatures, where the first layer had its own (no waiting: the heaters
+    get there while the second layer prints)."""
+    out = []
+    if settings.first_layer_hotend_temp not in (None, settings.hotend_temp):
+        out.append(f"M104 S{_num(settings.hotend_temp)}")
+    if settings.first_layer_bed_temp not in (None, settings.bed_temp):
+        out.append(f"M140 S{_num(settings.bed_temp)}")
+    return out
+
+
+def _with_bridge_fan(piece: str, bridge: int, normal: int) -> str:
+    """The layer's text with the fan at `bridge` while its ;TYPE:BRIDGE lines print and back
+    to `normal` after them (a text pass over the few layers with bridges)."""
+    out, on = [], False
+    for line in piece.split("\n"):
+        out.append(line)
+        if line.startswith(";TYPE:"):
+            if line == ";TYPE:BRIDGE" and not on:
+                out.append(_fan_command(bridge))
+                on = True
+            elif line != ";TYPE:BRIDGE" and on:
+                out.append(_fan_command(normal))
+                on = False
+    if on:
+        out.insert(len(out) - 1, _fan_command(normal))  # before the final newline's ''
+    return "\n".join(out)
 
 
 def _batches(layer_starts: np.ndarray) -> Iterator[tuple[int, int]]:
@@ -240,7 +280,11 @@ class _Compact(float):
 
 
 def _template(text: str, name: str, settings: SliceSettings, machine: MachineSpec) -> str:
-    values = dict(hotend_temp=settings.hotend_temp, bed_temp=settings.bed_temp,
+    # the start template heats for the first layer
+    hotend = settings.first_layer_hotend_temp
+    bed = settings.first_layer_bed_temp
+    values = dict(hotend_temp=settings.hotend_temp if hotend is None else hotend,
+                  bed_temp=settings.bed_temp if bed is None else bed,
                   bed_x=machine.bed_x, bed_y=machine.bed_y, max_z=machine.max_z,
                   filament_diameter=machine.filament_diameter)
     try:

@@ -17,6 +17,7 @@ import numpy as np
 
 from slicer import workers
 from slicer.contours import slice_sections
+from slicer.cooling import slow_short_layers
 from slicer.errors import SliceError
 from slicer.estimate import move_times
 from slicer.gcode import gcode_blocks, gcode_lines
@@ -33,6 +34,7 @@ from slicer.thinwalls import thin_wall_warnings
 from slicer.toolpath import plan_moves
 
 Progress = Callable[[str, float], None]
+COOLING_PASSES = 3  # minimum layer time: slow, estimate again, at most this often
 
 # rough share of the slicing time each stage takes (measured on the shared models with
 # bench/bench_slice.py), so a progress bar moves evenly
@@ -154,6 +156,14 @@ def _toolpaths(placed: Mesh, layers: list[Layer], settings: SliceSettings,
                         sections=sections)
     check_inside_build_volume(moves, machine, placed.name)
     times = run("estimate", move_times, moves, machine)
+    for _ in range(COOLING_PASSES if settings.min_layer_time > 0 else 0):
+        slowed, factor = slow_short_layers(moves, starts, times, settings)
+        if not (factor < 0.99).any():
+            break
+        # small layers slowed to cool; acceleration makes time not quite inverse to the feed
+        # rate, so the estimate is redone and the layers still short are slowed again
+        moves = slowed
+        times = run("estimate", move_times, moves, machine)
     return sections, layer_paths, moves, starts, times, support
 
 
