@@ -36,12 +36,18 @@ from slicer.infill import raster
 from slicer.layers import Layer
 from slicer.settings import MachineSpec, SliceSettings
 from slicer.skins import OVERLAY_GRID
+from slicer.workers import elementwise
 
 # Support pieces smaller than this many line widths squared print as blobs, not support.
 MIN_AREA_WIDTHS2 = 1.0
 # Section simplification (mm) for the support geometry: far below the xy clearance.
 SIMPLIFY_MM = 0.02
+# Support outlines are simplified coarser (mm); the paths are eroded by as much more, so the
+# simplification never eats into the clearance.
+AREA_SIMPLIFY_MM = 0.05
 _EMPTY = shapely.MultiPolygon()
+# mm a column may widen from one layer to the next and still count as standing on the one below
+_SLACK = 0.05
 
 
 @dataclass(frozen=True)
@@ -105,11 +111,12 @@ def overhang_regions(sections: np.ndarray, layers: Sequence[Layer],
     if n < 2:
         return out
     reach = np.array([layer.thickness for layer in layers[1:]]) * math.tan(math.radians(angle_deg))
-    below = shapely.buffer(sections[:-1], reach, quad_segs=4, join_style="mitre", mitre_limit=2)
-    shapely.prepare(below)
-    inside = shapely.covers(below, sections[1:])
+    below = elementwise(shapely.buffer, sections[:-1], reach, quad_segs=4, join_style="mitre",
+                        mitre_limit=2)
+    elementwise(shapely.prepare, below)
+    inside = elementwise(shapely.covers, below, sections[1:])
     rest = np.flatnonzero(~inside & ~shapely.is_empty(sections[1:]))
-    out[rest + 1] = _difference(sections[1:][rest], below[rest])
+    out[rest + 1] = elementwise(_difference, sections[1:][rest], below[rest])
     return out
 
 
@@ -141,9 +148,8 @@ def plan_supports(sections: Sequence, layers: Sequence[Layer], settings: SliceSe
     interface_area = _interface(area, columns, layers, s)
     body_area = _subtract(area, interface_area)
     inset = 0.5 * w  # the plastic, not just its centre line, keeps the clearance
-    body_path = _open(shapely.buffer(body_area, -inset, join_style="mitre", mitre_limit=2), w)
-    face_path = _open(shapely.buffer(interface_area, -inset, join_style="mitre",
-                                     mitre_limit=2), w)
+    body_path = _open(body_area, w, inset)
+    face_path = _open(interface_area, w, inset)
     body = _body_lines(body_path, s)
     base = np.full(n, s.support_line_angle)
     face_angles = base + np.where(np.arange(n) % 2 == 0, 90.0, 0.0)
@@ -156,7 +162,11 @@ def plan_supports(sections: Sequence, layers: Sequence[Layer], settings: SliceSe
 def _simplified(sections: Sequence) -> np.ndarray:
     parts = np.empty(len(sections), dtype=object)
     parts[:] = list(sections)
-    return shapely.simplify(parts, SIMPLIFY_MM)
+    fast = elementwise(shapely.simplify, parts, SIMPLIFY_MM, preserve_topology=False)
+    bad = ~shapely.is_valid(fast)
+    if bad.any():  # a ring simplified across itself: that layer the careful way
+        fast[bad] = shapely.simplify(parts[bad], SIMPLIFY_MM)
+    return fast
 
 
 def _footprints(overhang: np.ndarray, parts: np.ndarray, layers: Sequence[Layer],
@@ -204,10 +214,15 @@ def _standing_on_bed(columns: np.ndarray, parts: np.ndarray | None) -> np.ndarra
         if c.is_empty:
             reaching = _EMPTY
             continue
-        keep = c if j == 0 else _intersection(c, reaching)
-        if hulls is not None:
-            keep = _union(keep, _intersection(c, hulls[j]))
-        keep = _drop_specks(keep)
+        keep = c
+        if j > 0 and not shapely.covers(reaching, c):
+            # against the layer below grown a little, so the boundary kept is this layer's
+            # own: intersecting nearly equal outlines layer after layer breeds slivers
+            keep = _intersection(c, shapely.buffer(reaching, _SLACK, quad_segs=1,
+                                                   join_style="mitre", mitre_limit=2))
+            if hulls is not None and not shapely.covers(keep, c):
+                keep = _union(keep, _intersection(c, hulls[j]))
+            keep = _drop_specks(shapely.simplify(keep, SIMPLIFY_MM))
         out[j] = keep
         reaching = keep
     return out
@@ -229,10 +244,17 @@ def _clearances(columns: np.ndarray, parts: np.ndarray, layers: Sequence[Layer],
     for k in range(1, gap + 1):
         for sign in (1, -1):  # the part above (top gap) and the part below (bottom gap)
             at = has[(has + sign * k >= 0) & (has + sign * k < n)]
-            area[at] = _difference(area[at], parts[at + sign * k])
-    grown = shapely.buffer(parts[has], s.support_xy_distance, quad_segs=4)
-    area[has] = _difference(area[has], grown)
-    area[has] = _open(area[has], s.extrusion_width)
+            area[at] = elementwise(_difference, area[at], parts[at + sign * k])
+    # only the part near the support matters: clipped to the support's box first, the
+    # section's offset costs a fraction of the whole outline's
+    x0, y0, x1, y1 = (shapely.bounds(area[has]) + np.array([-1, -1, 1, 1])
+                      * (s.support_xy_distance + 1.0)).T
+    with np.errstate(invalid="ignore"):  # an empty section clips to an empty one
+        near = np.array([shapely.clip_by_rect(p, a, b, c, d) for p, a, b, c, d
+                         in zip(parts[has], x0, y0, x1, y1)] + [None], dtype=object)[:-1]
+    grown = elementwise(shapely.buffer, near, s.support_xy_distance, quad_segs=2)
+    area[has] = shapely.simplify(elementwise(_difference, area[has], grown), AREA_SIMPLIFY_MM)
+    area[has] = [_drop_specks(g, s.extrusion_width) for g in area[has]]
     return area
 
 
@@ -254,7 +276,9 @@ def _interface(area: np.ndarray, columns: np.ndarray, layers: Sequence[Layer],
                        n - 1)
     has = np.flatnonzero(~shapely.is_empty(area))
     if len(has):
-        out[has] = _open(_difference(area[has], columns[reach[has]]), s.extrusion_width)
+        # the paths are opened later (slicer/supports.py _open): only specks go here
+        out[has] = [_drop_specks(g, s.extrusion_width)
+                    for g in _difference(area[has], columns[reach[has]])]
     return out
 
 
@@ -285,14 +309,22 @@ def _outlines(regions: np.ndarray) -> list[list[np.ndarray]]:
     return out
 
 
-def _open(regions: np.ndarray, width: float) -> np.ndarray:
-    """Without the parts narrower than `width` and the specks (a morphological opening)."""
+def _open(regions: np.ndarray, width: float, inset: float = 0.0) -> np.ndarray:
+    """The regions shrunk by `inset`, without the parts narrower than `width` and the specks:
+    a morphological opening. The mitred erosion takes at least what a round one would and the
+    octagonal dilation gives back at most as much, so the result stays inside the region
+    without clipping it (an overlay per layer saved)."""
     r = 0.5 * width
-    opened = shapely.buffer(shapely.buffer(regions, -r, join_style="mitre", mitre_limit=2),
-                            r, join_style="mitre", mitre_limit=2)
-    opened = _intersection(opened, regions)
-    return np.array([_drop_specks(g, width) for g in opened], dtype=object).reshape(
-        np.shape(regions))
+    out = np.empty(len(regions), dtype=object)
+    out[:] = _EMPTY
+    at = np.flatnonzero(~shapely.is_empty(regions))
+    if len(at):
+        eroded = elementwise(shapely.buffer, regions[at], -(r + inset + AREA_SIMPLIFY_MM),
+                             join_style="mitre", mitre_limit=2)
+        opened = elementwise(shapely.buffer, shapely.simplify(eroded, AREA_SIMPLIFY_MM), r,
+                             quad_segs=2)
+        out[at] = [_drop_specks(g, width) for g in opened]
+    return out
 
 
 def _drop_specks(geom, width: float = 0.4):
