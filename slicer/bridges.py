@@ -24,11 +24,10 @@ import shapely
 from slicer import moves as mv
 from slicer.infill import raster
 from slicer.paths import LayerPaths
-from slicer.supports import robust_overlay
+from slicer.supports import empty_regions, robust_overlay
 
 # pieces of air smaller than this many line widths squared are section noise, not bridges
 MIN_AREA_WIDTHS2 = 4.0
-_EMPTY = shapely.MultiPolygon()
 
 
 @dataclass(frozen=True)
@@ -39,7 +38,7 @@ class Bridges:
 
 
 def no_bridges(n: int) -> Bridges:
-    return Bridges(air=_empties(n), skin=_empties(n), lines=[np.zeros((0, 2, 2))
+    return Bridges(air=empty_regions(n), skin=empty_regions(n), lines=[np.zeros((0, 2, 2))
                                                              for _ in range(n)])
 
 
@@ -54,7 +53,7 @@ def plan_bridges(overhang: np.ndarray, sections: np.ndarray, skin_area: np.ndarr
     air = overhang
     holding = np.empty(n, dtype=object)
     holding[1:] = np.asarray(sections, dtype=object)[:-1]
-    holding[:1] = _EMPTY
+    holding[0] = shapely.MultiPolygon()
     if supported is not None:
         at = np.flatnonzero(~shapely.is_empty(air) & ~shapely.is_empty(supported))
         air = air.copy()
@@ -80,7 +79,7 @@ def plan_bridges(overhang: np.ndarray, sections: np.ndarray, skin_area: np.ndarr
     pieces, layer, angles, reach = pieces[bridged], layer[bridged], angles[bridged], reach[bridged]
     skin = robust_overlay(shapely.intersection, reach, np.asarray(skin_area, dtype=object)[layer])
     lines = raster(skin, angles, w, 0.5 * w)
-    air_out, skin_out = _empties(n), _empties(n)
+    air_out, skin_out = empty_regions(n), empty_regions(n)
     for i in np.unique(layer):
         at = layer == i
         air_out[i] = shapely.union_all(pieces[at])
@@ -119,10 +118,7 @@ def _short_side_angle(piece) -> float:
     return math.degrees(math.atan2(short[1], short[0]))
 
 
-def _empties(n: int) -> np.ndarray:
-    out = np.empty(n, dtype=object)
-    out[:] = _EMPTY
-    return out
+
 
 
 _WALLS = np.zeros(256, bool)

@@ -27,7 +27,7 @@ from slicer.paths import LayerPaths
 from slicer.perimeters import LayerWalls, offset_regions, plan_walls
 from slicer.settings import SliceSettings
 from slicer.skins import drop_narrow, intersect_regions, solid_regions, subtract_regions
-from slicer.supports import SupportPlan, no_support
+from slicer.supports import SupportPlan, empty_regions, no_support
 from slicer.thinwalls import gap_fill, plan_thin_walls
 
 # Raster pieces shorter than this fraction of a line width are dropped: printed, they are blobs.
@@ -143,8 +143,7 @@ def _support_under(plan: SupportPlan, settings: SliceSettings) -> np.ndarray:
     the z gap (its lines' plastic reaches the area's edge)."""
     n = len(plan.area)
     drop = settings.support_z_gap_layers + 1
-    out = np.empty(n, dtype=object)
-    out[:] = shapely.MultiPolygon()
+    out = empty_regions(n)
     if n > drop:
         src = plan.area[:n - drop]
         has = np.flatnonzero(~shapely.is_empty(src))

@@ -96,7 +96,7 @@ def support_usage(moves: np.ndarray, move_times: np.ndarray, machine: MachineSpe
 
 
 def no_support(n: int) -> SupportPlan:
-    empty = _empties(n)
+    empty = empty_regions(n)
     return SupportPlan(overhang=empty, area=empty.copy(), interface_area=empty.copy(),
                        body=[np.zeros((0, 2, 2)) for _ in range(n)],
                        interface=[np.zeros((0, 2, 2)) for _ in range(n)],
@@ -107,7 +107,7 @@ def overhang_regions(sections: np.ndarray, layers: Sequence[Layer],
                      angle_deg: float) -> np.ndarray:
     """Per layer, its section hanging more than t * tan(angle) past the section below."""
     n = len(layers)
-    out = _empties(n)
+    out = empty_regions(n)
     if n < 2:
         return out
     reach = np.array([layer.thickness for layer in layers[1:]]) * math.tan(math.radians(angle_deg))
@@ -186,7 +186,7 @@ def _footprints(overhang: np.ndarray, parts: np.ndarray, layers: Sequence[Layer]
 def _columns(parts: np.ndarray, overhang: np.ndarray) -> np.ndarray:
     """C_j: air under an overhang with no part between, top down (see the module docstring)."""
     n = len(parts)
-    out = _empties(n)
+    out = empty_regions(n)
     carried = _EMPTY
     has_overhang = ~shapely.is_empty(overhang)
     for j in range(n - 2, -1, -1):
@@ -206,7 +206,7 @@ def _standing_on_bed(columns: np.ndarray, parts: np.ndarray | None) -> np.ndarra
     """The columns that reach the bed (and, given `parts`, those inside each section's convex
     hull: the part's horizontal holes)."""
     n = len(columns)
-    out = _empties(n)
+    out = empty_regions(n)
     hulls = shapely.convex_hull(parts) if parts is not None else None
     reaching = _EMPTY
     for j in range(n):
@@ -266,7 +266,7 @@ def _interface(area: np.ndarray, columns: np.ndarray, layers: Sequence[Layer],
     overhang it holds, past the layer m_j that lies the z gap and the interface thickness
     above: area_j - C_(m_j), one vectorised difference."""
     n = len(area)
-    out = _empties(n)
+    out = empty_regions(n)
     if s.support_interface_thickness <= 0:
         return out
     tops = np.array([layer.top for layer in layers])
@@ -315,8 +315,7 @@ def _open(regions: np.ndarray, width: float, inset: float = 0.0) -> np.ndarray:
     octagonal dilation gives back at most as much, so the result stays inside the region
     without clipping it (an overlay per layer saved)."""
     r = 0.5 * width
-    out = np.empty(len(regions), dtype=object)
-    out[:] = _EMPTY
+    out = empty_regions(len(regions))
     at = np.flatnonzero(~shapely.is_empty(regions))
     if len(at):
         eroded = elementwise(shapely.buffer, regions[at], -(r + inset + AREA_SIMPLIFY_MM),
@@ -330,11 +329,11 @@ def _open(regions: np.ndarray, width: float, inset: float = 0.0) -> np.ndarray:
 def _drop_specks(geom, width: float = 0.4):
     """The polygons of `geom` of at least MIN_AREA_WIDTHS2 * width^2, as a MultiPolygon."""
     if geom is None or geom.is_empty:
-        return _EMPTY
+        return shapely.MultiPolygon()
     polys = shapely.get_parts(geom)
     polys = polys[(shapely.get_type_id(polys) == 3)]
     polys = polys[shapely.area(polys) >= MIN_AREA_WIDTHS2 * width ** 2]
-    return shapely.multipolygons(polys) if len(polys) else _EMPTY
+    return shapely.multipolygons(polys) if len(polys) else shapely.MultiPolygon()
 
 
 def _subtract(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -371,9 +370,12 @@ def _union(a, b):
     return robust_overlay(shapely.union, a, b)
 
 
-def _empties(n: int) -> np.ndarray:
+def empty_regions(n: int) -> np.ndarray:
+    """n empty geometries, each its own object: the region stages prepare arrays of
+    geometries from two threads (slicer.workers), and one object at many places would be
+    prepared by both at once."""
     out = np.empty(n, dtype=object)
-    out[:] = _EMPTY
+    out[:] = [shapely.MultiPolygon() for _ in range(n)]
     return out
 
 
