@@ -158,7 +158,44 @@ class LayerGraph:
         lo, hi = self._search(resource, lo, hi, lambda s: s.resource <= budget * (1 + TOL))
         if counting and hi.resource < budget - 0.5:  # a count inside a hull segment
             return self.spliced(hi, lo, int(round(budget)), resource) or hi
+        if not counting:
+            return self.best_splice(hi, lo, resource, budget) or hi
         return hi
+
+    def best_splice(self, fewer: Solution, more: Solution, resource: np.ndarray,
+                    budget: float) -> Solution | None:
+        """The least-error path made of `fewer` up to one of its boundaries and `more` from a
+        later one of its boundaries, joined by one allowed layer, within the budget.
+
+        For a resource that is not the layer count (time), the price search stops at two hull
+        neighbours on either side of the budget; the splices between them fill the gap (not
+        proven optimal there: the time per layer is not Monge)."""
+        p, q = fewer.nodes, more.nodes
+        zp, zq = self.z[p], self.z[q]
+        # junctions as in `spliced`: p_a to q_b+1 for every layer of `more` inside p's layer a
+        a = np.clip(np.searchsorted(zp, zq[:-1], side="right") - 1, 0, len(p) - 2)
+        c = np.arange(1, len(q))
+        ok = (zq[1:] <= zp[a + 1]) & (q[1:] != p[a])
+        a, c = a[ok], c[ok]
+        if not len(a):
+            return None
+        want = p[a] * len(self.z) + q[c]
+        k = np.minimum(np.searchsorted(self.keys, want), len(self.keys) - 1)
+        ok = self.keys[k] == want
+        a, c, k = a[ok], c[ok], k[ok]
+        err_p = np.r_[0.0, np.cumsum(self.cost[fewer.edges])]
+        res_p = np.r_[0.0, np.cumsum(resource[fewer.edges])]
+        err_q = np.r_[np.cumsum(self.cost[more.edges][::-1])[::-1], 0.0]
+        res_q = np.r_[np.cumsum(resource[more.edges][::-1])[::-1], 0.0]
+        total_res = res_p[a] + resource[k] + res_q[c]
+        total_err = err_p[a] + self.cost[k] + err_q[c]
+        fits = np.flatnonzero(total_res <= budget * (1 + TOL))
+        if not len(fits):
+            return None
+        best = fits[np.argmin(total_err[fits])]
+        if total_err[best] >= fewer.error:
+            return None
+        return self._path(np.concatenate([p[: a[best] + 1], q[c[best]:]]), resource)
 
     def fewest_within(self, resource: np.ndarray, max_error: float) -> Solution:
         """The least resource whose error is at most max_error (the least error if none)."""
