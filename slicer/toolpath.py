@@ -1,8 +1,9 @@
 """Toolpath: each layer's walls, skins and infill put in printing order as rows of the move array.
 
 Per layer: a Z move to `layer.top`; on layer 0 the skirt; the walls island by island, nearest
-island first, inner walls before the outer one (Cura's default), each loop starting at the vertex
-nearest the nozzle; then the skin, then the infill, as raster chains in boustrophedon order.
+island first, inner walls before the outer one (Cura's default), each loop starting where
+`settings.seam` says (slicer/seam.py); the thin walls' centre lines at their own width; then the
+skin, then the infill, as raster chains in boustrophedon order.
 Extrusion per row is `width x layer.thickness x length / filament area x multiplier`, so a layer
 of any thickness gets the right amount.
 
@@ -24,6 +25,7 @@ from slicer import moves as mv
 from slicer.bridges import mark_hanging
 from slicer.limits import bed_bounds
 from slicer.paths import LayerPaths, Loop
+from slicer.seam import SeamRule, job_anchor, seam_rule
 from slicer.settings import MachineSpec, SliceSettings
 
 RETRACT_MIN_TRAVEL = 2.0  # mm; shorter travels ooze too little to matter
@@ -45,9 +47,11 @@ def plan_moves(layer_paths: Sequence[LayerPaths], settings: SliceSettings, machi
     if sections is not None and len(sections) != len(layer_paths):
         raise ValueError(f"{len(sections)} sections for {len(layer_paths)} layers")
     pos = None
+    seam = seam_rule(settings.seam, job_anchor([p.walls for p in layer_paths])
+                     if settings.seam == "aligned" else None)
     points, kinds, counts, widths = [], [], [], []
     for n, paths in enumerate(layer_paths):
-        pts, k, wf = _ordered_strokes(paths, settings, machine, pos, skirt=(n == 0))
+        pts, k, wf = _ordered_strokes(paths, settings, machine, pos, skirt=(n == 0), seam=seam)
         points.append(pts)
         kinds.append(k)
         widths.append(wf)
@@ -64,8 +68,8 @@ def plan_moves(layer_paths: Sequence[LayerPaths], settings: SliceSettings, machi
 
 
 def _ordered_strokes(paths: LayerPaths, settings: SliceSettings, machine: MachineSpec,
-                     start: np.ndarray | None,
-                     skirt: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                     start: np.ndarray | None, skirt: bool,
+                     seam: SeamRule | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """All points of the layer in printing order; kinds[i] is TRAVEL where a stroke begins;
     the line width of each point's move in line widths (thin walls are not one wide)."""
     pos = start
@@ -75,7 +79,7 @@ def _ordered_strokes(paths: LayerPaths, settings: SliceSettings, machine: Machin
             pts = _closed_from(loop, _nearest(loop, pos))
             parts.append((pts, _stroke_kinds(len(pts), mv.SKIRT)))
             pos = pts[-1]
-    for loop, first in _wall_order(paths.walls, pos):
+    for loop, first in _wall_order(paths.walls, pos, seam):
         pts = _closed_from(loop.points, first)
         parts.append((pts, _stroke_kinds(len(pts), loop.kind)))
         pos = pts[-1]
@@ -144,9 +148,11 @@ def _closed_from(points: np.ndarray, first: int) -> np.ndarray:
     return np.concatenate([points[first:], points[:first + 1]])
 
 
-def _wall_order(walls: Sequence[Loop], start: np.ndarray | None) -> list[tuple[Loop, int]]:
+def _wall_order(walls: Sequence[Loop], start: np.ndarray | None,
+                seam: SeamRule | None = None) -> list[tuple[Loop, int]]:
     """Islands nearest first; in each, deeper (inner) loops first, nearest first among equals.
-    Each loop comes with the vertex to start it at: the one nearest the nozzle."""
+    Each loop comes with the vertex to start it at: the one nearest the nozzle, or the one
+    the `seam` rule (slicer/seam.py) picks."""
     loops = [w for w in walls if len(w.points) >= 2]
     if not loops:
         return []
@@ -177,6 +183,8 @@ def _wall_order(walls: Sequence[Loop], start: np.ndarray | None) -> list[tuple[L
                 chosen = int(owner[at])
                 group.remove(chosen)
                 alive[chosen] = False
+                if seam is not None:
+                    at = int(offset[chosen]) + seam(loops[chosen].points, pos)
                 order.append((loops[chosen], at - int(offset[chosen])))
                 pos = pts[at]  # the loop starts and ends here
     return order
