@@ -16,6 +16,11 @@ from drivers.sent_lines import Wait
 EARLY_PROBE_FACTOR = 10.0  # an ok this many mean gaps overdue is probed for
 EARLY_PROBE_MIN_S = 0.05
 CONNECT_TIMEOUT_S = 2.0  # a handshake line unanswered this long: say hello again
+# Marlin 2 says `busy: processing` every DEFAULT_KEEPALIVE_INTERVAL (2 s) while ANY command
+# blocks (process_parsed_command sets KEEPALIVE_STATE(IN_HANDLER)): from firmware seen doing
+# so, this much silence with a long command in flight means it ended and its ok was lost
+# (real Marlin through a relay that drops oks: an M400's lost ok cost the whole 600 s)
+KEEPALIVE_SILENCE_S = 6.0
 
 
 class Liveness:
@@ -28,6 +33,7 @@ class Liveness:
         self.last_temp = float("-inf")  # a temperature report arrived
         self.last_poll = float("-inf")  # an M105 poll was queued
         self.autoreport = False  # the firmware reports temperatures itself (M155)
+        self.keepalive_seen = False  # it said `busy:` at least once (HOST_KEEPALIVE)
         self.restart(0.0)
 
     def restart(self, now: float) -> None:
@@ -38,8 +44,9 @@ class Liveness:
         self.stall_pass = False  # after a silence, lines held back may pass the command limit
         self.stale_probe_bytes = 0  # bytes of probes a full timeout old, for the next probe
 
-    def heard(self, now: float) -> None:
+    def heard(self, now: float, busy: bool = False) -> None:
         self.last_progress = now
+        self.keepalive_seen |= busy
 
     def paced(self, gap: float) -> None:
         """An ok for a line came `gap` seconds after the one before it."""
@@ -66,6 +73,9 @@ class Liveness:
         if connecting:
             return self.last_progress + min(self.timeout, CONNECT_TIMEOUT_S)
         if waits is Wait.LONG:
+            if self.keepalive_seen:
+                return self.last_progress + min(self.long_timeout,
+                                                KEEPALIVE_SILENCE_S + self.timeout)
             return self.last_progress + self.long_timeout
         if self.ok_gap is not None and not probing:
             # no move allowance before asking: a probe to a firmware still busy with its

@@ -202,7 +202,7 @@ class MarlinProtocol:
             self._on_resend(number, now)
             return
         if is_busy(line) or is_wait(line):
-            self.liveness.heard(now)
+            self.liveness.heard(now, busy=is_busy(line))
             if is_wait(line) and len(self.window) and not self.deadlines.probe_outstanding():
                 self.outbox.probe()  # an idle firmware with lines in flight: an ok went missing
             return

@@ -95,6 +95,15 @@ class RealMarlin:
         self.stop(keep_lock=True)
         self.start()
 
+    def firmware_pid(self) -> int:
+        """The marlin process (socat's child, the script's grandchild)."""
+        out = subprocess.run(["ps", "-o", "pid=,comm=", "-g", str(self.proc.pid)],
+                             capture_output=True, text=True, check=True).stdout
+        pids = [int(pid) for pid, comm in (line.split(None, 1) for line in out.splitlines())
+                if comm.strip() == "marlin"]
+        assert len(pids) == 1, out
+        return pids[0]
+
     @property
     def running(self) -> bool:
         return self.proc is not None and self.proc.poll() is None
@@ -104,12 +113,19 @@ _NUMBERED = re.compile(rb"^N\d+ ")
 
 
 class CorruptingRelay:
-    """A pty the host opens; bytes go on to `target` (the firmware's pty) and back, and every
-    `every`th numbered line towards the firmware gets one byte changed."""
+    """A pty the host opens; bytes go on to `target` (the firmware's pty) and back. Every
+    `every`th numbered line towards the firmware gets one byte changed (0: none), every
+    `drop_every`th is lost whole, and every `drop_ok_every`th `ok` back to the host is lost:
+    the simulator's corrupt, drop_line and drop_ok faults, on the wire of a real firmware."""
 
-    def __init__(self, target: str, every: int) -> None:
-        self.every = every
+    def __init__(self, target: str, every: int = 0, drop_every: int = 0,
+                 drop_ok_every: int = 0) -> None:
+        self.every, self.drop_every, self.drop_ok_every = every, drop_every, drop_ok_every
         self.corrupted: list[bytes] = []  # the lines as they were before the change
+        self.dropped: list[bytes] = []
+        self.dropped_oks = 0
+        self._oks = 0
+        self._back = bytearray()
         self._master, slave = os.openpty()
         tty.setraw(slave)
         self.port = os.ttyname(slave)
@@ -153,15 +169,28 @@ class CorruptingRelay:
                 if out:
                     os.write(self._target, out)
             if self._target in ready:
-                data = os.read(self._target, 4096)
-                if data:
-                    os.write(self._master, data)
+                self._back += os.read(self._target, 4096)
+                out = bytearray()
+                while b"\n" in self._back:
+                    line, _, rest = self._back.partition(b"\n")
+                    self._back = bytearray(rest)
+                    if line.strip() == b"ok" and self.drop_ok_every:
+                        self._oks += 1
+                        if self._oks % self.drop_ok_every == 0:
+                            self.dropped_oks += 1
+                            continue
+                    out += line + b"\n"
+                if out:
+                    os.write(self._master, out)
 
     def _maybe_corrupt(self, line: bytes) -> bytes:
         if not _NUMBERED.match(line) or b"*" not in line:
             return line
         self._numbered += 1
-        if self._numbered % self.every:
+        if self.drop_every and self._numbered % self.drop_every == 0:
+            self.dropped.append(line)
+            return b""  # (the newline after it still goes: an empty line, which Marlin skips)
+        if not self.every or self._numbered % self.every:
             return line
         self.corrupted.append(line)
         star = line.rindex(b"*")

@@ -771,3 +771,21 @@ def test_a_line_no_firmware_can_take_stops_the_job_there_instead_of_hanging(leng
     assert firmware.job_commands()[:2] == ["G28", "G1 X1 Y1"]
     assert too_long not in firmware.job_commands() and "G1 X2 Y2" not in firmware.job_commands()
     assert not firmware.rx_overflow
+
+
+def test_a_lost_ok_after_a_long_command_is_probed_once_the_keepalives_stop():
+    # Marlin 2 says busy every 2 s while any command blocks: with M400's ok lost, silence
+    # from a firmware that said busy before ends the wait long before long_timeout
+    proto = connected()
+    proto.start_job(["M400", "G1 X1"])
+    proto.bytes_to_send(1.0)
+    assert proto.next_deadline() >= 1.0 + proto.liveness.long_timeout  # never said busy yet
+    proto.receive_line("echo:busy: processing", 3.0)
+    deadline = proto.next_deadline()
+    assert 3.0 + 6.0 <= deadline <= 3.0 + 6.0 + proto.liveness.timeout
+    proto.poll(deadline)
+    assert [c for _, c in numbered(proto.bytes_to_send(deadline))] == ["M105"]
+    proto.receive_line(TEMPERATURE_OK, deadline + 0.1)  # the probe proves both lines done
+    proto.bytes_to_send(deadline + 0.1)
+    proto.receive_line(TEMPERATURE_OK, deadline + 0.2)  # the closing M105's answer
+    assert ended(proto).state == "done"

@@ -13,7 +13,9 @@ halting test last. Moves run in real time (about 175 G1 lines/s with the planner
 """
 from __future__ import annotations
 
+import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -21,7 +23,7 @@ import time
 import pytest
 import serial
 
-from drivers.printer import JobOutcome, LogLine, PrinterSession
+from drivers.printer import JobOutcome, LogLine, PrinterSession, Progress
 from drivers.errors import ConnectionLost
 from real_marlin import BAUD, ROOT, CorruptingRelay, RealMarlin, Trace, skip_reason
 
@@ -60,8 +62,15 @@ def run(session: PrinterSession, lines: list[str], *, during=None) -> tuple[JobO
         during(events)
     outcome = job.wait(JOB_TIMEOUT_S)
     assert outcome is not None, (f"the job did not end within {JOB_TIMEOUT_S:.0f} s (stuck):\n"
-                                 f"{session.trace.tail()}")
+                                 f"{session.trace.tail()}\n{protocol_state(session.protocol)}")
     return outcome, events
+
+
+def protocol_state(proto) -> str:
+    """What a stuck protocol was waiting for, for the failure message."""
+    window = [(sent.number, sent.command, sent.origin) for sent in proto.window]
+    return (f"state {proto.state}, in flight {window}, next deadline {proto.next_deadline()}, "
+            f"queued {list(getattr(proto, '_host_queue', []))}, stats {proto.stats}")
 
 
 def received(events: list) -> list[str]:
@@ -220,6 +229,120 @@ def test_a_heater_wait_says_busy_and_a_cancel_ends_it_through_the_emergency_pars
     targets = [t for t in received(after_events) if t.startswith("ok T:")]
     assert targets, received(after_events)
     assert re.search(r"T:[\d.]+ /0\.00 B:[\d.]+ /0\.00", targets[-1]), targets  # heaters off
+
+
+def test_lost_lines_are_asked_for_again_and_run_once(marlin):
+    lines, expected = relative_moves(90, start=(30.0, 70.0))
+    with CorruptingRelay(marlin.port, drop_every=11) as relay:
+        session = session_on(relay.port)
+        try:
+            outcome, events = run(session, lines)
+        finally:
+            session.close()
+    assert outcome.state == "done", outcome
+    assert len(relay.dropped) >= 5 and outcome.resends >= 5
+    assert counts(received(events)) == expected
+
+
+@pytest.mark.slow  # the M400's lost ok waits out the keepalive silence (about 11 s)
+def test_lost_oks_are_found_by_a_probe_and_nothing_runs_twice(marlin):
+    lines, expected = relative_moves(90, start=(70.0, 30.0))
+    with CorruptingRelay(marlin.port, drop_ok_every=13) as relay:
+        session = session_on(relay.port, timeout=2.0)
+        try:
+            outcome, events = run(session, lines)
+            probes = session.protocol.stats.probes
+        finally:
+            session.close()
+    assert outcome.state == "done", outcome
+    assert relay.dropped_oks >= 5 and probes >= 1
+    assert counts(received(events)) == expected
+
+
+def test_adahost_print_shows_the_firmwares_warnings_and_logs_the_wire(marlin, tmp_path):
+    gcode = tmp_path / "cold.gcode"
+    gcode.write_text("M83\n" + "".join(f"G1 X{10 + i} E0.2 F3000\n" for i in range(8))
+                     + "M9999\n")
+    log = tmp_path / "serial.log"
+    done = subprocess.run([sys.executable, "-m", "host.cli", "print", str(gcode), "--port",
+                           marlin.port, "--profile", "generic_marlin", "--serial-log", str(log)],
+                          capture_output=True, text=True, timeout=JOB_TIMEOUT_S, cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    warnings = [w for w in done.stderr.splitlines() if w.startswith("adahost: printer warning")]
+    assert [w.split(":")[1] for w in warnings] == [" printer warning at line 2 (G1 X10 E0.2 F3000)",
+                                                   " printer warning at line 10 (M9999)"]
+    assert "adahost: cold extrusion prevented: 8 times in this job" in done.stderr
+    logged = log.read_text()
+    assert logged.count("< echo: cold extrusion prevented") == 8
+    assert "> N0 M110 N0*125" in logged and '< echo:Unknown command: "M9999"' in logged
+
+
+def test_the_daemon_prints_on_real_marlin_with_its_serial_log(marlin, tmp_path):
+    from daemon_helpers import RunningDaemon, wait_until
+
+    from host.daemon.settings import DaemonSettings, PrinterSettings, ServerSettings
+
+    lines, expected = relative_moves(60, start=(20.0, 20.0))
+    settings = DaemonSettings(server=ServerSettings(max_upload_mb=5), printers=(
+        PrinterSettings(name="marlin", port=marlin.port, profile="generic_marlin",
+                        require_bed_clear=False, serial_log=True),))
+    d = RunningDaemon(settings, tmp_path / "state", slicer=None)
+    try:
+        wait_until(lambda: d.station.workers["marlin"].link == "idle", what="real Marlin")
+        job = "\n".join(["M83", "G1 E0.5"] + lines[:-1]) + "\n"  # M114 read below
+        r = d.client.post("/api/v1/jobs", params={"filename": "moves.gcode", "printer": "marlin"},
+                          content=job.encode())
+        final = d.wait_job(r.json()["id"], "done", "failed", "interrupted", "cancelled")
+        log = d.client.get("/api/v1/printers/marlin/serial-log").text
+    finally:
+        d.close()
+    assert final["state"] == "done", final["reason"]
+    assert [(w["line"], w["command"]) for w in final["warnings"]] == [(2, "G1 E0.5")]
+    assert "< echo: cold extrusion prevented" in log and "> N0 M110 N0*125" in log
+    assert m114_counts(marlin.port) == expected
+
+
+@pytest.mark.slow
+def test_a_firmware_that_stops_answering_ends_the_job_and_says_so(marlin):
+    lines, _ = relative_moves(400, start=(10.0, 10.0))
+    session = session_on(marlin.port, timeout=1.0)
+    pid = marlin.firmware_pid()
+
+    def freeze(events):
+        deadline = time.monotonic() + JOB_TIMEOUT_S
+        while not any(isinstance(e, Progress) and e.lines_confirmed > 20 for e in events[:]):
+            assert time.monotonic() < deadline, "the job never got going"
+            time.sleep(0.05)
+        os.kill(pid, signal.SIGSTOP)  # the firmware hangs: it reads and says nothing
+
+    try:
+        outcome, _ = run(session, lines, during=freeze)
+    finally:
+        os.kill(pid, signal.SIGCONT)
+        session.close()
+    assert outcome.state == "connection_lost" and "stopped answering" in outcome.reason, outcome
+    assert 20 < outcome.last_confirmed_line < len(lines)
+
+
+def test_a_firmware_that_goes_away_mid_job_ends_it_and_says_where(marlin):
+    lines, _ = relative_moves(400, start=(10.0, 100.0))
+    session = session_on(marlin.port)
+
+    def unplug(events):
+        deadline = time.monotonic() + JOB_TIMEOUT_S
+        while not any(isinstance(e, Progress) and e.lines_confirmed > 20 for e in events[:]):
+            assert time.monotonic() < deadline, "the job never got going"
+            time.sleep(0.05)
+        marlin.stop(keep_lock=True)  # the port goes away, as an unplugged cable's does
+
+    try:
+        outcome, _ = run(session, lines, during=unplug)
+    finally:
+        session.close()
+        marlin.start()  # a fresh firmware for the tests after this one
+    assert outcome.state == "connection_lost", outcome
+    assert "went away" in outcome.reason or "disconnected" in outcome.reason, outcome.reason
+    assert 20 < outcome.last_confirmed_line < len(lines)
 
 
 def test_m112_halts_the_firmware(marlin):
