@@ -15,7 +15,8 @@ import typer
 
 from host.slice_options import (DEFAULT_PRESET, DEFAULT_PROFILE, AdaptiveOpt, AxisOpt,
                                 JobsOpt, LayerHeightOpt, PresetOpt, ProfileOpt, RegionOpt, RotateOpt,
-                                SetOpt, StrategyOpt, SupportOpt, resolve_settings)
+                                OrientOpt, SetOpt, StrategyOpt, SupportOpt, oriented_settings,
+                                resolve_settings)
 from host.slice_options import (LayersBudgetOpt, MaxCuspOpt, MaxErrorOpt, TimeBudgetOpt,
                                 budget_sets)
 
@@ -44,6 +45,7 @@ def slice_command(
     region: RegionOpt = None,
     set_: SetOpt = None,
     support: SupportOpt = None,
+    orient: OrientOpt = None,
     layers: LayersBudgetOpt = None,
     time_budget: TimeBudgetOpt = None,
     max_cusp: MaxCuspOpt = None,
@@ -60,6 +62,7 @@ def slice_command(
     sets = list(set_ or ()) + budget_sets(layers, time_budget, max_cusp, max_error)
     printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
                                          strategy, region, sets, support=support)
+    settings, choice = oriented_settings(stl, settings, printer.machine, orient)
     out = output if output is not None else stl.with_suffix(".gcode")
     check_output(out, "--output")
     bar = _StageBar(enabled=not as_json and sys.stderr.isatty())
@@ -71,6 +74,11 @@ def slice_command(
         raise interrupted_while_slicing(stl, bar.stage_name, "no G-code was written"
                                         ) from None
     summary = _summary(result, printer, out, lines)
+    if choice is not None:
+        summary["orientation"] = {"axis": choice.chosen.axis,
+                                  "rotate_deg": choice.chosen.rotate_deg,
+                                  "support_mm3": round(choice.chosen.support_mm3, 1),
+                                  "chosen_because": choice.describe()}
     for warning in result.warnings:  # what will not print, said once each, also with --json
         print(f"adahost: warning: {warning}", file=sys.stderr)
     if as_json:
@@ -180,6 +188,10 @@ def _print_table(summary: dict) -> None:
         met = "met" if summary["time_budget_met"] else "NOT met: the fastest schedule tried"
         rows.insert(3, ("time budget", f"{_hms(summary['time_budget_s'])}, {met}; the "
                         f"per-layer model said {_hms(summary['time_model_s'])}"))
+    if "orientation" in summary:
+        o = summary["orientation"]
+        rows.insert(0, ("orientation", f"axis {o['axis']}, rotate {o['rotate_deg']:g} deg "
+                        f"(--orient auto: least support, {o['support_mm3']:.0f} mm3)"))
     for key, value in rows:
         table.add_row(key, value)
     Console().print(table)

@@ -193,3 +193,21 @@ def _check_thin_layers(settings: "SliceSettings") -> None:
         if value is not None and value < MIN_LAYER_MM:
             raise ConfigError(f"{name} {value:g} mm: below {MIN_LAYER_MM:g} mm, thinner than "
                               "any FFF printer lays down")
+
+
+def oriented_settings(stl, settings: "SliceSettings", machine, orient: str | None):
+    """`settings` turned to the orientation `--orient auto` chooses (slicer/orient.py), and
+    the choice (None when no --orient was given)."""
+    if orient is None:
+        return settings, None
+    from host.config import ConfigError
+
+    if orient.lower() != "auto":
+        raise ConfigError(f"--orient '{orient}': expected auto (or --axis/--rotate)")
+    from slicer.mesh import load_stl
+    from slicer.orient import choose_orientation
+
+    choice = choose_orientation(load_stl(stl), settings, machine)
+    return settings.model_copy(update={"axis": choice.chosen.axis,
+                                       "rotate_deg": choice.chosen.rotate_deg}), choice
+

@@ -175,3 +175,16 @@ def test_design_b_holes(tmp_path):
     for lo, hi in ((8.0, 28.0), (38.0, 50.0), (59.0, 71.0)):
         assert ((sup["z"] > lo) & (sup["z"] < hi)).any(), (lo, hi)
     assert math.isclose(float(sup["z"].min()), result.layers[0].top) or sup["z"].min() > 8.0
+
+
+def test_orient_auto_lays_the_tee_flat():
+    from slicer.orient import choose_orientation
+
+    choice = choose_orientation(t_part(), SliceSettings(support="buildplate"), MACHINE)
+    upright = [c for c in choice.candidates if c.axis == "z"]
+    assert choice.chosen.support_mm3 < 1.0 < min(c.support_mm3 for c in upright)
+    assert choice.chosen.axis == "y"  # the profile's plane on the bed: nothing hangs
+    tied = [c for c in choice.candidates if c.support_mm3 < 1.0]
+    assert len(tied) == 2 and all(c.print_s is not None for c in tied)  # time broke the tie
+    assert choice.chosen.print_s == min(c.print_s for c in tied)
+    assert "axis y" in choice.describe()
