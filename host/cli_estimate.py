@@ -193,6 +193,12 @@ def inspect(part: Annotated[Path, typer.Argument(help="The STL to judge.")],
     if optimal is not None:
         schedules["optimal"] = build_schedule(mesh, optimal)
     reports = compare(mesh, schedules)
+    support = None
+    if uniform.support != "off":
+        from slicer.orient import support_volume
+
+        support, _ = support_volume(load_stl(part), uniform, printer.machine, uniform.axis,
+                                    uniform.rotate_deg)
     sections = None
     if exact:
         from slicer.report.staircase import staircase_error
@@ -208,10 +214,16 @@ def inspect(part: Annotated[Path, typer.Argument(help="The STL to judge.")],
         for summary in summaries:
             if sections:
                 summary["volume_sections_mm3"] = sections[summary["label"]]
-        json.dump({"part": str(part), "reports": summaries}, sys.stdout, indent=2)
+        out = {"part": str(part), "reports": summaries}
+        if support is not None:
+            out["support_mm3"] = support
+        json.dump(out, sys.stdout, indent=2)
         print()
         return
     print(_accuracy_table(part.name, reports, sections))
+    if support is not None:
+        print(f"support region ({uniform.support}, planned at {uniform.layer_height:g} mm layers): "
+              f"{support:.0f} mm³")
     if plot is not None:
         print(f"plot written to {plot}")
 

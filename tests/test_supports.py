@@ -18,7 +18,7 @@ from slicer import moves as mv
 from slicer.mesh import load_stl, mesh_from_trimesh
 from slicer.pipeline import slice_mesh, write_gcode
 from slicer.settings import MachineSpec, SliceSettings
-from conftest import shared_model
+from conftest import shared_model, shared_model_params
 from support_checks import min_support_gap, read_layers, unsupported_hangs
 from support_parts import bridge_part, holed_block, t_part
 
@@ -188,3 +188,29 @@ def test_orient_auto_lays_the_tee_flat():
     assert len(tied) == 2 and all(c.print_s is not None for c in tied)  # time broke the tie
     assert choice.chosen.print_s == min(c.print_s for c in tied)
     assert "axis y" in choice.describe()
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+@pytest.mark.parametrize("path", shared_model_params())
+@pytest.mark.parametrize("adaptive", [True, False], ids=["adaptive", "uniform"])
+def test_flats_stay_on_boundaries_with_support(path, adaptive):
+    """Support changes no layer: the schedule is the one slicing without support makes (whose
+    flat faces the schedule tests keep on boundaries), flat faces that schedule puts on a
+    boundary stay there, and support rows are printed at the layers' tops."""
+    from slicer.contours import horizontal_face_heights
+    from slicer.schedule import build_schedule
+
+    settings = SliceSettings(support="buildplate", adaptive=adaptive)
+    result = slice_mesh(load_stl(path), settings, MachineSpec(
+        bed_x=300, bed_y=300, max_z=300, filament_diameter=1.75, hotend_max_temp=260,
+        bed_max_temp=110))
+    plain = build_schedule(result.mesh, settings.model_copy(update={"support": "off"}))
+    assert [(a.bottom, a.top) for a in plain] == [(a.bottom, a.top) for a in result.layers]
+    bounds = np.array([0.0] + [layer.top for layer in result.layers])
+    if adaptive:  # the paper's schedule puts every flat on a boundary (or merges it into one)
+        flats = horizontal_face_heights(result.mesh)
+        gap = np.abs(flats[:, None] - bounds[None, :]).min(axis=1)
+        assert gap.max() < settings.th_min
+    sup = result.moves[np.isin(result.moves["kind"], mv.SUPPORT_KINDS)]
+    assert np.isin(np.round(sup["z"], 6), np.round(bounds, 6)).all()
