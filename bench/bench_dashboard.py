@@ -124,8 +124,9 @@ def dashboard_windows(daemon, gcode, seconds: float, pairs: int, client: str = "
     while daemon.job(job_id)["lines_confirmed"] < 100:
         time.sleep(0.02)
     without, with_page, load_cpu, client_cpu = [], [], [], []
-    for _ in range(pairs):
-        without.append(window(daemon, job_id, seconds))
+    for pair in range(pairs):
+        if pair % 2 == 0:  # the order alternates, so a drift of the job's cost cancels out
+            without.append(window(daemon, job_id, seconds))
         cpu0 = daemon.cpu
         page = (Dashboard if client == "page" else EventStreamOnly)(daemon.url, daemon.key)
         time.sleep(SETTLE_S)  # the page's first requests (lists, the layer index) are over
@@ -136,6 +137,8 @@ def dashboard_windows(daemon, gcode, seconds: float, pairs: int, client: str = "
             client_cpu.append((page.cpu() - page_cpu0) / seconds)
         finally:
             page.close()
+        if pair % 2 == 1:
+            without.append(window(daemon, job_id, seconds))
     state = daemon.job(job_id)["state"]
     if state != "printing":
         print(f"  !! the job was {state} by the end: use more --lines")
