@@ -147,7 +147,10 @@ def test_cancel_mid_print_turns_heaters_and_motors_off(sliced):
     job = commands[:-3]
     expected = [c for _, c in expected_commands(gcode)]
     assert job == expected[:len(job)]
-    assert 1000 < len(job) < len(expected) - 1000  # stopped, not finished
+    # the cancel came once more than 1000 FILE lines were confirmed: every command on them ran
+    # (comments make them fewer than 1000 commands; a loaded host cancels right at line 1001)
+    confirmed_commands = sum(1 for n, _ in expected_commands(gcode) if n <= 1000)
+    assert confirmed_commands < len(job) < len(expected) - 1000  # stopped, not finished
     assert outcome.last_confirmed_line > 1000
 
 
