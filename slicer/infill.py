@@ -73,8 +73,8 @@ def raster(regions: Sequence, angles: Sequence[float], spacing: float,
     # a grid line that happens to run along the region's edge is clipped to that edge: it is
     # no fill, and its midpoint is the only one not strictly inside
     mid = 0.5 * (seg[:, 0] + seg[:, 1])
-    elementwise(shapely.prepare, geoms)
-    keep &= elementwise(shapely.contains_xy, geoms[layer], mid[:, 0], mid[:, 1])
+    shapely.prepare(geoms)
+    keep &= shapely.contains_xy(geoms[layer], mid[:, 0], mid[:, 1])
     seg, layer = seg[keep], layer[keep]
     seg, layer = _zigzag(seg, layer, along, normal, spacing)
     bounds = np.searchsorted(layer, np.arange(n + 1))

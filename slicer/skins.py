@@ -98,14 +98,14 @@ def drop_narrow(regions: np.ndarray, min_width: float, grow: float = 0.0) -> np.
 def intersect_regions(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a & b elementwise; where one covers the other (prismatic parts: neighbouring layers
     alike) the answer is the smaller one, found without an overlay."""
-    elementwise(shapely.prepare, a)
+    shapely.prepare(a)
     out = np.empty(len(a), dtype=object)
-    b_inside = elementwise(shapely.covers, a, b)
+    b_inside = shapely.covers(a, b)
     out[b_inside] = b[b_inside]
     rest = ~b_inside
-    elementwise(shapely.prepare, b[rest])
+    shapely.prepare(b[rest])
     a_inside = np.zeros(len(a), dtype=bool)
-    a_inside[rest] = elementwise(shapely.covers, b[rest], a[rest])
+    a_inside[rest] = shapely.covers(b[rest], a[rest])
     out[a_inside] = a[a_inside]
     rest &= ~a_inside
     out[rest] = _overlay(shapely.intersection, a[rest], b[rest])
@@ -116,8 +116,8 @@ def subtract_regions(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a - b elementwise, with nothing left where b covers a (no overlay for those)."""
     out = np.empty(len(a), dtype=object)
     out[:] = shapely.MultiPolygon()
-    elementwise(shapely.prepare, b)
-    rest = ~elementwise(shapely.covers, b, a)
+    shapely.prepare(b)
+    rest = ~shapely.covers(b, a)
     out[rest] = _overlay(shapely.difference, a[rest], b[rest])
     return out
 

@@ -113,8 +113,8 @@ def overhang_regions(sections: np.ndarray, layers: Sequence[Layer],
     reach = np.array([layer.thickness for layer in layers[1:]]) * math.tan(math.radians(angle_deg))
     below = elementwise(shapely.buffer, sections[:-1], reach, quad_segs=4, join_style="mitre",
                         mitre_limit=2)
-    elementwise(shapely.prepare, below)
-    inside = elementwise(shapely.covers, below, sections[1:])
+    shapely.prepare(below)
+    inside = shapely.covers(below, sections[1:])
     rest = np.flatnonzero(~inside & ~shapely.is_empty(sections[1:]))
     out[rest + 1] = elementwise(_difference, sections[1:][rest], below[rest])
     return out

@@ -1,8 +1,11 @@
 """Both cores for the slicer: elementwise geometry calls split across threads.
 
 Shapely 2's vectorised functions release the GIL while GEOS works, and the region stages are
-made of such calls over arrays holding every layer's geometry at once (offsets, overlays, covers
-tests, simplification). Cutting those arrays into one contiguous chunk per worker and joining the
+made of such calls over arrays holding every layer's geometry at once (offsets, overlays,
+simplification). Only calls that read their geometries go to the threads: GEOS's prepared
+geometries build their indexes lazily and are not thread-safe (libgeos issue 825), and the
+arrays hold one geometry object in many places (a shared empty region, a band's layer), so
+shapely.prepare and the prepared predicates (covers, contains_xy) stay on the calling thread. Cutting those arrays into one contiguous chunk per worker and joining the
 results gives the same geometries in the same order as one call, so the G-code is byte for byte
 the single-worker run's, and no worker holds a copy of anything (threads share the arrays).
 
@@ -18,9 +21,15 @@ from contextlib import contextmanager
 from contextvars import ContextVar
 
 import numpy as np
+import shapely
 
 # below this many elements a chunk costs more in hand-over than GEOS saves
 MIN_CHUNK = 32
+
+# shapely calls that prepare geometries or use them prepared (see the module docstring)
+_PREPARED = frozenset(getattr(shapely, name) for name in (
+    "prepare", "covers", "covered_by", "contains", "contains_properly", "contains_xy",
+    "intersects", "intersects_xy", "within", "touches", "crosses", "overlaps", "disjoint"))
 
 _jobs: ContextVar[int] = ContextVar("slicer_jobs", default=1)
 _pool: ThreadPoolExecutor | None = None
@@ -65,6 +74,8 @@ def _executor(workers: int) -> ThreadPoolExecutor:
 def elementwise(fn: Callable[..., np.ndarray], *args, **kwargs) -> np.ndarray:
     """fn(*args, **kwargs) for an elementwise function of the first argument's length; array
     arguments of that length are cut into per-worker chunks, everything else is passed whole."""
+    if fn in _PREPARED:
+        raise TypeError(f"{fn.__name__} uses prepared geometries, which are not thread-safe")
     n = len(args[0])
     chunks = min(current_jobs(), n // MIN_CHUNK)
     if chunks <= 1:
@@ -78,5 +89,4 @@ def elementwise(fn: Callable[..., np.ndarray], *args, **kwargs) -> np.ndarray:
     pool = _executor(chunks - 1)
     pending = [pool.submit(part, int(lo), int(hi)) for lo, hi in zip(cuts[1:-1], cuts[2:])]
     first = part(0, int(cuts[1]))  # this thread does a share too
-    rest = [f.result() for f in pending]
-    return None if first is None else np.concatenate([first, *rest])  # None: shapely.prepare
+    return np.concatenate([first, *(f.result() for f in pending)])

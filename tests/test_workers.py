@@ -70,3 +70,12 @@ def test_a_sphere_slices_to_the_same_bytes_on_one_and_three_workers():
     settings = load_preset("paper")
     assert digest(slice_mesh(mesh, settings, machine, jobs=1)) == \
         digest(slice_mesh(mesh, settings, machine, jobs=3))
+
+
+def test_prepared_geometry_calls_are_refused_by_the_threads():
+    """GEOS prepared geometries build their indexes lazily and are not thread-safe; the region
+    arrays hold one geometry object in many places, so such calls stay on one thread."""
+    geoms = shapely.points(np.arange(300.0), np.zeros(300))
+    for fn in (shapely.prepare, shapely.covers, shapely.contains_xy):
+        with pytest.raises(TypeError):
+            workers.elementwise(fn, geoms, geoms)
