@@ -102,3 +102,13 @@ def test_simulated_arc_chords_match_the_readers():
     assert np.allclose([c[2] for c in chords], done * 1.0)
     assert np.allclose([c[3] for c in chords], done * 2.0)
     assert arc_targets(start, target, {}, clockwise=False) == []
+
+
+def test_estimate_and_simulator_agree_on_circles_from_power_on():
+    """Both start where Marlin believes it is at power-on, 0, 0, 0 (real Marlin's first M114
+    says X:0.00 Y:0.00 Z:0.00): the file's first travel is the same 141 mm for both. (The
+    simulator once started mid-bed 10 mm up: 9.8 mm of Z at 5 mm/s made it 1.3 % longer.)"""
+    lines = circles_file()
+    moves, meta = read_moves(lines)
+    estimate = plan_moves(moves, load_printer("generic_marlin").machine, stops=meta.stops).total
+    assert run_gcode(lines + ["M400"]).total_time == pytest.approx(estimate, rel=1e-4)

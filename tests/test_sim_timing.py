@@ -154,3 +154,16 @@ def test_a_long_run_keeps_every_byte_past_two_to_the_twenty_sim_seconds():
         if len(link.ring) != len(line):
             short.append(len(line))
     assert not short, f"{len(short)} of 200 lines arrived short (lengths {short[:5]}...)"
+
+
+def test_power_on_position_is_zero_but_homing_still_travels_from_the_carriage():
+    """Marlin reports X:0 Y:0 Z:0 before homing (as the estimate assumes); the carriage is
+    physically elsewhere, so G28 still takes its travel, and a G92 does not move it."""
+    run = run_gcode(["G1 X10 Y0 Z0 F3000", "M400"], "generic_marlin")
+    assert move_time(run, "G1 X10 Y0 Z0 F3000") == pytest.approx(
+        trapezoid(0, 0, 50.0, machine("generic_marlin")["acceleration"], 10.0), abs=1e-3)
+    plain = run_gcode(["G28 X", "M400"], "generic_marlin").time_of("G28")
+    after_g92 = run_gcode(["G92 X0", "G28 X", "M400"], "generic_marlin").time_of("G28")
+    moved_first = run_gcode(["G1 X50 F3000", "G28 X", "M400"], "generic_marlin").time_of("G28")
+    assert after_g92 == pytest.approx(plain)
+    assert moved_first > plain  # 50 mm further from the X endstop

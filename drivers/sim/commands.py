@@ -132,10 +132,11 @@ def g_home(f: "Firmware", p: dict, entry):
         home = f.machine.bed[axis] if f.fw.home_to_max[axis] else 0.0
         v = f.fw.homing_feedrate[axis]
         a = _axis_accel(f, axis)
-        dist = abs(f.position[axis] - home)
+        dist = abs(f.position[axis] + f.carriage_offset[axis] - home)
         t += trapezoid_time(0, 0, v, a, dist) if dist > 0 else 0.0
         t += trapezoid_time(0, 0, v, a, bump[axis]) + trapezoid_time(0, 0, v / 2, a, bump[axis])
         f.position[axis] = home
+        f.carriage_offset[axis] = 0.0
         f.unplanned[axis] = 0.0
     yield from f.sleep_until(t)
     return True
@@ -167,9 +168,12 @@ def g_relative(f, p, entry):
 def g_set_position(f: "Firmware", p: dict, entry):
     for i, axis in enumerate("XYZE"):
         if p.get(axis) is not None:
+            if i < 3:  # the carriage stays where it is
+                f.carriage_offset[i] += f.position[i] - p[axis]
             f.position[i] = p[axis]
             f.unplanned[i] = 0.0  # the planner's position is set too
     if not any(a in p for a in "XYZE"):
+        f.carriage_offset = [c + o for c, o in zip(f.position, f.carriage_offset)]
         f.position = [0.0, 0.0, 0.0, 0.0]
         f.unplanned = [0.0, 0.0, 0.0, 0.0]
     return True

@@ -68,7 +68,12 @@ class Firmware:
         self.queue: deque[Accepted] = deque()
         self.last_n = 0
         x, y, z = self.machine.bed
-        self.position = [x / 2, y / 2, min(10.0, z), 0.0]  # where the carriage happens to be
+        # Marlin believes it is at 0, 0, 0 at power-on (M114 says so); the carriage really is
+        # elsewhere (first boot: mid-bed, 10 mm up), which only homing's distance feels
+        was = self.position if hasattr(self, "position") else [0.0, 0.0, 0.0]
+        self.carriage_offset = [w + o for w, o in zip(was, self.carriage_offset)] if hasattr(
+            self, "carriage_offset") else [x / 2, y / 2, min(10.0, z)]
+        self.position = [0.0, 0.0, 0.0, 0.0]
         self.unplanned = [0.0, 0.0, 0.0, 0.0]  # mm of segments too short to plan, carried on
         self.relative = False
         self.e_relative = False
