@@ -1,6 +1,6 @@
 """Toolpath: each layer's walls, skins and infill put in printing order as rows of the move array.
 
-Per layer: a Z move to `layer.top`; on layer 0 the skirt; the walls island by island, nearest
+Per layer: a Z move to `layer.top`; on layer 0 the skirt or brim (slicer/adhesion.py); the walls island by island, nearest
 island first, inner walls before the outer one (Cura's default), each loop starting where
 `settings.seam` says (slicer/seam.py); the thin walls' centre lines at their own width; then the
 skin, then the infill, as raster chains in boustrophedon order.
@@ -22,14 +22,15 @@ import numpy as np
 import shapely
 
 from slicer import moves as mv
+from slicer.adhesion import adhesion_loops
 from slicer.bridges import mark_hanging
-from slicer.limits import bed_bounds
+from slicer.limits import bed_bounds  # noqa: F401  (re-exported for the toolpath's users)
 from slicer.paths import LayerPaths, Loop
 from slicer.seam import SeamRule, job_anchor, seam_rule
 from slicer.settings import MachineSpec, SliceSettings
 
 RETRACT_MIN_TRAVEL = 2.0  # mm; shorter travels ooze too little to matter
-SKIRT_GAP = 3.0  # mm between the part's first layer and the innermost skirt loop
+SKIRT_GAP = SliceSettings.model_fields["skirt_distance"].default  # mm, the default skirt gap
 _SAME_LINE = 1e-3  # mm; raster segments this close in offset lie on one scan line
 
 # the rows one travel expands into, in this order (sort keys within a point)
@@ -74,8 +75,8 @@ def _ordered_strokes(paths: LayerPaths, settings: SliceSettings, machine: Machin
     the line width of each point's move in line widths (thin walls are not one wide)."""
     pos = start
     parts: list[tuple[np.ndarray, np.ndarray]] = []
-    if skirt and settings.skirt_loops:
-        for loop in _skirt_loops(_first_layer_outline(paths), settings, machine):
+    if skirt:
+        for loop in adhesion_loops(paths, settings, machine):
             pts = _closed_from(loop, _nearest(loop, pos))
             parts.append((pts, _stroke_kinds(len(pts), mv.SKIRT)))
             pos = pts[-1]
@@ -268,35 +269,6 @@ def _chain_ends(segs: np.ndarray, chains: list[np.ndarray]) -> tuple[np.ndarray,
     end_rev1 = np.where(even[:, None], segs[first, 1], segs[first, 0])
     exits = np.stack([end_fwd0, end_fwd1, end_rev0, end_rev1], axis=1)
     return entries, exits
-
-
-def _first_layer_outline(paths: LayerPaths) -> list[np.ndarray]:
-    """The points the skirt goes around: the walls and any support on the bed."""
-    pts = [np.asarray(w.points, float) for w in paths.walls]
-    pts += [np.asarray(p, float) for p in paths.support_loops + paths.support_interface_loops]
-    pts += [s.reshape(-1, 2) for s in (paths.support, paths.support_interface) if len(s)]
-    return pts
-
-
-def _skirt_loops(outline: Sequence[np.ndarray], settings: SliceSettings,
-                 machine: MachineSpec) -> list[np.ndarray]:
-    """Skirt loops around the first layer's convex hull, outermost first, those on the bed."""
-    if not outline:
-        return []
-    hull = shapely.MultiPoint(np.concatenate(outline))
-    hull = hull.convex_hull
-    width = settings.extrusion_width
-    x0, y0, x1, y1 = bed_bounds(machine)
-    loops = []
-    for k in reversed(range(settings.skirt_loops)):
-        ring = hull.buffer(SKIRT_GAP + k * width, quad_segs=4)
-        if ring.geom_type != "Polygon" or ring.is_empty:
-            continue
-        coords = np.asarray(ring.exterior.coords)[:-1]
-        if (coords[:, 0].min() >= x0 and coords[:, 1].min() >= y0
-                and coords[:, 0].max() <= x1 and coords[:, 1].max() <= y1):
-            loops.append(coords)
-    return loops
 
 
 def extrusion_per_mm(settings: SliceSettings, machine: MachineSpec, thickness: float) -> float:

@@ -76,3 +76,12 @@ def test_a_part_larger_than_the_bed_is_refused(monkeypatch, capsys, tmp_path):
     code, _, err = run(monkeypatch, capsys, "slice", path)
     assert code == exitcodes.BAD_INPUT and err.count("\n") == 1
     assert "230.0 x 10.0 x 2.0 mm, larger than the build volume 220 x 220 x 250 mm" in err
+
+
+def test_a_brim_past_the_bed_is_refused(monkeypatch, capsys, tmp_path):
+    path = tmp_path / "edge.stl"
+    trimesh.creation.box([216, 20, 2]).export(path)
+    code, _, err = run(monkeypatch, capsys, "slice", path, "--set", "adhesion=brim",
+                       "--set", "brim_width=5")
+    assert code == exitcodes.BAD_INPUT and err.count("\n") == 1
+    assert "the toolpath reaches x = -2.60 mm, below the build volume's 0 mm" in err

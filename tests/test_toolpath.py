@@ -190,8 +190,9 @@ def test_skirt_on_the_first_layer_only_and_on_the_bed():
     assert len(skirt) and (skirt["layer"] == 0).all()
     part = shapely.Polygon(square(90, 90, 20))
     distances = shapely.distance(part, shapely.points(skirt["x"], skirt["y"]))
-    assert distances.min() >= SKIRT_GAP - 1e-6
-    assert distances.max() <= SKIRT_GAP + 0.4 + 1e-6
+    # the gap is from the outline, the walls' points are half a line inside it
+    assert distances.min() >= SKIRT_GAP + 0.2 - 1e-6
+    assert distances.max() <= SKIRT_GAP + 0.2 + 0.4 + 1e-6
     # a part against the bed's edge gets no skirt rather than one off the bed
     edge = [LayerPaths(0, Layer(0, 0.2), walls=island_walls(0.5, 0.5, 20))]
     moves, _ = plan_moves(edge, settings, MACHINE)
