@@ -119,8 +119,11 @@ class CorruptingRelay:
     the simulator's corrupt, drop_line and drop_ok faults, on the wire of a real firmware."""
 
     def __init__(self, target: str, every: int = 0, drop_every: int = 0,
-                 drop_ok_every: int = 0) -> None:
+                 drop_ok_every: int = 0, garble_every: int = 0) -> None:
         self.every, self.drop_every, self.drop_ok_every = every, drop_every, drop_ok_every
+        self.garble_every = garble_every  # every Nth reply line gets its first byte changed
+        self.garbled: list[bytes] = []
+        self._replies = 0
         self.corrupted: list[bytes] = []  # the lines as they were before the change
         self.dropped: list[bytes] = []
         self.dropped_oks = 0
@@ -179,6 +182,11 @@ class CorruptingRelay:
                         if self._oks % self.drop_ok_every == 0:
                             self.dropped_oks += 1
                             continue
+                    if self.garble_every and line.strip():
+                        self._replies += 1
+                        if self._replies % self.garble_every == 0:
+                            self.garbled.append(line)
+                            line = b"#" + line[1:]
                     out += line + b"\n"
                 if out:
                     os.write(self._master, out)

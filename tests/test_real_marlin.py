@@ -247,6 +247,9 @@ def test_lost_lines_are_asked_for_again_and_run_once(marlin):
 @pytest.mark.slow  # the M400's lost ok waits out the keepalive silence (about 11 s)
 def test_lost_oks_are_found_by_a_probe_and_nothing_runs_twice(marlin):
     lines, expected = relative_moves(90, start=(70.0, 30.0))
+    # a dwell first, as a print's heating is: the host hears `busy:` and so knows that this
+    # firmware keeps saying it while a command blocks (drivers/liveness.py)
+    lines = ["G4 S3"] + lines
     with CorruptingRelay(marlin.port, drop_ok_every=13) as relay:
         session = session_on(relay.port, timeout=2.0)
         try:
@@ -256,6 +259,21 @@ def test_lost_oks_are_found_by_a_probe_and_nothing_runs_twice(marlin):
             session.close()
     assert outcome.state == "done", outcome
     assert relay.dropped_oks >= 5 and probes >= 1
+    assert counts(received(events)) == expected
+
+
+@pytest.mark.slow  # a garbled ok is a lost one: some wait out a probe
+def test_garbled_replies_cost_nothing_but_time(marlin):
+    lines, expected = relative_moves(90, start=(50.0, 90.0))
+    lines = ["G4 S3"] + lines  # busy: heard, as in the lost-ok test above
+    with CorruptingRelay(marlin.port, garble_every=29) as relay:
+        session = session_on(relay.port, timeout=2.0)
+        try:
+            outcome, events = run(session, lines)
+        finally:
+            session.close()
+    assert outcome.state == "done", outcome
+    assert len(relay.garbled) >= 3
     assert counts(received(events)) == expected
 
 
