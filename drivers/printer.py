@@ -75,6 +75,7 @@ class PrinterSession:
         # atomic), each followed by a byte down the wake-up pipe
         self._calls: deque = deque()
         self._wake: tuple[int, ...] = ()
+        self._wake_lock = threading.Lock()
         self._link: SerialLink | None = None
         self._thread: threading.Thread | None = None
         self._ready = threading.Event()
@@ -191,20 +192,22 @@ class PrinterSession:
         if self._link is not None:
             self._link.close()
         if thread is None or not thread.is_alive():  # never under a loop that still runs
-            for fd in self._wake:
-                os.close(fd)
-            self._wake = ()
+            with self._wake_lock:  # nor under a _call writing to it (its number is reused)
+                for fd in self._wake:
+                    os.close(fd)
+                self._wake = ()
 
     # ------------------------------------------------------------------ the session's thread
 
     def _call(self, fn) -> None:
         """Run `fn(now)` on the session's thread, woken through its pipe."""
         self._calls.append(fn)
-        if self._wake:
-            try:
-                os.write(self._wake[1], b"!")
-            except (BlockingIOError, OSError):  # a full pipe has woken it already
-                pass
+        with self._wake_lock:
+            if self._wake:
+                try:
+                    os.write(self._wake[1], b"!")
+                except (BlockingIOError, OSError):  # a full pipe has woken it already
+                    pass
 
     def _loop(self) -> None:
         """Wait for the port, a call or the protocol's next deadline; then let it send."""
