@@ -140,6 +140,11 @@ def main() -> None:
         r2 = f"{sim / fw:7.4f}" if fw else f"{'-':>7}"
         print(f"{name:12} {n:6d} {a} {est:9.3f} {sim:9.3f} {f} {r1} {r2} {est / sim:7.4f}",
               flush=True)
+    calibration_fw = results[0][5]
+    if calibration_fw and abs(results[0][2] / calibration_fw - 1) > 0.01:
+        print(f"the firmware ran the analytic case at {results[0][2] / calibration_fw:.3f}x real "
+              "time: it does not keep real time on this machine now, so the est/fw ratios above "
+              "are no verdict")
 
 
 if __name__ == "__main__":
