@@ -38,6 +38,7 @@ def assert_one_error_line(code, stdout, stderr, expected_code=exitcodes.BAD_INPU
     return lines[0]
 
 
+@pytest.mark.slow  # every broken STL x every command; test_cli_slice keeps each STL in the loop
 @pytest.mark.parametrize("command", PART_COMMANDS)
 @pytest.mark.parametrize("stl", BROKEN, ids=[p.name for p in BROKEN])
 def test_every_broken_stl_is_one_line_for_every_command(monkeypatch, capsys, tmp_path, command,

@@ -125,6 +125,7 @@ def puck_stl(tmp_path_factory):
     return path
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("printer", ["ultimaker2plus", "raise3d_n2", "generic_marlin"])
 def test_a_part_prints_on_each_printer_profile(printer, puck_stl, sliced):
     gcode = sliced(puck_stl, printer)
