@@ -102,7 +102,11 @@ def plan_walls(sections: Sequence, settings: SliceSettings,
             # two lines into one line's room; those parts print as thin walls
             edge = region  # the simplified islands: the overlay below costs per vertex
             eroded = offset_regions(region, -(0.5 + THIN_OPENING) * w)
-            region = simplify_regions(offset_regions(eroded, THIN_OPENING * w), tolerance)
+            # a mitred growth reaches past the half-line offset at sharp corners, which would
+            # put the outer loop's centre line nearer the edge than half a line: clipped to it
+            opened = elementwise(shapely.intersection, offset_regions(eroded, THIN_OPENING * w),
+                                 offset_regions(region, -0.5 * w))
+            region = simplify_regions(opened, tolerance)
         else:
             edge = offset_regions(region, -0.5 * w)  # the inner edge of the loop before
             region = simplify_regions(offset_regions(edge, -0.5 * w), tolerance)

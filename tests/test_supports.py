@@ -198,19 +198,23 @@ def test_flats_stay_on_boundaries_with_support(path, adaptive):
     """Support changes no layer: the schedule is the one slicing without support makes (whose
     flat faces the schedule tests keep on boundaries), flat faces that schedule puts on a
     boundary stay there, and support rows are printed at the layers' tops."""
-    from slicer.contours import horizontal_face_heights
-    from slicer.schedule import build_schedule
+    from schedule_checks import flat_face_heights
+    from slicer.schedule import plan_schedule
 
     settings = SliceSettings(support="buildplate", adaptive=adaptive)
     result = slice_mesh(load_stl(path), settings, MachineSpec(
         bed_x=300, bed_y=300, max_z=300, filament_diameter=1.75, hotend_max_temp=260,
         bed_max_temp=110))
-    plain = build_schedule(result.mesh, settings.model_copy(update={"support": "off"}))
-    assert [(a.bottom, a.top) for a in plain] == [(a.bottom, a.top) for a in result.layers]
+    plain = plan_schedule(result.mesh, settings.model_copy(update={"support": "off"}))
+    assert [(a.bottom, a.top) for a in plain.layers] == [(a.bottom, a.top)
+                                                         for a in result.layers]
     bounds = np.array([0.0] + [layer.top for layer in result.layers])
     if adaptive:  # the paper's schedule puts every flat on a boundary (or merges it into one)
-        flats = horizontal_face_heights(result.mesh)
-        gap = np.abs(flats[:, None] - bounds[None, :]).min(axis=1)
-        assert gap.max() < settings.th_min
+        # flat facets of non-zero area, found without the scheduler's code (a degenerate sliver
+        # lying flat is no face); a merged one lies closer than th_min to its boundary
+        merged = {round(m.z, 6) for m in plain.merges}
+        for z in flat_face_heights(result.mesh.triangles):
+            gap = np.abs(bounds - z).min()
+            assert gap < (settings.th_min if round(z, 6) in merged else 1e-6), z
     sup = result.moves[np.isin(result.moves["kind"], mv.SUPPORT_KINDS)]
     assert np.isin(np.round(sup["z"], 6), np.round(bounds, 6)).all()
