@@ -75,6 +75,18 @@ def support_mm3(gcode: Path) -> float:
     return float(de[on_support].sum()) * np.pi * 1.75 ** 2 / 4
 
 
+def bench_models(argv: list[str], tmp: Path) -> list[Path]:
+    """The STLs named on the command line, else 3DBenchy, design_b and a sphere (r 15 mm)
+    written into `tmp`."""
+    if argv:
+        return [Path(a) for a in argv]
+    import trimesh
+
+    sphere = tmp / "sphere.stl"
+    trimesh.creation.icosphere(subdivisions=4, radius=15).export(sphere)
+    return [MODELS / "3DBenchy.stl", MODELS / "design_b.stl", sphere]
+
+
 def best_of(cmd: list[str], repeat: int, env: dict | None = None) -> tuple[float, float]:
     runs = [_timed(cmd, env) for _ in range(repeat)]
     ok = [r for r in runs if r[2] == 0] or runs
@@ -93,13 +105,7 @@ def main(argv: list[str]) -> None:
               "adahost figures only")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        paths = [Path(a) for a in argv]
-        if not paths:
-            import trimesh
-
-            sphere = tmp / "sphere.stl"
-            trimesh.creation.icosphere(subdivisions=4, radius=15).export(sphere)
-            paths = [MODELS / "3DBenchy.stl", MODELS / "design_b.stl", sphere]
+        paths = bench_models(argv, tmp)
         env = dict(os.environ, PYTHONPATH=str(ROOT))
         print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; best of "
               f"{repeat}")

@@ -21,7 +21,7 @@ import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_supports import CURA_DEFINITIONS, MODELS, ROOT, _timed, cura_cmd  # noqa: E402
+from bench_supports import CURA_DEFINITIONS, ROOT, _timed, bench_models, cura_cmd  # noqa: E402
 
 
 def adahost_cmd(stl: Path, out: Path, adaptive: bool, jobs: int | None) -> list[str]:
@@ -49,13 +49,7 @@ def main(argv: list[str]) -> None:
         return
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        paths = [Path(a) for a in argv]
-        if not paths:
-            import trimesh
-
-            sphere = tmp / "sphere.stl"
-            trimesh.creation.icosphere(subdivisions=4, radius=15).export(sphere)
-            paths = [MODELS / "3DBenchy.stl", MODELS / "design_b.stl", sphere]
+        paths = bench_models(argv, tmp)
         env = dict(os.environ, PYTHONPATH=str(ROOT))
         print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; median of "
               f"{repeat}")
