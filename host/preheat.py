@@ -41,8 +41,7 @@ def run_small_job(session, commands) -> bool:
 
 def heat_targets(settings) -> tuple[float, float]:
     """(hotend, bed) the start G-code waits for: the first layer's, where the preset has them."""
-    hotend = getattr(settings, "first_layer_hotend_temp", None)
-    bed = getattr(settings, "first_layer_bed_temp", None)
+    hotend, bed = settings.first_layer_hotend_temp, settings.first_layer_bed_temp
     return (settings.hotend_temp if hotend is None else hotend,
             settings.bed_temp if bed is None else bed)
 
