@@ -54,20 +54,22 @@ class AreaProbe:
         # k_both changes sign with W, so k_long / W and k_both / W are alike for both halves
         start_z = np.stack([z0, z2])
         w = z1 - start_z
-        alpha = np.stack([x0 * y1 - y0 * x1, x2 * y1 - y2 * x1])
         sign = np.where(table.long_first, 1.0, -1.0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            span = (z2 - z0) * sign
-            alpha *= sign
-            alpha /= w
-            alpha += (x2 * y0 - y2 * x0) / span
-            beta = ((x2 - x0) * (y1 - y0) - (y2 - y0) * (x1 - x0)) / span / w
+        k_short = np.stack([x0 * y1 - y0 * x1, x2 * y1 - y2 * x1]) * sign
+        k_long = x2 * y0 - y2 * x0
+        k_both = (x2 - x0) * (y1 - y0) - (y2 - y0) * (x1 - x0)
+        span = (z2 - z0) * sign
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            alpha = k_short / w + k_long / span
+            beta = k_both / span / w
         width = np.abs(w).ravel()
         start_z, alpha, beta = start_z.ravel(), alpha.ravel(), beta.ravel()
         is_wide = width >= NARROW
         wide = np.flatnonzero(is_wide)
         thin = np.flatnonzero(~is_wide & (width > 0))
-        self._narrow = _Narrow(start_z[thin], z1[thin % n], alpha[thin], beta[thin])
+        facet = thin % n
+        self._narrow = _Narrow(start_z[thin], z1[facet], w.ravel()[thin], span[facet],
+                               k_short.ravel()[thin], k_long[facet], k_both[facet])
         # half i of row h runs from rank ranks[h, f] to ranks[h + 1, f]
         self._broad_halves = (ranks[:2].ravel()[wide], ranks[1:].ravel()[wide], start_z[wide],
                               alpha[wide], beta[wide])
@@ -171,13 +173,25 @@ class _Halves:
 
 class _Narrow(_Halves):
     """The thin halves, sorted by bottom: a height meets only those starting less than
-    NARROW below it, found by two searchsorted over the heights asked."""
+    NARROW below it, found by two searchsorted over the heights asked.
 
-    def __init__(self, z0, z_mid, alpha, beta):
+    They are evaluated through the fractions t = u / w and s = u / W of their short and long
+    edge, both in [0, 1], as t k_short + s k_long + t s k_both: alpha and beta, of order 1 / w,
+    overflow for a half a few ulps thin (a part turned by 1e-308 rad), and inf * 0 is NaN."""
+
+    def __init__(self, z0, z_mid, w, span, k_short, k_long, k_both):
         bottom = np.minimum(z0, z_mid)
         order = np.argsort(bottom)
-        super().__init__(bottom[order], np.maximum(z0, z_mid)[order], z0[order], alpha[order],
-                         beta[order])
+        super().__init__(bottom[order], np.maximum(z0, z_mid)[order], z0[order], None, None)
+        self.w, self.span = w[order], span[order]
+        self.k_short, self.k_long, self.k_both = k_short[order], k_long[order], k_both[order]
+
+    def _sum(self, zs: np.ndarray, query: np.ndarray, half: np.ndarray) -> np.ndarray:
+        u = zs[query] - self.z0[half]
+        t, s = u / self.w[half], u / self.span[half]
+        return np.bincount(query, weights=t * self.k_short[half]
+                           + s * (self.k_long[half] + t * self.k_both[half]),
+                           minlength=len(zs))
 
     def at(self, zs: np.ndarray) -> np.ndarray:
         if not len(self.bottom):

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import shapely
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from slicer.contours import horizontal_face_heights, section_areas, section_loops, slice_sections
@@ -210,6 +210,8 @@ OCTA_FACES = [[a, b, c] for a in (0, 1) for b in (2, 3) for c in (4, 5)]
 @settings(max_examples=60, deadline=None)
 @given(angles=st.tuples(*[st.floats(0, 2 * np.pi)] * 3),
        pick=st.integers(0, 5), scale=st.floats(0.5, 30))
+# turned by the smallest normal float: halves a few ulps thin, whose 1 / w overflows
+@example(angles=(2.2250738585072014e-308, 0.0, 0.0), pick=0, scale=4.0)
 def test_plane_through_any_vertex_of_a_turned_solid(angles, pick, scale):
     """Whatever vertex, edge or facet the plane meets exactly, the section is the convex
     hull's, clean and valid."""
