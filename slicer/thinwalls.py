@@ -7,7 +7,8 @@ tab. Each thin piece is measured as a strip (width and length from its area and 
 for a rectangle) and then
 
 - printed as its centre line (the medial axis: Voronoi ridges of its densified outline between
-  points on opposite sides, scipy.spatial.Voronoi for all pieces of all layers in one call),
+  points on opposite sides, the dual of shapely's Delaunay triangulation of each piece, all
+  pieces of all layers in one vectorised call),
   extruded at the piece's own width, when it is at least `settings.narrowest_wall` wide (the
   nozzle by default);
 - reported when it is a wall (at least MIN_LENGTH_WIDTHS lines long) but thinner than that:
@@ -33,6 +34,7 @@ SAMPLE_WIDTHS = 0.25  # outline sample spacing, line widths
 LINE_SIMPLIFY = 0.02  # mm
 # a gap is eroded by this share of its width to the sliver around its middle (0.5: nothing left)
 GAP_CORE_SHARE = 0.45
+CENTRE_DECIMALS = 7  # mm: Voronoi vertices are snapped to a 1e-7 mm grid
 
 
 def thin_regions(islands: np.ndarray, outer_pieces: np.ndarray, piece_island: np.ndarray,
@@ -83,32 +85,50 @@ def split_thin(thin_per_layer: Sequence, narrowest: float, line_width: float):
             (pieces[too_thin], layer[too_thin], width[too_thin]))
 
 
+def voronoi_ridges(points: np.ndarray):
+    """The finite Voronoi ridges of each MultiPoint in `points`, from shapely's (GEOS's)
+    Delaunay triangulation, whose dual the diagram is: a ridge joins the circumcentres of the
+    two triangles that share an edge, and that edge's ends are the ridge's two generators.
+    Returns (generator a (R, 2), generator b (R, 2), ridge ends (R, 2, 2), owner index (R,))."""
+    parts, owner = shapely.get_parts(shapely.delaunay_triangles(points), return_index=True)
+    xy = shapely.get_coordinates(shapely.get_exterior_ring(parts)).reshape(-1, 4, 2)[:, :3]
+    ab, ac = xy[:, 1] - xy[:, 0], xy[:, 2] - xy[:, 0]
+    det = 2 * (ab[:, 0] * ac[:, 1] - ab[:, 1] * ac[:, 0])
+    real = det != 0
+    det[~real] = 1.0
+    ab2, ac2 = (ab ** 2).sum(axis=1), (ac ** 2).sum(axis=1)
+    centre = xy[:, 0] + np.stack([ac[:, 1] * ab2 - ab[:, 1] * ac2,
+                                  ab[:, 0] * ac2 - ac[:, 0] * ab2], axis=1) / det[:, None]
+    # cocircular points (a densified straight outline has many) give triangles that share one
+    # Voronoi vertex, computed with different rounding: snapped, the ridges meeting there
+    # join (line_merge needs equal ends) and the ones between those triangles have no length
+    centre = np.round(centre, CENTRE_DECIMALS)
+    edges = np.stack([xy, np.roll(xy, -1, axis=1)], axis=2).reshape(-1, 2, 2)
+    tri = np.repeat(np.arange(len(xy)), 3)
+    flip = ((edges[:, 0, 0] > edges[:, 1, 0])
+            | ((edges[:, 0, 0] == edges[:, 1, 0]) & (edges[:, 0, 1] > edges[:, 1, 1])))
+    edges[flip] = edges[flip][:, ::-1]
+    key = np.column_stack([owner[tri], edges.reshape(-1, 4)])
+    order = np.lexsort(key.T[::-1])
+    shared = (key[order[1:]] == key[order[:-1]]).all(axis=1)  # an edge of two triangles
+    first, t0, t1 = order[:-1][shared], tri[order[:-1][shared]], tri[order[1:][shared]]
+    ends = np.stack([centre[t0], centre[t1]], axis=1)
+    keep = real[t0] & real[t1] & (ends[:, 1] != ends[:, 0]).any(axis=1)
+    first = first[keep]
+    return edges[first, 0], edges[first, 1], ends[keep], owner[t0[keep]]
+
+
 def centre_lines(pieces: np.ndarray, line_width: float) -> tuple[list[np.ndarray], np.ndarray]:
     """The medial axis of each piece as open polylines ((N, 2) arrays) and the piece of each."""
     if len(pieces) == 0:
         return [], np.zeros(0, np.int64)
-    from scipy.spatial import Voronoi
-
     dense = shapely.segmentize(pieces, SAMPLE_WIDTHS * line_width)
     rings, ring_piece = shapely.get_rings(dense, return_index=True)
     coords, coord_ring = shapely.get_coordinates(rings, return_index=True)
     closing = np.r_[coord_ring[1:] != coord_ring[:-1], True]  # each ring repeats its start
     coords, owner = coords[~closing], ring_piece[coord_ring[~closing]]
-    # every piece on a grid cell of its own, so one diagram serves them all without their
-    # outlines (layers stack in XY) seeing one another
-    x0, y0, x1, y1 = shapely.bounds(pieces).T
-    cell = float(np.max(np.maximum(x1 - x0, y1 - y0))) + 10 * line_width
-    side = int(np.ceil(np.sqrt(len(pieces))))
-    shift = np.stack([np.arange(len(pieces)) % side * cell - x0,
-                      np.arange(len(pieces)) // side * cell - y0], axis=1)
-    vor = Voronoi(coords + shift[owner])
-    gen = vor.ridge_points
-    ridge = np.asarray(vor.ridge_vertices)
-    same = (owner[gen[:, 0]] == owner[gen[:, 1]]) & (ridge >= 0).all(axis=1)
-    gen, ridge = gen[same], ridge[same]
-    piece = owner[gen[:, 0]]
-    ends = vor.vertices[ridge] - shift[piece][:, None, :]  # (R, 2, 2) back in bed coordinates
-    p0, p1 = coords[gen[:, 0]], coords[gen[:, 1]]
+    # one MultiPoint per piece (every piece is a non-empty polygon, so each has points)
+    p0, p1, ends, piece = voronoi_ridges(shapely.multipoints(coords, indices=owner))
     spread = np.linalg.norm(p1 - p0, axis=1)
     radius = np.maximum(np.linalg.norm(ends[:, 0] - p0, axis=1),
                         np.linalg.norm(ends[:, 1] - p0, axis=1))
