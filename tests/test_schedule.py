@@ -61,6 +61,50 @@ def test_build_schedule_uniform_when_not_adaptive():
     assert len(layers) == 80 and layers[-1].top == pytest.approx(20.0)
 
 
+def stepped_part():
+    """A side profile of steps extruded 10 mm in Y: flats facing up at 2.57, 2.6 (0.03 mm above
+    the larger 2.57 one: merged), 4.01 and 5.29, one facing down at 1.13 (an overhang's
+    underside); none on a 0.1 or 0.2 mm grid."""
+    from shapely.geometry import Polygon
+    from support_parts import profile_part
+
+    profile = Polygon([(0, 0), (10, 0), (10, 1.13), (13, 1.13), (13, 2.57), (8, 2.57),
+                       (8, 2.6), (6, 2.6), (6, 4.01), (3, 4.01), (3, 5.29), (0, 5.29)])
+    return profile_part(profile, 10.0, "steps")
+
+
+@pytest.mark.parametrize("layer_height, first", [(0.2, None), (0.2, 0.3), (0.1, None),
+                                                 (0.3, 0.25)])
+def test_uniform_puts_every_flat_face_on_a_boundary(layer_height, first):
+    mesh = stepped_part()
+    settings = SliceSettings(adaptive=False, layer_height=layer_height, first_layer_height=first)
+    plan = plan_schedule(mesh, settings)
+    layers = plan.layers
+    assert_stack(layers, 5.29, lo=min(settings.th_min, layer_height / 2),
+                 hi=max(layer_height, first or 0))
+    # the first layer is kept: as set, else one layer_height
+    assert layers[0].thickness == pytest.approx(first or layer_height)
+    assert layers[0].reason == ("first" if first else "uniform")
+    boundaries = np.array([layers[0].bottom] + [layer.top for layer in layers])
+    flats = flat_face_heights(mesh.triangles)
+    assert np.allclose(flats, [0, 1.13, 2.57, 2.6, 4.01, 5.29], atol=1e-5)
+    assert [(round(m.z, 4), round(m.into, 4)) for m in plan.merges] == [(2.6, 2.57)]
+    for z in flats:
+        gap = np.abs(boundaries - z).min()
+        limit = 0.05 if abs(z - 2.6) < 1e-4 else 1e-6  # the merged one: within th_min
+        assert gap < limit, f"flat face at z={z} is {gap:.2e} mm off a boundary"
+    # the grid restarts at each flat: at most two layers per portion differ from layer_height
+    odd = np.abs(thick(layers[1:]) - layer_height) > 1e-6
+    assert odd.sum() <= 2 * (len(plan.boundaries) - 1)
+    assert {layer.reason for layer in layers} <= {"first", "uniform", "feature", "top"}
+
+
+def test_uniform_schedule_of_a_part_without_inner_flats_is_unchanged():
+    mesh = placed(trimesh.creation.box([20, 20, 20.03]))
+    settings = SliceSettings(adaptive=False)
+    assert plan_schedule(mesh, settings).layers == uniform_schedule(20.03, settings)
+
+
 def test_flat_part_is_an_error():
     box = trimesh.creation.box([10, 10, 1e-9])  # slicer.mesh refuses it; the schedule must too
     flat = BareMesh(np.asarray(box.vertices, float), np.asarray(box.faces, int))

@@ -69,7 +69,7 @@ def test_paper_layers_pass_both_criteria_or_sit_at_th_min(path):
     assert set(reasons[~passes]) <= {"min", "feature"}
 
 
-@pytest.mark.parametrize("strategy", ["paper", "cusp", "combined"])
+@pytest.mark.parametrize("strategy", ["paper", "cusp", "combined", "uniform"])
 @pytest.mark.parametrize("path", MODELS)
 def test_every_horizontal_face_lies_on_a_boundary(path, strategy):
     mesh, result = model(path), plan(path, strategy)
@@ -84,7 +84,7 @@ def test_every_horizontal_face_lies_on_a_boundary(path, strategy):
             assert gap < 1e-3 * 1e-3, f"flat face at z={z} is {gap:.2e} mm off a boundary"
 
 
-@pytest.mark.parametrize("strategy", ["paper", "cusp", "combined"])
+@pytest.mark.parametrize("strategy", ["paper", "cusp", "combined", "uniform"])
 @pytest.mark.parametrize("path", MODELS)
 def test_schedule_is_contiguous_and_within_the_thickness_range(path, strategy):
     mesh, layers = model(path), plan(path, strategy).layers

@@ -159,9 +159,12 @@ def at_most(mesh, strategy, count):
     max_cusp that gets there, by bisection); None when it cannot get that few (combined is
     capped by the paper's schedule, so it can have more layers whatever max_cusp is)."""
     if strategy == "uniform":
-        height = float(mesh.bounds[1, 2])
-        return build_schedule(mesh, SliceSettings(adaptive=False,
-                                                  layer_height=height / count * 1.0001))
+        # the thinnest layer_height within `count` layers (flat faces add boundaries)
+        height = float(mesh.bounds[1, 2]) / count * 1.0001
+        while len(layers := build_schedule(mesh, SliceSettings(adaptive=False,
+                                                               layer_height=height))) > count:
+            height *= 1.01
+        return layers
     lo, hi = 1e-3, 1.0
     best = build_schedule(mesh, SliceSettings(strategy=strategy, max_cusp=hi))
     if len(best) > count:

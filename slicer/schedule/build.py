@@ -22,6 +22,11 @@ first layer has that thickness (reason "first"). The last layer ends exactly at 
 part: a remainder of at least half a layer becomes one thinner top layer; a smaller remainder is
 shared by the last two layers, so no layer is thicker than `layer_height` nor thinner than half
 of it (reason "top" for the layers so adjusted).
+For a part (`plan_schedule`), flat faces are boundaries of the uniform schedule too: the same
+feature heights cut Z into portions (the first layer's top, `first_layer_height` or one
+`layer_height`, outranking them, and features closer than min(th_min, layer_height / 2) to a
+kept boundary merged and reported, as for adaptive schedules), and each portion is filled as
+above, so the grid restarts at each flat face and the layer ending on one is reason "feature".
 """
 from __future__ import annotations
 
@@ -52,7 +57,6 @@ def uniform_schedule(height: float, settings: SliceSettings, bottom: float = 0.0
     """Constant-thickness layers from `bottom` to `bottom + height` (see the module docstring)."""
     if not height > Z_EPS:
         raise SliceError(f"the part has no height to slice ({height:g} mm)")
-    h = settings.layer_height
     top = bottom + height
     layers: list[Layer] = []
     z = bottom
@@ -60,22 +64,57 @@ def uniform_schedule(height: float, settings: SliceSettings, bottom: float = 0.0
     if first is not None:
         z = min(bottom + first, top)
         layers.append(Layer(bottom, z, "first"))
+    layers += _uniform_fill(z, top, settings.layer_height, "top")
+    return _end_at(layers, top)
+
+
+def _uniform_fill(z: float, top: float, h: float, end_reason: str,
+                  origin: float | None = None) -> list[Layer]:
+    """Layers of `h` from z to top, the remainder taken up by the last one or two layers (reason
+    `end_reason`); the last top is `top` exactly. The tops are `origin + k h` (z lies on that
+    grid), so a portion continuing the one below gets the very floats one fill would."""
     rest = top - z
     if rest <= Z_EPS:
-        return _end_at(layers, top)
+        return []
     full = int(math.floor(rest / h + 1e-9))
     remainder = rest - full * h
-    tops = z + h * np.arange(1, full + 1)
-    layers.extend(Layer(float(b), float(t), "uniform")
-                  for b, t in zip(np.concatenate(([z], tops[:-1])), tops))
+    k0 = 0 if origin is None else int(round((z - origin) / h))
+    tops = (z if origin is None else origin) + h * np.arange(k0 + 1, k0 + full + 1)
+    layers = [Layer(float(b), float(t), "uniform")
+              for b, t in zip(np.concatenate(([z], tops[:-1])), tops)]
     if remainder > Z_EPS:
         if remainder >= 0.5 * h or full == 0:
-            layers.append(Layer(layers[-1].top if layers else z, top, "top"))
+            layers.append(Layer(layers[-1].top if layers else z, top, end_reason))
         else:
             last = layers.pop()
             mid = 0.5 * (last.bottom + top)
-            layers += [Layer(last.bottom, mid, "top"), Layer(mid, top, "top")]
+            layers += [Layer(last.bottom, mid, end_reason), Layer(mid, top, end_reason)]
     return _end_at(layers, top)
+
+
+def uniform_plan(mesh, settings: SliceSettings) -> "SchedulePlan":
+    """The uniform schedule of a part with a boundary on each of its flat faces (see the module
+    docstring)."""
+    from slicer.schedule.features import feature_heights, portion_boundaries
+
+    z0, z1 = part_z_range(mesh)
+    h = settings.layer_height
+    first = settings.first_layer_height
+    first_top = min(z0 + (first if first is not None else h), z1)
+    boundaries, merges = portion_boundaries(z0, z1, min(settings.th_min, 0.5 * h),
+                                            first_top=first_top, features=feature_heights(mesh))
+    layers: list[Layer] = []
+    origin = z0  # where the current grid of layer_height started
+    for lo, hi in zip(boundaries[:-1].tolist(), boundaries[1:].tolist()):
+        if first is not None and lo == z0 and hi == first_top:
+            layers.append(Layer(lo, hi, "first"))
+            origin = hi
+            continue
+        steps = (lo - origin) / h
+        if abs(steps - round(steps)) > 1e-9:
+            origin = lo  # a flat face ends the grid below: a new one starts on it
+        layers += _uniform_fill(lo, hi, h, "top" if hi == z1 else "feature", origin)
+    return SchedulePlan(_end_at(layers, z1), "uniform", boundaries, merges)
 
 
 def _end_at(layers: list[Layer], top: float) -> list[Layer]:
@@ -108,8 +147,7 @@ def plan_schedule(mesh, settings: SliceSettings, section_areas=None,
     budget (slicer.time_budget)."""
     z0, z1 = part_z_range(mesh)
     if not settings.adaptive or settings.strategy == "uniform":
-        return SchedulePlan(uniform_schedule(z1 - z0, settings, bottom=z0), "uniform",
-                            np.array([z0, z1]))
+        return uniform_plan(mesh, settings)
     from slicer.schedule.adaptive import paper_layers
     from slicer.schedule.cusp import cusp_layers
 
