@@ -85,3 +85,40 @@ def test_bridge_lines_get_the_bridge_fan_and_the_fan_comes_back():
                    ";TYPE:SKIN", "M106 S128", "G1 X3 E3"]
     ends = _with_bridge_fan(";TYPE:BRIDGE\nG1 X2 E2\n", 255, 0)
     assert ends == ";TYPE:BRIDGE\nM106 S255\nG1 X2 E2\nM107\n"
+
+
+def fan_at_each_extrusion(text: str) -> list[tuple[str, int]]:
+    """(;TYPE, fan S value) for every extruding G1 of the G-code, following M106/M107."""
+    fan, kind, out = 0, None, []
+    for line in text.splitlines():
+        if line.startswith(";TYPE:"):
+            kind = line[6:]
+        elif line.startswith("M106"):
+            fan = int(line.split("S")[1])
+        elif line.startswith("M107"):
+            fan = 0
+        elif line.startswith("G1") and " E" in line and kind is not None:
+            out.append((kind, fan))
+    return out
+
+
+def test_bridge_lines_print_at_the_bridge_fan_from_the_gcode():
+    from support_parts import bridge_part
+
+    settings = SliceSettings(support="off", fan_percent=40, bridge_fan_percent=100)
+    result = slice_mesh(bridge_part(span=10.0), settings, MACHINE)
+    text = "\n".join(result.gcode_lines())
+    first_layer, rest = text.split(";LAYER:1\n", 1)
+    rest = rest.split("M73 P100")[0]  # the end template retracts with the fan off
+    printed = fan_at_each_extrusion(rest)
+    bridge = [fan for kind, fan in printed if kind == "BRIDGE"]
+    others = [fan for kind, fan in printed if kind != "BRIDGE"]
+    assert len(bridge) >= 10  # the deck's first layer crosses the 10 mm span
+    assert set(bridge) == {255}
+    assert set(others) == {102}  # 40 %: the layer's fan is back after every bridge
+    assert "M106" not in first_layer  # fan_off_layers = 1, no bridge there
+    # the bridge fan equal to the layer's: no fan command beyond the one after layer 0
+    same = slice_mesh(bridge_part(span=10.0), settings.model_copy(update={"bridge_fan_percent": 40}),
+                      MACHINE)
+    same_text = "\n".join(same.gcode_lines())
+    assert same_text.count("M106") == 1 and ";TYPE:BRIDGE" in same_text
