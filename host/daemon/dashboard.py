@@ -57,6 +57,7 @@ def install(app: FastAPI, api_key: str, trusted_networks=()) -> None:
     """Add the page, its files and the state the dashboard's API routes share."""
     station = app.state.station
     app.state.terminal = Terminal(station.workers, station.hub)
+    station.services.append(app.state.terminal)  # its pending batch is dropped at the stop
     app.state.layer_cache = LayerCache()
     # plain Starlette routes and a mount: FastAPI's app-wide key dependency does not apply
     app.add_route("/", _index, methods=["GET"], include_in_schema=False)

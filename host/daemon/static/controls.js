@@ -60,7 +60,9 @@ export class Controls {
     const lines = (this.lines[printer] ||= []);
     const last = lines[lines.length - 1];
     if (last && last.direction === entry.direction && last.text === entry.text) {
-      last.repeat = (last.repeat || 1) + 1; // a firmware that repeats itself takes one line
+      // a firmware that repeats itself takes one line: the station counts the repeats
+      // (an entry comes again with a higher count); lines of its own are counted here
+      last.repeat = entry.repeat > 1 ? entry.repeat : (last.repeat || 1) + 1;
       if (printer === this.app.selected && this.log.lastElementChild)
         this.log.lastElementChild.textContent = this.lineText(last);
       return;

@@ -174,7 +174,7 @@ class App {
     on("job", () => this.refreshSoon());
     on("printer", () => this.refreshSoon());
     on("bed", () => this.refreshSoon());
-    on("terminal", (e) => this.controls.add(e.printer, e));
+    on("terminal", (e) => { for (const line of e.lines) this.controls.add(e.printer, line); });
   }
 
   startPolling() {
