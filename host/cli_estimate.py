@@ -15,6 +15,8 @@ from typing import Annotated, Any, Optional
 
 import typer
 
+from host.estimate_columns import (estimate_column, gcode_column, hms, thickness_figure,
+                                   thickness_text)
 from host.slice_options import (AdaptiveOpt, AxisOpt, LayerHeightOpt, PresetOpt, ProfileOpt,
                                 RegionOpt, RotateOpt, SetOpt, StrategyOpt, SupportOpt)
 
@@ -44,31 +46,6 @@ def _optimal_beside(adaptive_settings):
     from host.config import apply_overrides
 
     return apply_overrides(adaptive_settings, strategy="optimal")
-
-
-def _hms(seconds: float) -> str:
-    s = round(seconds)
-    return f"{s // 3600} h {s % 3600 // 60:02d} min {s % 60:02d} s"
-
-
-def _thickness_text(layers) -> str:
-    t = [layer.thickness for layer in layers]
-    lo, hi = f"{min(t):.3g}", f"{max(t):.3g}"
-    return lo if lo == hi else f"{lo}-{hi}"
-
-
-def _column(layers: int, thickness: str, seconds: float, filament, settings,
-            extra: dict[str, Any] | None = None) -> dict[str, Any]:
-    from slicer.report.cost import part_cost
-
-    cost = part_cost(seconds, filament.grams, settings)
-    column = {"layers": layers, "layer_height_mm": thickness, "print_time_s": seconds,
-              "print_time": _hms(seconds), "filament_m": filament.length_m,
-              "filament_cm3": filament.volume_cm3, "filament_g": filament.grams,
-              "machine_cost_per_hour": cost.machine_per_hour, "Cr": cost.material,
-              "Cm": cost.machine, "Cp": cost.printing, "Cl": cost.labour, "Ct": cost.total}
-    column.update(extra or {})
-    return column
 
 
 _ROWS = (("layers", "layers", "{}"), ("layer height (mm)", "layer_height_mm", "{}"),
@@ -110,7 +87,7 @@ def estimate(part: Annotated[Path, typer.Argument(help="An STL to slice, or a G-
     printer, uniform, adaptive_settings = _resolve(profile, preset, layer_height, axis, rotate,
                                                    adaptive, strategy, region, set_, support)
     if part.suffix.lower() in GCODE_SUFFIXES:
-        columns = {"G-code": _gcode_column(part, printer.machine, adaptive_settings)}
+        columns = {"G-code": gcode_column(part, printer.machine, adaptive_settings)}
     else:
         columns = _stl_columns(part, printer.machine, uniform, adaptive_settings)
     if as_json:
@@ -141,30 +118,11 @@ def _stl_columns(part: Path, machine, uniform, adaptive_settings) -> dict[str, d
 
             used = support_usage(result.moves, result.move_times, machine, settings)
             extra = {"support_cm3": used.volume_cm3, "support_g": used.grams,
-                     "support_time_s": used.seconds, "support_time": _hms(used.seconds)}
-        columns[label] = _column(len(result.layers), _thickness_text(result.layers),
-                                 float(result.move_times.sum()), filament, settings, extra)
+                     "support_time_s": used.seconds, "support_time": hms(used.seconds)}
+        columns[label] = estimate_column(len(result.layers), thickness_text(result.layers),
+                                         float(result.move_times.sum()), filament, settings,
+                                         extra)
     return columns
-
-
-def _gcode_column(part: Path, machine, settings) -> dict[str, Any]:
-    from slicer.report.cost import filament_used
-    from slicer.estimate import plan_moves
-    from slicer.gcode_reader import read_moves
-
-    moves, meta = read_moves(part)
-    plan = plan_moves(moves, machine, stops=meta.stops)
-    seconds = plan.total + meta.dwell_s
-    filament = filament_used(moves, machine.filament_diameter, settings.material_density)
-    layers = meta.layers or len(set(moves["layer"][moves["layer"] >= 0].tolist()))
-    dz = sorted({round(float(z), 4) for z in moves["z"][moves["layer"] >= 0]})
-    steps = [b - a for a, b in zip(dz, dz[1:]) if b - a > 1e-6]
-    thickness = (f"{min(steps):.3g}-{max(steps):.3g}" if steps and max(steps) - min(steps) > 1e-6
-                 else f"{steps[0]:.3g}" if steps else "-")
-    extra = {"dwell": _hms(meta.dwell_s), "heat_waits": meta.heat_waits,
-             "header_time": _hms(meta.header_time_s) if meta.header_time_s else "-",
-             "moves": int(len(moves)), "arcs": meta.arcs}
-    return _column(layers, thickness, seconds, filament, settings, extra)
 
 
 def inspect(part: Annotated[Path, typer.Argument(help="The STL to judge.")],
@@ -304,25 +262,8 @@ def preview(part: Annotated[Path, typer.Argument(help="An STL to slice, or a G-c
     if thickness is not None:
         if schedule is None:
             raise BadInput("--thickness needs an STL (a G-code file has no schedule)")
-        _thickness_figure(result.mesh, settings, thickness, part.name)
+        thickness_figure(result.mesh, settings, thickness, part.name)
         print(f"layer thickness plot written to {thickness}")
-
-
-def _thickness_figure(mesh, settings, path: Path, title: str) -> None:
-    """The paper's Figure 10 (slicer.report.layer_plot): uniform beside adaptive with the silhouette."""
-    import numpy as np
-
-    from host.config import apply_overrides
-    from slicer.contours import section_areas
-    from slicer.report.layer_plot import save_figure_10
-    from slicer.schedule import build_schedule
-
-    uniform = build_schedule(mesh, apply_overrides(settings, adaptive=False))
-    strategy = settings.strategy if settings.strategy != "uniform" else "paper"
-    adaptive = build_schedule(mesh, apply_overrides(settings, adaptive=True, strategy=strategy))
-    z = np.linspace(mesh.bounds[0, 2], mesh.bounds[1, 2], 400)[1:-1]
-    save_figure_10(path, uniform, adaptive, z, section_areas(mesh, z), title=title,
-                   adaptive_label=f"adaptive ({strategy})")
 
 
 def register(app: typer.Typer) -> None:

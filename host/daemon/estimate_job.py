@@ -39,13 +39,14 @@ def estimate_in_subprocess(source: Path, kind: str, profile: str, preset: str,
 
 def _estimate(source: Path, kind: str, profile_name: str, preset_name: str, plot: str,
               overrides: list[str]) -> dict[str, Any]:
-    from host.cli_estimate import _column, _gcode_column, _thickness_figure, _thickness_text
+    from host.estimate_columns import (estimate_column, gcode_column, thickness_figure,
+                                       thickness_text)
     from host.config import apply_overrides, load_preset, load_printer
 
     profile = load_printer(profile_name)
     settings = apply_overrides(load_preset(preset_name), overrides)
     if kind == "gcode":
-        return {"kind": kind, "estimate": _gcode_column(source, profile.machine, settings),
+        return {"kind": kind, "estimate": gcode_column(source, profile.machine, settings),
                 "plot": None}
     from slicer.report.cost import filament_from_length
     from slicer.pipeline import slice_file
@@ -53,11 +54,11 @@ def _estimate(source: Path, kind: str, profile_name: str, preset_name: str, plot
     result = slice_file(source, settings, profile.machine)
     filament = filament_from_length(result.stats.filament_mm, profile.machine.filament_diameter,
                                     settings.material_density)
-    column = _column(len(result.layers), _thickness_text(result.layers),
-                     float(result.move_times.sum()), filament, settings,
-                     {"strategy": settings.strategy if settings.adaptive else "uniform"})
+    column = estimate_column(len(result.layers), thickness_text(result.layers),
+                             float(result.move_times.sum()), filament, settings,
+                             {"strategy": settings.strategy if settings.adaptive else "uniform"})
     if plot:
-        _thickness_figure(result.mesh, settings, Path(plot), source.name)
+        thickness_figure(result.mesh, settings, Path(plot), source.name)
     return {"kind": kind, "estimate": column, "plot": bool(plot)}
 
 
