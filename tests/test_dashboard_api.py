@@ -280,3 +280,42 @@ def test_an_upload_is_estimated_and_printed_from_the_stored_file(daemon, printer
 
     support = SliceSettings.model_fields.get("support")  # the supports work's setting
     assert options["supports"] == (list(typing.get_args(support.annotation)) if support else [])
+
+
+def test_uploads_nobody_printed_are_removed_a_day_after_their_last_use(daemon, printers,
+                                                                        tmp_path):
+    import os
+    import time
+
+    from host.daemon.ui_uploads import UI_FOLDER, UNUSED_TTL_S, plot_path
+
+    body = gcode_file(tmp_path / "part.gcode", heat=False).read_bytes()
+
+    def upload(name: str) -> str:
+        r = daemon.client.post("/api/v1/ui/uploads", params={"filename": name}, content=body)
+        assert r.status_code == 201, r.text
+        return r.json()["upload"]
+
+    unused, printed = upload("unused.gcode"), upload("printed.gcode")
+    job = daemon.client.post(f"/api/v1/ui/uploads/{printed}/print", json={"printer": "alpha"})
+    assert job.status_code == 201
+    daemon.wait_job(job.json()["id"], "done")
+    folder = daemon.station.upload_dir / UI_FOLDER
+    plot = plot_path(daemon.station.state_dir, folder / unused)
+    plot.parent.mkdir(exist_ok=True)
+    plot.write_text("<svg/>")  # what an STL's estimate leaves
+    recent = upload("recent.gcode")
+    assert {p.name for p in folder.iterdir()} == {unused, printed, recent}  # none old yet
+    old = time.time() - UNUSED_TTL_S - 60
+    for name in (unused, printed):
+        os.utime(folder / name, (old, old))
+    upload("next.gcode")  # the sweep runs at an upload
+    assert {p.name for p in folder.iterdir()} == {printed, recent, "next.gcode"}
+    assert not plot.exists()
+    assert daemon.client.post(f"/api/v1/ui/uploads/{unused}/estimate",
+                              json={"printer": "alpha"}).status_code == 404
+    # the printed one is its job's file: the history can print it again
+    again = daemon.client.post(f"/api/v1/jobs/{job.json()['id']}/again")
+    assert again.status_code == 201, again.text
+    assert daemon.client.post("/api/v1/printers/alpha/clear").status_code == 200
+    daemon.wait_job(again.json()["id"], "done")

@@ -13,12 +13,14 @@
     GET  jobs/{id}/layers               layer count, numbers, top Z and XY bounds of its G-code
     GET  jobs/{id}/layers/{index}       that layer's toolpaths (see layer_view)
 
-The upload is stored once and kept, so trying another preset re-estimates without sending
-the file again, and "print" queues the stored file; the estimate and its plot run in a child
-process (estimate_job). SQLite and file work stay in plain `def` handlers (threadpool).
+The upload is stored once, so trying another preset re-estimates without sending the file
+again, and "print" queues the stored file; one left unused for a day is removed at a later
+upload (ui_uploads). The estimate and its plot run in a child process (estimate_job). SQLite
+and file work stay in plain `def` handlers (threadpool).
 """
 from __future__ import annotations
 
+import asyncio
 import functools
 import re
 import shutil
@@ -33,10 +35,10 @@ from pydantic import BaseModel, ConfigDict, Field
 from host.daemon.errors import BadRequest, Conflict, NotFound
 from host.daemon.estimate_job import estimate_in_subprocess
 from host.daemon.store import FINISHED
+from host.daemon.ui_uploads import plot_path, sweep, ui_upload_path, used
 from host.daemon.uploads import clean_filename, kind_of, store_stream, unique_path, upload_path
 
 router = APIRouter()
-PLOT_DIR = "previews"
 # what slicers write about filament: Cura and adahost in the header, PrusaSlicer at the end
 _FILAMENT_M = re.compile(rb"^;Filament used: *([0-9.]+) *m", re.M)
 _FILAMENT_MM = re.compile(rb"^; filament used \[mm\] = *([0-9.]+)", re.M)
@@ -85,9 +87,10 @@ def options(request: Request) -> dict:
 
 def _upload(request: Request, name: str) -> Path:
     station = _station(request)
-    path = upload_path(station.upload_dir, clean_filename(name))
+    path = ui_upload_path(station.upload_dir, clean_filename(name))
     if not path.is_file():
         raise NotFound(f"no upload named '{name}'")
+    used(path)
     return path
 
 
@@ -96,7 +99,8 @@ async def upload(request: Request,
                  filename: Annotated[str, Query(min_length=1, max_length=255)]) -> dict:
     station = _station(request)
     kind = kind_of(filename)
-    target = unique_path(upload_path(station.upload_dir, filename))
+    await asyncio.to_thread(sweep, station.upload_dir, station.state_dir, station.store)
+    target = unique_path(ui_upload_path(station.upload_dir, filename))
     try:
         size = await store_stream(request.stream(), target)
     except BaseException:
@@ -154,9 +158,8 @@ def estimate(request: Request, name: str, body: SliceChoice) -> dict:
     kind = kind_of(source.name)
     plot = None
     if kind == "stl":
-        plot_dir = _station(request).state_dir / PLOT_DIR
-        plot_dir.mkdir(exist_ok=True)
-        plot = plot_dir / f"{source.name}.svg"
+        plot = plot_path(_station(request).state_dir, source)
+        plot.parent.mkdir(exist_ok=True)
     result = estimate_in_subprocess(source, kind, worker.profile.id, preset, body.overrides,
                                     plot)
     result.update(upload=source.name, printer=worker.name, profile=worker.profile.id,
@@ -169,7 +172,7 @@ def estimate(request: Request, name: str, body: SliceChoice) -> dict:
 @router.get("/ui/uploads/{name}/plot.svg")
 def plot(request: Request, name: str) -> FileResponse:
     source = _upload(request, name)
-    path = _station(request).state_dir / PLOT_DIR / f"{source.name}.svg"
+    path = plot_path(_station(request).state_dir, source)
     if not path.is_file():
         raise NotFound(f"no plot for '{name}' yet; estimate it first")
     return FileResponse(path, media_type="image/svg+xml", headers={"Cache-Control": "no-store"})

@@ -299,12 +299,14 @@ class JobStore:
                 listener(job)
         return job is not None
 
-    def uses_source(self, source_path: str | Path) -> bool:
-        """True when an unfinished job will still read this uploaded file."""
+    def uses_source(self, source_path: str | Path, finished_too: bool = False) -> bool:
+        """True when an unfinished job will still read this uploaded file (or, with
+        `finished_too`, when any job in the history was made from it)."""
+        unfinished = "" if finished_too else (
+            " AND state NOT IN ('done', 'failed', 'cancelled', 'interrupted')")
         with self._lock:
             row = self._db.execute(
-                "SELECT 1 FROM jobs WHERE source_path = ? AND state NOT IN "
-                "('done', 'failed', 'cancelled', 'interrupted') LIMIT 1",
+                f"SELECT 1 FROM jobs WHERE source_path = ?{unfinished} LIMIT 1",
                 (str(source_path),)).fetchone()
         return row is not None
 
