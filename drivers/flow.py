@@ -52,6 +52,10 @@ class FlowWindow:
         self.rx_buffer = rx_buffer
         self._lines: deque[SentLine] = deque()
         self.bytes = 0
+        # how many lines in flight are slow commands, and the host's own M105s: kept as lines
+        # come and go, so the questions asked twice per line are answered without a scan
+        self._slow = 0
+        self._queries = 0
         # Bytes of lines the firmware threw away whose copies may still be on the wire or in
         # its receive buffer; they are known gone once the line resent after them is confirmed.
         self.ghost_bytes = 0
@@ -109,9 +113,17 @@ class FlowWindow:
         ghost = self.ghost_bytes if ghosts else 0
         return self._ring_cost(wire_length) + ghost - read < self.rx_buffer
 
+    def _count(self, line: SentLine, step: int) -> None:
+        if line.waits is not Wait.QUICK:
+            self._slow += step
+        if line.origin in QUERIES:
+            self._queries += step
+
     def add(self, line: SentLine) -> None:
         self._lines.append(line)
         self.bytes += len(line.wire)
+        if line.waits is not Wait.QUICK or line.origin in QUERIES:
+            self._count(line, 1)
 
     def oldest(self) -> SentLine | None:
         return self._lines[0] if self._lines else None
@@ -121,6 +133,8 @@ class FlowWindow:
             return None
         line = self._lines.popleft()
         self.bytes -= len(line.wire)
+        if self._slow or self._queries:
+            self._count(line, -1)
         return line
 
     def retire_through(self, number: int) -> list[SentLine]:
@@ -137,6 +151,7 @@ class FlowWindow:
             line = self._lines.pop()
             self.bytes -= len(line.wire)
             self.ghost_bytes += len(line.wire)
+            self._count(line, -1)
             dropped.append(line)
         dropped.reverse()
         return dropped
@@ -147,11 +162,14 @@ class FlowWindow:
         if taken:
             self._lines = deque(line for line in self._lines if not predicate(line))
             self.bytes -= sum(len(line.wire) for line in taken)
+            for line in taken:
+                self._count(line, -1)
         return taken
 
     def clear(self) -> None:
         self._lines.clear()
         self.bytes = self.ghost_bytes = 0
+        self._slow = self._queries = 0
 
     def find(self, predicate) -> SentLine | None:
         return next((line for line in self._lines if predicate(line)), None)
@@ -160,12 +178,13 @@ class FlowWindow:
         """The kinds of slow command in flight, which lengthen the timeout."""
         return {line.waits for line in self._lines if line.waits is not Wait.QUICK}
 
-    # Plain loops below, not find(lambda)/any(genexpr): these run twice per line and the
-    # window holds a handful of lines, so the closures and generators were most of their cost.
+    # These run twice per line: the counts answer them without a scan of the window.
 
     def slowest_wait(self) -> Wait:
         """The slowest kind of command in flight."""
         kind = Wait.QUICK
+        if not self._slow:
+            return kind
         for line in self._lines:
             if line.waits is Wait.USER:
                 return Wait.USER
@@ -175,13 +194,7 @@ class FlowWindow:
 
     def query_in_flight(self) -> bool:
         """An M105 of the host's own (poll, probe, fence) is in flight."""
-        for line in self._lines:
-            if line.origin in QUERIES:
-                return True
-        return False
+        return self._queries > 0
 
     def only_queries_in_flight(self) -> bool:
-        for line in self._lines:
-            if line.origin not in QUERIES:
-                return False
-        return True
+        return self._queries == len(self._lines)

@@ -23,6 +23,7 @@ how it ended and `last_confirmed_line` where. Only `connect` raises ConnectionLo
 from __future__ import annotations
 
 import os
+import select
 import selectors
 import threading
 import time
@@ -46,7 +47,6 @@ __all__ = ["FirmwareInfo", "FirmwareWarning", "JobOutcome", "JobState", "LogLine
            "PrinterSession", "Progress", "SessionEvent", "TemperatureReading"]
 
 _CLOSE = object()
-_PORT, _WAKE = object(), object()
 MAX_WAIT_S = 0.5  # the loop looks at the clock at least this often
 _START_CHECK_S = 0.1  # start_job looks this often whether the session's thread still runs
 
@@ -210,38 +210,49 @@ class PrinterSession:
                     pass
 
     def _loop(self) -> None:
-        """Wait for the port, a call or the protocol's next deadline; then let it send."""
+        """Wait for the port, a call or the protocol's next deadline; then let it send.
+
+        The deadline is computed once per wake-up, after sending: poll() runs only once it has
+        passed (what arrived meanwhile may have moved it earlier; then the next computation
+        finds it past and the wait is 0, so poll() still runs at once)."""
         proto = self.protocol
         link = self._link
-        on_line = self._received  # (the serial log may be switched on at any time)
-        selector = selectors.DefaultSelector()
-        selector.register(link.fileno(), selectors.EVENT_READ, _PORT)
-        selector.register(self._wake[0], selectors.EVENT_READ, _WAKE)
+        port_fd, wake_fd = link.fileno(), self._wake[0]
+        waiter = _Waiter(port_fd, wake_fd)
+        deadline = float("-inf")
         try:
             while True:
                 # first what goes out (the handshake before anything is read), then the wait
                 now = time.monotonic()
-                proto.poll(now)
+                if now >= deadline:
+                    proto.poll(now)
                 self._send(now)
-                self._dispatch(proto.events(), now)
+                events = proto.events()
+                if events:
+                    self._dispatch(events, now)
                 if self._lost is not None and proto.state is State.DISCONNECTED:
                     return
-                deadline = proto.next_deadline()
-                wait = MAX_WAIT_S if deadline is None else min(MAX_WAIT_S,
-                                                                deadline - time.monotonic())
-                for key, _ in selector.select(wait if wait > 0 else 0):
-                    if key.data is _PORT:
+                next_at = proto.next_deadline()
+                if next_at is None:
+                    deadline, wait = float("inf"), MAX_WAIT_S
+                else:
+                    deadline, wait = next_at, min(MAX_WAIT_S, next_at - time.monotonic())
+                for fd in waiter.wait(wait if wait > 0 else 0):
+                    if fd == port_fd:
+                        # (the serial log may be switched on at any time: asked per read)
+                        on_line = proto.receive_line if self.serial_log is None and \
+                            not self.log_traffic else self._received
                         try:
                             link.receive(on_line, time.monotonic())
                         except ConnectionLost as exc:
-                            selector.unregister(link.fileno())
+                            waiter.forget(port_fd)
                             self._lose(str(exc))
                     elif self._take_calls():
                         proto.connection_lost("the session was closed")
                         self._dispatch(proto.events(), time.monotonic())
                         return
         finally:
-            selector.close()
+            waiter.close()
             self._lost = self._lost or "the printer session stopped"
             self._ready.set()  # wake a connect() that is still waiting
             job = self._job
@@ -360,3 +371,36 @@ class PrinterSession:
                 on_log(event)
             except Exception:  # a terminal failing must not stop the printer
                 pass
+
+
+class _Waiter:
+    """Waits until the port or the wake-up pipe is readable: epoll where there is one (the
+    selectors module around it costs a few microseconds a wake-up, at one or more per line),
+    else the selectors module."""
+
+    def __init__(self, *fds: int) -> None:
+        if hasattr(select, "epoll"):
+            self._epoll = select.epoll(len(fds))
+            for fd in fds:
+                self._epoll.register(fd, select.EPOLLIN)
+            self._selector = None
+        else:  # pragma: no cover - not Linux
+            self._epoll = None
+            self._selector = selectors.DefaultSelector()
+            for fd in fds:
+                self._selector.register(fd, selectors.EVENT_READ)
+
+    def wait(self, timeout: float) -> list[int]:
+        """The descriptors readable within `timeout` seconds (waiting that long at most)."""
+        if self._epoll is not None:
+            return [fd for fd, _ in self._epoll.poll(timeout)]
+        return [key.fd for key, _ in self._selector.select(timeout)]
+
+    def forget(self, fd: int) -> None:
+        if self._epoll is not None:
+            self._epoll.unregister(fd)
+        else:
+            self._selector.unregister(fd)
+
+    def close(self) -> None:
+        (self._epoll or self._selector).close()

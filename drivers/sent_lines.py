@@ -45,6 +45,7 @@ class Wait(StrEnum):
 LONG_COMMANDS = frozenset({"G28", "G29", "G33", "G34", "G35", "G4", "G76", "M109", "M190",
                            "M191", "M303", "M400", "M48", "M226"})
 USER_WAIT_COMMANDS = frozenset({"M0", "M1", "M600", "M25", "M125"})
+_PLAIN_MOVES = frozenset({"G0 ", "G1 ", "G2 ", "G3 "})
 
 
 class SentLine(NamedTuple):
@@ -63,6 +64,8 @@ class SentLine(NamedTuple):
 
 
 def waits_for(command: str) -> Wait:
+    if command[:3] in _PLAIN_MOVES:
+        return Wait.QUICK  # most lines of a job: no need to parse the code
     code = command_code(command)
     return Wait.USER if code in USER_WAIT_COMMANDS else Wait.LONG if code in LONG_COMMANDS \
         else Wait.QUICK

@@ -9,10 +9,13 @@ reach past the part.
 """
 from __future__ import annotations
 
-import numpy as np
+from typing import TYPE_CHECKING
 
 from slicer.errors import SliceError
 from slicer.settings import MachineSpec, SliceSettings
+
+if TYPE_CHECKING:  # numpy only names a type here: `adahost print job.gcode` never loads it
+    import numpy as np
 
 # mm: moves this close to the volume's edge are inside (float noise of the offsets)
 EDGE_EPS = 1e-6
