@@ -16,6 +16,7 @@ asserts nothing. Runs the firmware only for the excerpts' own seconds and stops 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -32,6 +33,30 @@ def calibration() -> tuple[list[str], float]:
     for i in range(4):
         lines.append(f"G1 X{110 if i % 2 == 0 else 20} F6000")
     return lines, 4 * (90 / 100 + 100 / 3000)
+
+
+def calibrations() -> list[tuple[str, list[str], float]]:
+    """Cases with a known answer that tell the firmware's clocks apart (the times assume
+    accel 3000; `analytic` is the motion alone, from rest to rest):
+    - dwell: G4 P5000, the millis clock and the command overhead, no stepping;
+    - first move: one short move, so the planner's wait before it starts an empty queue
+      (BLOCK_DELAY_FOR_1ST_MOVE) and the overhead show against 0.133 s of motion;
+    - cruise: 268.7 mm at 20 mm/s, 99.95 % of it at constant speed: the stepper's time scale;
+    - reversals: 100 moves of 2 mm at up to 100 mm/s, each from and to rest: almost all
+      acceleration (triangles peaking at 77 mm/s);
+    - calibration: the four 90 mm moves above."""
+    def from_rest(d: float, v: float, a: float = 3000.0) -> float:
+        return 2 * math.sqrt(d / a) if d < v * v / a else d / v + v / a
+
+    diagonal = math.hypot(190, 190)
+    reversals = ["G92 X100 Y100 Z10 E0"] + [f"G1 X{102 if i % 2 == 0 else 100} F6000"
+                                             for i in range(100)]
+    cal, analytic = calibration()
+    return [("dwell", ["G92 X5 Y5 Z10 E0", "G4 P5000"], 5.0),
+            ("first move", ["G92 X5 Y5 Z10 E0", "G1 X15 F6000"], from_rest(10, 100)),
+            ("cruise", ["G92 X5 Y5 Z10 E0", "G1 X195 Y195 F1200"], from_rest(diagonal, 20)),
+            ("reversals", reversals, 100 * from_rest(2, 100)),
+            ("calibration", cal, analytic)]
 
 
 def model_gcode(name: str) -> list[str]:
@@ -105,13 +130,14 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=15.0)
     parser.add_argument("--where", type=float, default=0.5)
     parser.add_argument("--no-firmware", action="store_true")
+    parser.add_argument("--calibrate", action="store_true",
+                        help="the dwell, first-move, cruise and reversal cases first, and the "
+                        "model excerpts read against the time scale and delay they show")
     parser.add_argument("--gcode", action="append", default=[],
                         help="NAME=FILE: an excerpt file of your own (G92 first line)")
     args = parser.parse_args()
 
-    cases = []
-    cal, analytic = calibration()
-    cases.append(("calibration", cal, analytic))
+    cases = list(calibrations()) if args.calibrate else [("calibration", *calibration())]
     for name in [m for m in args.models.split(",") if m]:
         lines = model_gcode(name)
         cases.append((name, excerpt(lines, args.seconds, args.where), None))
@@ -138,13 +164,35 @@ def main() -> None:
         f = f"{fw:9.3f}" if fw else f"{'-':>9}"
         r1 = f"{est / fw:7.4f}" if fw else f"{'-':>7}"
         r2 = f"{sim / fw:7.4f}" if fw else f"{'-':>7}"
-        print(f"{name:12} {n:6d} {a} {est:9.3f} {sim:9.3f} {f} {r1} {r2} {est / sim:7.4f}",
-              flush=True)
-    calibration_fw = results[0][5]
-    if calibration_fw and abs(results[0][2] / calibration_fw - 1) > 0.01:
-        print(f"the firmware ran the analytic case at {results[0][2] / calibration_fw:.3f}x real "
+        r3 = f"{est / sim:7.4f}" if sim else f"{'-':>7}"
+        print(f"{name:12} {n:6d} {a} {est:9.3f} {sim:9.3f} {f} {r1} {r2} {r3}", flush=True)
+    if args.calibrate and all(row[5] for row in results):
+        corrected(results)
+    cal_row = next(row for row in results if row[0] == "calibration")
+    calibration_fw = cal_row[5]
+    analytic = cal_row[2]
+    if calibration_fw and abs(analytic / calibration_fw - 1) > 0.01:
+        print(f"the firmware ran the analytic case at {analytic / calibration_fw:.3f}x real "
               "time: it does not keep real time on this machine now, so the est/fw ratios above "
               "are no verdict")
+
+
+def corrected(results: list) -> None:
+    """The excerpts against the firmware with its own delay and time scale taken out: the delay
+    from the first-move case (firmware time less the motion), the scale from the cruise case
+    (its time less that delay, over its motion)."""
+    by_name = {row[0]: row for row in results}
+    delay = by_name["first move"][5] - by_name["first move"][2]
+    scale = (by_name["cruise"][5] - delay) / by_name["cruise"][2]
+    print(f"firmware: dwell {by_name['dwell'][5] - 5.0:+.4f} s against 5 s; delay before a "
+          f"first move {delay:.4f} s; stepping time scale {scale:.4f} (cruise)")
+    print(f"{'excerpt':12} {'est':>9} {'fw corr':>9} {'est/corr':>8}  "
+          "(corr = (fw - delay) / scale)")
+    for name, _, analytic, est, _, fw in results:
+        if name in ("dwell", "first move", "cruise"):
+            continue
+        fixed = (fw - delay) / scale
+        print(f"{name:12} {est:9.3f} {fixed:9.3f} {est / fixed:8.4f}")
 
 
 if __name__ == "__main__":
