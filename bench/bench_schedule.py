@@ -4,17 +4,20 @@
 Per model and strategy (uniform, paper, cusp, combined): the layer count; the schedule's cost
 on a freshly placed mesh whose facet table is built (slice_sections builds and shares it, so
 this is what the schedule adds to a slicing), best of 3, and again on the same mesh (every
-per-mesh table cached); that cost as a share of slicing the part with uniform layers through
+per-mesh table cached); the first schedule in a fresh process ("cold": every lazy import it
+needs counted, the mesh loaded and its facet table built first); that cost as a share of slicing the part with uniform layers through
 the whole pipeline (the paper's Table 3: +2 %); the whole pipeline's time with that schedule
 (more layers cost more walls and infill, not only the schedule) and the estimated print time;
 the staircase error (slicer.report.staircase: volume between the part and its layer prisms) by the
 "facets" method and the "exact" reference, their ratio, and each against uniform.
 Times are CPU seconds of this process (the machine is shared; wall time would count others).
-Usage: .venv/bin/python bench/bench_schedule.py [--no-slice] [--no-exact] [--samples N] [STL ...]
+Usage: .venv/bin/python bench/bench_schedule.py [--no-slice] [--no-exact] [--samples N]
+       [--strategies uniform,paper,optimal] [STL ...]
 """
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -58,6 +61,34 @@ def schedule_cost(raw, machine, settings):
     return fresh, again, layers
 
 
+COLD = """
+import sys, time
+from host.config import load_printer
+from slicer.intersect import facet_table
+from slicer.mesh import load_stl, orient, place_on_bed
+from slicer.schedule import build_schedule
+from slicer.settings import SliceSettings
+strategy = sys.argv[2]
+mesh = place_on_bed(orient(load_stl(sys.argv[1])), load_printer("generic_marlin").machine)
+facet_table(mesh)
+settings = SliceSettings(adaptive=strategy != "uniform",
+                         strategy=strategy if strategy != "uniform" else "paper")
+start = time.process_time()
+build_schedule(mesh, settings)
+print(time.process_time() - start)
+"""
+
+
+def cold_cost(path: Path, strategy: str) -> float:
+    """CPU seconds of the first schedule in a fresh process (imports included), best of 2."""
+    import subprocess
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return min(float(subprocess.run([sys.executable, "-c", COLD, str(path), strategy],
+                                    capture_output=True, text=True, check=True, env=env
+                                    ).stdout.split()[-1]) for _ in range(2))
+
+
 def slice_seconds(mesh, settings, machine):
     """Full pipeline CPU time and estimated print time for the part sliced with `settings`."""
     from slicer.pipeline import slice_mesh
@@ -71,7 +102,8 @@ def hms(seconds: float) -> str:
     return f"{h}h{rest // 60:02d}m"
 
 
-def bench(path: Path, machine, do_slice: bool, do_exact: bool, samples: int) -> None:
+def bench(path: Path, machine, do_slice: bool, do_exact: bool, samples: int,
+          strategies=STRATEGIES) -> None:
     raw = load_stl(path)
     mesh = place_on_bed(orient(raw), machine)
     print(f"\n{path.stem}: {mesh.facet_count} facets, {mesh.extents[2]:.2f} mm tall")
@@ -82,14 +114,17 @@ def bench(path: Path, machine, do_slice: bool, do_exact: bool, samples: int) -> 
         print(f"  uniform slicing (whole pipeline): {base_slice:.2f} s CPU, "
               f"estimated print {hms(base_print)}")
     print(f"  {'strategy':<9} {'layers':>6} {'sched ms':>8} {'% slice':>7} {'again ms':>8} "
+          f"{'cold ms':>7} {'cold %':>6} "
           f"{'slice s':>7} {'print':>6} {'facets':>8} {'exact':>8} {'f/e':>5} "
           f"{'f/unif':>6} {'e/unif':>6}")
     base = {}
     timing = {}
-    for strategy in STRATEGIES:
+    for strategy in strategies:
         settings = settings_for(strategy)
         fresh, again, layers = schedule_cost(raw, machine, settings)
         share = f"{100 * fresh / base_slice:6.2f}%" if base_slice else f"{'-':>7}"
+        cold = cold_cost(path, strategy)
+        cold_share = f"{100 * cold / base_slice:5.2f}%" if base_slice else f"{'-':>6}"
         printed, sliced = "-", "-"
         if do_slice and strategy != "uniform":
             whole, printing = slice_seconds(raw, settings, machine)
@@ -103,6 +138,7 @@ def bench(path: Path, machine, do_slice: bool, do_exact: bool, samples: int) -> 
         if strategy == "uniform":
             base = {"facets": facets, "exact": exact}
         print(f"  {strategy:<9} {len(layers):>6} {1e3 * fresh:>8.1f} {share} {1e3 * again:>8.1f} "
+              f"{1e3 * cold:>7.1f} {cold_share} "
               f"{sliced:>7} {printed:>6} {facets:>8.2f} {exact:>8.2f} {facets / exact:>5.3f} "
               f"{facets / base['facets']:>6.2f} {exact / base['exact']:>6.2f}")
     t_f, t_e = timing["uniform"]
@@ -119,6 +155,8 @@ def main() -> None:
                         help="skip the exact staircase (symmetric differences, the slow one)")
     parser.add_argument("--samples", type=int, default=4,
                         help="section heights per layer for the exact staircase (default 4)")
+    parser.add_argument("--strategies", default=",".join(STRATEGIES),
+                        help="comma-separated, uniform first (default: all)")
     args = parser.parse_args()
     paths = args.stls or sorted(MODELS.glob("*.stl"))
     if not paths:
@@ -126,7 +164,8 @@ def main() -> None:
         return
     machine = load_printer("generic_marlin").machine
     for path in paths:
-        bench(path, machine, not args.no_slice, not args.no_exact, args.samples)
+        bench(path, machine, not args.no_slice, not args.no_exact, args.samples,
+              args.strategies.split(","))
 
 
 if __name__ == "__main__":

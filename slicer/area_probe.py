@@ -46,6 +46,7 @@ class AreaProbe:
         self.heights, rank = distinct(mesh.vertices[:, 2])
         n = len(table.z)
         ranks = rank[table.corners.T]  # (3, F) height ranks of lo, mid, hi
+        self.corner_ranks = ranks  # slicer.schedule.staircase_cost sums its events by them
         x0, x1, x2 = (table.xy[:, i, 0] for i in range(3))
         y0, y1, y2 = (table.xy[:, i, 1] for i in range(3))
         z0, z1, z2 = (table.z[:, i] for i in range(3))

@@ -334,3 +334,29 @@ def test_time_budget_is_met_by_the_full_estimate_and_beats_the_paper():
     assert fit.met and result.stats.time_s <= paper.stats.time_s * (1 + 1e-9)
     assert result.stats.time_s == pytest.approx(fit.estimated.total)
     assert error(result.mesh, result.layers) <= error(paper.mesh, paper.layers) * (1 + TOL)
+
+
+def test_every_price_of_one_pass_is_the_shortest_path_that_price_alone_gives():
+    """slicer.schedule.layer_dag solves many prices at once; each column is the plain
+    Bellman-Ford shortest path at that price, on random resources."""
+    graph = graph_of(part("cone"))
+    rng = np.random.default_rng(3)
+    resource = rng.uniform(0.5, 2.0, len(graph.cost))
+    prices = np.r_[0.0, np.geomspace(1e-3, 10.0, 6)]
+    found = graph.solve_many(prices, resource)
+    n = len(graph.z)
+    for price, solution in zip(prices, found):
+        weight = graph.cost + price * resource + graph._tie
+        dist = np.full(n, np.inf)
+        dist[0] = 0.0
+        for _ in range(n):  # relax every edge until nothing changes (edges are i < j)
+            nxt = dist.copy()
+            np.minimum.at(nxt, graph.j, dist[graph.i] + weight)
+            if np.array_equal(nxt, dist):
+                break
+            dist = nxt
+        value = solution.error + price * solution.resource + graph._tie * solution.count
+        assert value == pytest.approx(dist[-1], rel=1e-12)
+        assert solution.price == price
+        assert solution.nodes[0] == 0 and solution.nodes[-1] == n - 1
+        assert np.all(graph.i[solution.edges] == solution.nodes[:-1])

@@ -63,8 +63,8 @@ def pareto(raw_mesh, settings, machine, chosen_name: str = "chosen") -> dict:
     layer_s = model(0.5 * (graph.z[graph.i] + graph.z[graph.j]))
     top = graph._big_price(layer_s)
     curve, seen = [], set()
-    for price in np.r_[0.0, np.geomspace(top * 1e-9, top, CURVE_PRICES - 1)]:
-        s = graph.solve(float(price), layer_s)
+    for s in graph.solve_many(np.r_[0.0, np.geomspace(top * 1e-9, top, CURVE_PRICES - 1)],
+                              layer_s):
         if s.count not in seen:
             seen.add(s.count)
             curve.append(Point("optimal", s.count, s.resource + overhead, s.error,

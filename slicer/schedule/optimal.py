@@ -3,7 +3,7 @@
 The error is the project's one staircase measure (slicer.report.staircase, "facets"), priced
 per candidate layer by slicer.schedule.staircase_cost. The schedule is a path through a graph:
 
-- nodes are candidate boundaries, per portion between feature heights (so every flat face and
+- nodes are candidate boundaries (slicer.schedule.candidates), per portion between feature heights (so every flat face and
   region limit stays on a boundary) a grid of th_min / GRID steps from the portion's bottom and
   from its top, the equal splits of the portion, and any reference boundaries given (the
   paper's schedule: so the optimum over the candidates is never worse than it);
@@ -13,7 +13,8 @@ per candidate layer by slicer.schedule.staircase_cost. The schedule is a path th
   target if one is set; a fixed first layer is the only edge out of the bed.
 
 Least error for a budget on a resource (layer count, or estimated time per layer) is a shortest
-path with Lagrangian prices: weight = error + price x resource, solved by scipy's Dijkstra. The
+path with Lagrangian prices: weight = error + price x resource, solved for several prices per
+pass by slicer.schedule.layer_dag (a numpy DP over the height-ordered DAG). The
 price is searched over the lower convex hull of (resource, error) (each step the price at which
 the two bracketing solutions cost the same, so every step finds a new hull vertex or proves
 there is none between them). For the layer count the cost is Monge (see staircase_cost), the
@@ -25,19 +26,19 @@ brute force; the candidate grid bounds how far that is from the continuous optim
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
 from slicer.errors import SliceError
 from slicer.layers import Layer
-from slicer.schedule.adaptive import SLACK, SLOPE_EPS, TOL, Portion, failure_cause
+from slicer.schedule.adaptive import TOL, Portion
+from slicer.schedule.candidates import allowed, candidates, edges, with_reference
 from slicer.schedule.probe import Probes
 from slicer.schedule.staircase_cost import layer_costs, slope_area
 
-GRID = 2  # candidate boundaries every th_min / GRID
-_SAME = 1e-7  # mm: candidates closer than this are one
-_MAX_STEPS = 60  # price search steps; each finds a new hull vertex, so far fewer are used
+_MAX_STEPS = 60  # price search passes; each finds a new hull vertex, so far fewer are used
+SPREAD = 8  # prices per pass of the search (one pass costs about the same for 1 or 16)
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,7 @@ class Solution:
     edges: np.ndarray  # edge indices
     error: float  # mm³
     resource: float  # layer count or seconds
+    price: float = 0.0  # the Lagrangian price it is optimal at (error per unit of resource)
 
     @property
     def count(self) -> int:
@@ -69,11 +71,11 @@ class LayerGraph:
                  reference: list[Layer] = (), merged: list[tuple[float, float]] = (),
                  max_cusp: float | None = None):
         self.portions = portions
-        z, owner, ends = _candidates(portions, [layer.top for layer in reference])
+        z, owner, ends = candidates(portions, [layer.top for layer in reference])
         self.z = z
-        i, j = _edges(portions, z, owner, ends)
-        i, j, is_reference = _with_reference(z, i, j, reference)
-        in_regions, under_cusp = _allowed(portions, probes, z, owner, i, j, max_cusp)
+        i, j = edges(portions, z, owner, ends)
+        i, j, is_reference = with_reference(z, i, j, reference)
+        in_regions, under_cusp = allowed(portions, probes, z, owner, i, j, max_cusp)
         keep = (in_regions | is_reference) & under_cusp
         self.i, self.j = i[keep], j[keep]
         self.owner = owner[self.i]
@@ -85,23 +87,34 @@ class LayerGraph:
         self.indptr = np.concatenate([[0], np.cumsum(counts)])
         # "fewest layers among equal errors", and no zero weight (csgraph drops those)
         self._tie = 1e-9 * max(float(self.cost.max(initial=0.0)), 1e-9)
+        self._dag = None  # built on the first solve
+        kept_reference = is_reference[keep]
+        # the reference's error and edges: the price search's first guess
+        self.reference_edges = np.flatnonzero(kept_reference) if len(reference) else None
 
     def solve(self, price: float, resource: np.ndarray) -> Solution:
         """The least error + price x resource path from the bottom to the top."""
-        from scipy.sparse import csr_matrix
-        from scipy.sparse.csgraph import dijkstra
+        return self.solve_many([price], resource)[0]
 
-        n = len(self.z)
-        weight = self.cost + price * resource + self._tie
-        graph = csr_matrix((weight, self.j, self.indptr), shape=(n, n))
-        dist, pred = dijkstra(graph, directed=True, indices=0, return_predecessors=True)
-        if not np.isfinite(dist[-1]):
+    def solve_many(self, prices, resource: np.ndarray) -> list[Solution]:
+        """`solve` at each price, in one pass over the graph (slicer.schedule.layer_dag)."""
+        if self._dag is None:
+            from slicer.schedule.layer_dag import LayerDag
+
+            self._dag = LayerDag(len(self.z), self.i, self.j)
+        prices = np.asarray(prices, dtype=float)
+        weight = (self.cost + self._tie)[:, None] + resource[:, None] * prices[None, :]
+        dist, last = self._dag.shortest(weight)
+        if not np.isfinite(dist[-1, 0]):
             raise SliceError("no schedule meets the limits: the thickness range, tolerance "
                              "regions or cusp target leave a stretch of the part unlayered")
-        nodes = [n - 1]
-        while nodes[-1] != 0:
-            nodes.append(int(pred[nodes[-1]]))
-        return self._path(np.array(nodes[::-1]), resource)
+        out = []
+        for k, price in enumerate(prices.tolist()):
+            edges = self._dag.path(last[:, k])
+            nodes = np.r_[self.i[edges[:1]], self.j[edges]]
+            out.append(Solution(nodes, edges, float(self.cost[edges].sum()),
+                                float(resource[edges].sum()), price))
+        return out
 
     def _path(self, nodes: np.ndarray, resource: np.ndarray) -> Solution | None:
         edge = self._edge_of(nodes[:-1], nodes[1:])
@@ -149,13 +162,18 @@ class LayerGraph:
                   ) -> Solution:
         """The least error with resource <= budget (the fewest resource if none fits);
         `counting`: the resource is the layer count (Monge: exact counts by splicing)."""
-        lo = self.solve(0.0, resource)  # least error, most resource
-        if lo.resource <= budget * (1 + TOL):
+        def fits(s: Solution) -> bool:
+            return s.resource <= budget * (1 + TOL)
+
+        guess = self._guess(resource, budget=budget)
+        lo, hi, others = self._ends(resource, guess)  # least error / least resource
+        if fits(lo):
             return lo
-        hi = self.solve(self._big_price(resource), resource)  # least resource
-        if hi.resource > budget * (1 + TOL):
+        if not fits(hi):
             return hi
-        lo, hi = self._search(resource, lo, hi, lambda s: s.resource <= budget * (1 + TOL))
+        lo, hi = _narrowed(lo, hi, others, fits)
+        exact = (lambda s: abs(s.resource - budget) < 0.5) if counting else None
+        lo, hi = self._search(resource, lo, hi, fits, exact, aim=("resource", budget))
         if counting and hi.resource < budget - 0.5:  # a count inside a hull segment
             return self.spliced(hi, lo, int(round(budget)), resource) or hi
         if not counting:
@@ -199,37 +217,125 @@ class LayerGraph:
 
     def fewest_within(self, resource: np.ndarray, max_error: float) -> Solution:
         """The least resource whose error is at most max_error (the least error if none)."""
-        lo = self.solve(0.0, resource)
-        if lo.error > max_error:
-            return lo
-        hi = self.solve(self._big_price(resource), resource)
-        if hi.error <= max_error:
-            return hi
-        return self._search(resource, lo, hi, lambda s: s.error > max_error)[0]
+        def too_coarse(s: Solution) -> bool:
+            return s.error > max_error
+
+        lo, hi, others = self._ends(resource, self._guess(resource, error=max_error))
+        if too_coarse(lo) or not too_coarse(hi):
+            return lo if too_coarse(lo) else hi
+        lo, hi = _narrowed(lo, hi, others, too_coarse)
+        return self._search(resource, lo, hi, too_coarse, aim=("error", max_error))[0]
 
     def _big_price(self, resource: np.ndarray) -> float:
         """A price at which one unit of resource outweighs any error a path can have."""
         return 2.0 * float(self.cost.sum()) / max(float(resource[resource > 0].min(initial=1)),
                                                  1e-12) + 1.0
 
+    def _guess(self, resource: np.ndarray, budget: float | None = None,
+               error: float | None = None) -> float | None:
+        """The price where the search starts: with error ~ 1 / resource about the reference
+        schedule (staircase error goes as layer thickness), the slope -dE/dR at the budget."""
+        if self.reference_edges is None or not len(self.reference_edges):
+            return None
+        ref_error = float(self.cost[self.reference_edges].sum())
+        ref_resource = float(resource[self.reference_edges].sum())
+        if not ref_error > 0 or not ref_resource > 0:
+            return None
+        if error is not None:
+            return error ** 2 / (ref_error * ref_resource) if error > 0 else None
+        return ref_error * ref_resource / budget ** 2 if budget and budget > 0 else None
+
+    def _ends(self, resource: np.ndarray, guess: float | None
+              ) -> tuple[Solution, Solution, list[Solution]]:
+        """The solutions at price 0 (least error) and at a price beyond any error (least
+        resource), and, in the same pass, at prices about the guess (or spread over all)."""
+        big = self._big_price(resource)
+        if guess is not None and 0 < guess < big:
+            spread = guess * 2.0 ** ((np.arange(SPREAD - 2) - (SPREAD - 3) / 2) / 2)
+        else:
+            spread = np.geomspace(big * 1e-12, big, SPREAD)[1:-1]
+        sols = self.solve_many(np.r_[0.0, big, spread], resource)
+        return sols[0], sols[1], sols[2:]
+
     def _search(self, resource, lo: Solution, hi: Solution,
-                goes_high: Callable[[Solution], bool]) -> tuple[Solution, Solution]:
-        """Walk the hull between lo (more resource) and hi (less): each step solves at the
-        price where both cost the same; a solution on the far side of it is a new vertex."""
+                goes_high: Callable[[Solution], bool],
+                done: Callable[[Solution], bool] | None = None,
+                aim: tuple[str, float] | None = None) -> tuple[Solution, Solution]:
+        """Walk the hull between lo (more resource) and hi (less): each pass solves at the
+        price where both cost the same (a solution on the far side of it is a new vertex; none
+        means they are neighbours) and, in the same pass, at prices about where the budget
+        `aim` (attribute, value) lies, interpolated log-log between lo's and hi's; the nearest
+        solutions on either side become lo and hi. `done(hi)` ends it early."""
         for _ in range(_MAX_STEPS):
             if lo.resource - hi.resource <= 1e-12 * max(lo.resource, 1.0):
                 break
+            if done is not None and done(hi):
+                break
             price = (hi.error - lo.error) / (lo.resource - hi.resource)
-            mid = self.solve(price, resource)
+            sols = self.solve_many(np.r_[price, _aimed(lo, hi, price, aim)], resource)
+            mid = sols[0]
             bound = hi.error + price * hi.resource
             value = mid.error + price * mid.resource
             if value >= bound - 1e-9 * max(abs(bound), 1e-9) - self._tie * (mid.count + 1):
                 break  # lo and hi are neighbours on the hull
-            if goes_high(mid):
-                hi = mid
-            else:
-                lo = mid
+            lo, hi = _narrowed(lo, hi, sols, goes_high)
         return lo, hi
+
+
+def _aimed(lo: Solution, hi: Solution, tie: float, aim: tuple[str, float] | None
+           ) -> np.ndarray:
+    """SPREAD - 1 prices strictly between lo's and hi's, clustered where the aimed value
+    is expected (log price linear in its log between the two), else spread evenly."""
+    low = lo.price if lo.price > 0 else tie * 1e-3
+    high = min(hi.price, tie * 1e3)
+    if not high > low:
+        return np.zeros(0)
+    centre = np.sqrt(low * high)
+    if aim is not None:
+        centre = _interpolated(lo, hi, aim, centre, tie)
+        centre = min(max(centre, low), high)
+    # about the centre, over a tenth of the bracket (at most +-5 %): the search's later
+    # passes have the tie price to make progress with, these are to land on the budget
+    width = min(0.1 * np.log(high / low), 0.05)
+    prices = centre * np.exp(width * np.linspace(-1, 1, SPREAD - 1))
+    return prices[(prices > low) & (prices < high)]
+
+
+def _interpolated(lo: Solution, hi: Solution, aim: tuple[str, float], default: float,
+                  tie: float) -> float:
+    """The price where the aimed value is expected: price ~ value^-k through lo and hi when
+    both prices make a plausible k (staircase error ~ 1 / layers: k = 2 for the resource,
+    k = 2 for the error too), else k = 2 from the one nearer the target (the other may be
+    the price beyond any error, or 0)."""
+    name, target = aim
+    a, b = getattr(lo, name), getattr(hi, name)
+    if not min(a, b, target) > 0 or a == b:
+        return default
+    if lo.price > 0 and hi.price > 0:
+        k = np.log(hi.price / lo.price) / abs(np.log(a / b))
+        if 0.5 <= k <= 8:
+            t = np.log(target / a) / np.log(b / a)
+            return lo.price * (hi.price / lo.price) ** t
+    usable = [s for s in (lo, hi) if tie * 1e-3 < s.price < tie * 1e3]
+    if not usable:
+        return default
+    near = min(usable, key=lambda s: abs(np.log(target / getattr(s, name))))
+    value = getattr(near, name)
+    sign = 1.0 if name == "resource" else -1.0  # more resource, lower price; more error, higher
+    return near.price * (value / target) ** (2.0 * sign)
+
+
+def _narrowed(lo: Solution, hi: Solution, sols: list[Solution],
+              goes_high: Callable[[Solution], bool]) -> tuple[Solution, Solution]:
+    """The bracket (lo, hi) tightened by other hull solutions: the high side's one with the
+    most resource, the low side's with the least."""
+    for s in sols:
+        if goes_high(s):
+            if s.resource > hi.resource:
+                hi = s
+        elif s.resource < lo.resource:
+            lo = s
+    return lo, hi
 
 
 def optimal_layers(mesh, portions: list[Portion], probes: Probes, budget: Budget,
@@ -259,101 +365,3 @@ def optimal_layers(mesh, portions: list[Portion], probes: Probes, budget: Budget
     else:
         solution = graph.at_budget(ones, float(max(len(reference), 1)), counting=True)
     return graph.layers(solution), graph
-
-
-def _candidates(portions: list[Portion], extra: list[float]
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Sorted candidate heights, each one's portion (the top node: -1), and per portion the
-    index of its top node."""
-    extra = np.sort(np.asarray(extra, dtype=float))
-    zs, owners, ends = [], [], []
-    count = 0
-    for k, p in enumerate(portions):
-        if p.fixed:
-            inner = np.zeros(0)
-        else:
-            lim = p.limits
-            length = p.hi - p.lo
-            step = lim.th_min / GRID
-            grid = step * np.arange(1, int(np.floor(length / step + TOL)) + 1)
-            n0 = max(1, int(np.ceil(length / lim.th_max - TOL)))
-            splits = np.concatenate([length * np.arange(1, n) / n for n in (n0, n0 + 1)])
-            inside = extra[(extra > p.lo) & (extra < p.hi)] - p.lo
-            inner = np.sort(np.concatenate([grid, splits, inside]))
-            inner = inner[(inner > _SAME) & (inner < length - _SAME)] + p.lo
-            if len(inner):
-                inner = inner[np.r_[True, np.diff(inner) > _SAME]]
-        zs.append(np.concatenate([[p.lo], inner]))
-        owners.append(np.full(len(inner) + 1, k))
-        count += len(inner) + 1
-        ends.append(count)  # the next portion's first node is this one's top
-    zs.append([portions[-1].hi])
-    owners.append([-1])
-    return np.concatenate(zs), np.concatenate(owners).astype(int), np.array(ends)
-
-
-def _edges(portions: list[Portion], z: np.ndarray, owner: np.ndarray, ends: np.ndarray
-           ) -> tuple[np.ndarray, np.ndarray]:
-    """Every (i, j) layer of allowed thickness inside one portion, sorted by i then j."""
-    nodes = np.flatnonzero(owner >= 0)
-    p = owner[nodes]
-    th_min = np.array([q.limits.th_min for q in portions])[p]
-    th_max = np.array([q.limits.th_max for q in portions])[p]
-    fixed = np.array([q.fixed is not None for q in portions])[p]
-    zi = z[nodes]
-    first = np.searchsorted(z, zi + th_min * (1 - TOL) - SLACK, side="left")
-    last = np.minimum(np.searchsorted(z, zi + th_max * (1 + TOL) + SLACK, side="right"),
-                      ends[p] + 1)
-    first = np.where(fixed, ends[p], first)  # a fixed layer spans its portion
-    last = np.where(fixed, ends[p] + 1, last)
-    counts = np.maximum(last - first, 0)
-    i = np.repeat(nodes, counts)
-    j = np.repeat(first, counts) + np.arange(len(i)) - np.repeat(np.cumsum(counts) - counts,
-                                                                 counts)
-    return i, j
-
-
-def _with_reference(z: np.ndarray, i: np.ndarray, j: np.ndarray, reference: list[Layer]
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The reference schedule's layers as edges too (so it stays a feasible path), and which
-    edges they are."""
-    n = len(z)
-    if not len(reference):
-        return i, j, np.zeros(len(i), dtype=bool)
-    bottoms = np.array([layer.bottom for layer in reference])
-    tops = np.array([layer.top for layer in reference])
-    b = np.clip(np.searchsorted(z, bottoms - _SAME), 0, n - 1)
-    t = np.clip(np.searchsorted(z, tops - _SAME), 0, n - 1)
-    ok = (np.abs(z[b] - bottoms) <= _SAME) & (np.abs(z[t] - tops) <= _SAME) & (t > b)
-    ref_keys = np.sort(b[ok] * n + t[ok])
-    keys = np.concatenate([i * n + j, ref_keys])  # i * n + j: sorted by i, then j
-    order = np.argsort(keys, kind="stable")
-    keys, is_ref = keys[order], order >= len(i)
-    first = np.r_[True, np.diff(keys) > 0]
-    # a duplicate key is a generated edge followed by the same reference edge
-    is_ref = np.logical_or.reduceat(is_ref, np.flatnonzero(first))
-    keys = keys[first]
-    return keys // n, keys % n, is_ref
-
-
-def _allowed(portions: list[Portion], probes: Probes, z: np.ndarray, owner: np.ndarray,
-             i: np.ndarray, j: np.ndarray, max_cusp: float | None
-             ) -> tuple[np.ndarray, np.ndarray]:
-    """Edges that pass the regions' criteria, and the cusp target. A layer that cannot be
-    halved without going under th_min passes both, as the paper keeps a failing layer it
-    cannot halve; a fixed first layer always does."""
-    p = owner[i]
-    bottom, top = z[i], z[j]
-    th_min = np.array([q.limits.th_min for q in portions])[p]
-    fixed = np.array([q.fixed is not None for q in portions])[p]
-    free = fixed | (top - bottom < 2 * th_min * (1 - TOL))
-    in_regions = np.ones(len(i), dtype=bool)
-    regional = [replace(q, limits=replace(q.limits, criteria=tuple(
-        c for c in q.limits.criteria if c.region is not None))) for q in portions]
-    if any(q.limits.criteria for q in regional):
-        in_regions = failure_cause(regional, probes, bottom, top, p) == ""
-    under_cusp = np.ones(len(i), dtype=bool)
-    if max_cusp is not None:
-        slope = probes[None].max_slope(bottom + SLOPE_EPS, top - SLOPE_EPS)
-        under_cusp = (top - bottom) * slope <= max_cusp * (1 + TOL)
-    return in_regions | free, under_cusp | free

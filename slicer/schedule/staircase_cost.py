@@ -15,11 +15,13 @@ holding it, as the measure counts it.
 G is exact, per facet the piecewise quadratic area fraction the measure uses (area_below):
 (z - z0)^2 / (S w1) on the lower half (z0, z1], 1 - (z2 - z)^2 / (S w2) on the upper half
 (z1, z2], with S = z2 - z0. Tall facets (S >= SHORT, no half thinner than NARROW but flat) are
-summed as prefix sums of the halves' polynomial coefficients over the sorted queries, about the
+summed once per mesh as prefix sums of the halves' polynomial coefficients over the distinct
+vertex heights that slicer.area_probe sorts anyway (the paper's schedule builds it), about the
 part's mid-height (coefficients up to ~w / (SHORT NARROW), so the sums' rounding stays
-~1e-5 mm² on 3DBenchy); short facets, whose coefficients are ~1/S^2, directly on the few
-(facet, query) pairs inside their span. A search over many layer counts then prices each candidate layer
-from two lookups.
+~1e-5 mm² on 3DBenchy): G at a height is then one search among the vertex heights. Short
+facets, whose coefficients are ~1/S^2, are summed directly on the few (facet, query) pairs
+inside their span. A search over many layer counts then prices each candidate layer from two
+lookups.
 
 This cost is Monge: for a <= a' <= b <= b', cost(a, b) + cost(a', b') <= cost(a, b') +
 cost(a', b) (the difference is (b'-b)(G(a')-G(a)) + (a'-a)(G(b')-G(b)) >= 0, G increasing), so
@@ -51,34 +53,46 @@ class SlopeArea:
         projected = 0.5 * np.abs((xy[:, 1, 0] - x0) * (xy[:, 2, 1] - y0)
                                  - (xy[:, 1, 1] - y0) * (xy[:, 2, 0] - x0))
         lo, mid, hi = z[:, 0], z[:, 1], z[:, 2]
-        sloped = np.flatnonzero((hi - lo > FLAT_TOL) & (projected > 0))
-        lo, mid, hi = lo[sloped], mid[sloped], hi[sloped]
-        self.z = z[sloped]
-        self.weight = projected[sloped]
-        self.total = float(self.weight.sum())
         w1, w2 = mid - lo, hi - mid
-        self._short = ((hi - lo < SHORT) | ((w1 > 0) & (w1 < NARROW))
-                       | ((w2 > 0) & (w2 < NARROW)))
-        self._short_z, self._short_w = self.z[self._short], self.weight[self._short]
-        self._origin = 0.5 * float(mid.min() + mid.max()) if len(mid) else 0.0
-        self._tall_terms()
+        sloped = (hi - lo > FLAT_TOL) & (projected > 0)
+        short = sloped & ((hi - lo < SHORT) | ((w1 > 0) & (w1 < NARROW))
+                          | ((w2 > 0) & (w2 < NARROW)))
+        self.total = float(projected[sloped].sum())
+        self._short_z, self._short_w = z[short], projected[short]
+        self._origin = 0.5 * float(mid[sloped].min() + mid[sloped].max()) if sloped.any() else 0.0
+        self._tall_sums(mesh, sloped & ~short, projected, w1, w2)
 
-    def _tall_terms(self) -> None:
-        """Per tall facet three events, at z0, z1 and z2, each adding coefficients of
-        c0 + c1 u + c2 u^2 (u = z - origin) for the queries above it: the lower piece
-        k1 (u - z0)^2 from z0, swapped at z1 for w + k2 (z2 - u)^2, which leaves w above z2."""
-        z, w = self.z[~self._short] - self._origin, self.weight[~self._short]
-        z0, z1, z2 = z[:, 0], z[:, 1], z[:, 2]
-        span = z2 - z0
-        w1, w2 = z1 - z0, z2 - z1
+    def _tall_sums(self, mesh, tall: np.ndarray, projected: np.ndarray, w1: np.ndarray,
+                   w2: np.ndarray) -> None:
+        """Prefix sums, over the mesh's distinct vertex heights (slicer.area_probe keeps them
+        and each corner's rank), of the tall facets' three events: at z0 the lower piece
+        k1 (u - z0)^2 starts, at z1 it gives way to w + k2 (z2 - u)^2, which leaves w above
+        z2; each adds coefficients of c0 + c1 u + c2 u^2 (u = z - origin) to the heights
+        above it."""
+        from slicer.area_probe import area_probe
+
+        probe = area_probe(mesh)
+        self._heights = probe.heights
+        # every facet, the others with weight 0: cheaper than gathering the tall ones
+        ranks = probe.corner_ranks
+        z = facet_table(mesh).z
+        w, a, b = np.where(tall, projected, 0.0), w1, w2
+        z0, z2 = z[:, 0] - self._origin, z[:, 2] - self._origin
         with np.errstate(divide="ignore", invalid="ignore"):
-            k1 = np.where(w1 > 0, w / (span * w1), 0.0)
-            k2 = np.where(w2 > 0, -w / (span * w2), 0.0)
-        lower = (k1 * z0 ** 2, -2 * k1 * z0, k1)
-        upper = (k2 * z2 ** 2, -2 * k2 * z2, k2)
-        self._events = np.concatenate([z0, z1, z2])
-        self._coeffs = [np.concatenate([lo, up - lo + (w if c == 0 else 0.0), -up])
-                        for c, (lo, up) in enumerate(zip(lower, upper))]
+            k1 = np.where(tall & (a > 0), w / ((a + b) * a), 0.0)
+            k2 = np.where(tall & (b > 0), -w / ((a + b) * b), 0.0)
+        lower = (k1 * z0 * z0, -2 * k1 * z0, k1)
+        upper = (k2 * z2 * z2, -2 * k2 * z2, k2)
+        slots = len(self._heights)
+        sums = np.zeros((3, slots + 1))
+        for c in range(3):
+            rise = upper[c] - lower[c] + (w if c == 0 else 0.0)
+            sums[c, 1:] = (np.bincount(ranks[0], weights=lower[c], minlength=slots)
+                           + np.bincount(ranks[1], weights=rise, minlength=slots)
+                           - np.bincount(ranks[2], weights=upper[c], minlength=slots))
+        # slot g: every event at a height of rank < g, i.e. below a query between heights
+        # g-1 and g (at a vertex height itself the pieces meet, so either side is exact)
+        self._sums = np.cumsum(sums, axis=1)
 
     def at(self, zs) -> np.ndarray:
         """G at each height of `zs` (any order)."""
@@ -86,11 +100,7 @@ class SlopeArea:
         order = np.argsort(zs)
         q = zs[order]
         u = q - self._origin
-        n = len(q) + 1
-        # no sort of the facets: each event lands in the bin of the first query above it
-        bins = np.searchsorted(u, self._events, side="right")
-        c0, c1, c2 = (np.cumsum(np.bincount(bins, weights=c, minlength=n))[:-1]
-                      for c in self._coeffs)
+        c0, c1, c2 = self._sums[:, np.searchsorted(self._heights, q, side="left")]
         out = c0 + u * (c1 + u * c2) + self._short_part(q)
         result = np.empty_like(out)
         result[order] = out

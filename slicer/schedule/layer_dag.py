@@ -1,0 +1,84 @@
+"""Shortest paths through the optimal strategy's layer graph, for many prices in one pass.
+
+The graph (slicer.schedule.optimal) is a DAG in height order: an edge is a layer from a lower
+candidate boundary to a higher one, never thinner than about th_min. Its shortest path is a
+dynamic programme over the nodes bottom to top, and it vectorises in two directions:
+
+- across prices: the optimal strategy's Lagrangian search asks the same graph for the best
+  path at several prices per layer or per second; each price is a column, so a pass answers
+  all of them (a pass costs about as much for 16 prices as for 1: the loop's cost is numpy's
+  call overhead, not arithmetic);
+- across a block of nodes none of which is another's predecessor (every edge is about th_min
+  long, so a block is the nodes of a ~th_min slab): the loop runs once per block, about
+  height / th_min times, each step one gather, one add and one min over padded predecessors.
+
+This replaces scipy's Dijkstra, whose first `import scipy.sparse.csgraph` alone cost ~0.3 s CPU,
+several times the whole schedule of 3DBenchy.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+class LayerDag:
+    """Edges (i[k], j[k]) with i < j, nodes 0..n-1 in topological (height) order; node 0 is
+    the source, node n-1 the target."""
+
+    def __init__(self, n: int, i: np.ndarray, j: np.ndarray):
+        self.n = n
+        self.src = np.asarray(i)
+        edges = len(self.src)
+        order = np.lexsort((i, j))  # by target, then source
+        target = np.asarray(j)[order]
+        indeg = np.bincount(target, minlength=n)
+        width = max(int(indeg.max(initial=0)), 1)
+        slot = np.arange(edges) - (np.cumsum(indeg) - indeg)[target]
+        # padded incoming lists: the missing ones are edge `edges` (weight inf) from node n
+        # (distance inf), so no mask is needed in the loop
+        self.in_edge = np.full((n, width), edges, dtype=np.intp)
+        self.in_edge[target, slot] = order
+        self.in_node = np.full((n, width), n, dtype=np.intp)
+        self.in_node[target, slot] = self.src[order]
+        latest = np.where(self.in_node < n, self.in_node, -1).max(axis=1)
+        self.blocks = [(block, self.in_node[block]) for block in _blocks(latest)]
+        self._src_list = self.src.tolist()
+
+    def shortest(self, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(distance from node 0, last edge of a shortest path) per node and price column, for
+        edge weights of shape (edges, prices); unreachable nodes have distance inf."""
+        prices = weights.shape[1]
+        padded = np.vstack([weights, np.full((1, prices), np.inf)])[self.in_edge]
+        dist = np.full((self.n + 1, prices), np.inf)
+        dist[0] = 0.0
+        take, least = dist.take, np.minimum.reduce
+        for block, nodes in self.blocks:
+            least(take(nodes, axis=0) + padded[block], axis=1, out=dist[block])
+        # the same sums again, so the minimum found in the loop is met exactly
+        slot = (dist[self.in_node] + padded).argmin(axis=1)
+        last = np.take_along_axis(self.in_edge, slot, axis=1)
+        return dist[:-1], last
+
+    def path(self, last: np.ndarray) -> np.ndarray:
+        """The edges of the shortest path to the target, bottom to top, from one column of
+        `shortest`'s last edges."""
+        back = last.tolist()
+        src = self._src_list
+        node, edges = self.n - 1, []
+        while node != 0:
+            edge = back[node]
+            edges.append(edge)
+            node = src[edge]
+        return np.array(edges[::-1], dtype=np.intp)
+
+
+def _blocks(latest: np.ndarray) -> list[slice]:
+    """Consecutive runs of nodes 1.. whose predecessors all lie before the run's first node."""
+    latest = latest.tolist()
+    out, start, n = [], 1, len(latest)
+    while start < n:
+        node = start + 1
+        while node < n and latest[node] < start:
+            node += 1
+        out.append(slice(start, node))
+        start = node
+    return out
