@@ -17,8 +17,8 @@ import typer
 
 from host.estimate_columns import (estimate_column, gcode_column, hms, thickness_figure,
                                    thickness_text)
-from host.slice_options import (AdaptiveOpt, AxisOpt, LayerHeightOpt, PresetOpt, ProfileOpt,
-                                RegionOpt, RotateOpt, SetOpt, StrategyOpt, SupportOpt)
+from host.slice_options import (AdaptiveOpt, AxisOpt, LayerHeightOpt, OrientOpt, PresetOpt,
+                                ProfileOpt, RegionOpt, RotateOpt, SetOpt, StrategyOpt, SupportOpt)
 
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print JSON for scripts instead of a table.")]
 GCODE_SUFFIXES = (".gcode", ".gco", ".g", ".nc")
@@ -36,6 +36,18 @@ def _resolve(profile, preset, layer_height, axis, rotate, adaptive, strategy, re
     adaptive_strategy = settings.strategy if settings.strategy != "uniform" else "paper"
     adaptive_settings = apply_overrides(settings, adaptive=True, strategy=adaptive_strategy)
     return printer, uniform, adaptive_settings
+
+
+def _oriented(part: Path, mesh, machine, uniform, adaptive_settings, how: str | None):
+    """(uniform, adaptive, choice): both schedules turned to the orientation --orient auto
+    chooses for the adaptive settings (the ones printed), choice None without --orient."""
+    from host.slice_options import oriented_settings
+
+    turned, choice = oriented_settings(part, adaptive_settings, machine, how, mesh=mesh)
+    if choice is None:
+        return uniform, adaptive_settings, None
+    update = {"axis": turned.axis, "rotate_deg": turned.rotate_deg}
+    return uniform.model_copy(update=update), turned, choice
 
 
 def _optimal_beside(adaptive_settings):
@@ -82,29 +94,41 @@ def estimate(part: Annotated[Path, typer.Argument(help="An STL to slice, or a G-
              layer_height: LayerHeightOpt = None, axis: AxisOpt = None, rotate: RotateOpt = None,
              adaptive: AdaptiveOpt = None, strategy: StrategyOpt = None,
              region: RegionOpt = None, set_: SetOpt = None, support: SupportOpt = None,
-             as_json: JsonOpt = False) -> None:
+             orient_how: OrientOpt = None, as_json: JsonOpt = False) -> None:
     """Print time, filament and cost: uniform and adaptive side by side (one column for G-code)."""
+    from host.slice_options import check_orient, orientation_summary
+
     printer, uniform, adaptive_settings = _resolve(profile, preset, layer_height, axis, rotate,
                                                    adaptive, strategy, region, set_, support)
+    check_orient(orient_how, part)
+    choice = None
     if part.suffix.lower() in GCODE_SUFFIXES:
         columns = {"G-code": gcode_column(part, printer.machine, adaptive_settings)}
     else:
-        columns = _stl_columns(part, printer.machine, uniform, adaptive_settings)
+        columns, choice = _stl_columns(part, printer.machine, uniform, adaptive_settings,
+                                       orient_how)
     if as_json:
-        json.dump({"part": str(part), "printer": printer.id, "currency": "USD",
-                   "columns": columns}, sys.stdout, indent=2)
+        out = {"part": str(part), "printer": printer.id, "currency": "USD", "columns": columns}
+        if choice is not None:
+            out["orientation"] = orientation_summary(choice)
+        json.dump(out, sys.stdout, indent=2)
         print()
         return
     cur = "USD"
     print(_table(f"{part.name} on {printer.name} ({printer.id}); costs in {cur}", columns))
+    if choice is not None:
+        print(choice.describe())
 
 
-def _stl_columns(part: Path, machine, uniform, adaptive_settings) -> dict[str, dict[str, Any]]:
+def _stl_columns(part: Path, machine, uniform, adaptive_settings, how: str | None = None):
+    """The uniform, adaptive (and optimal) columns, and the --orient auto choice (or None)."""
     from slicer.report.cost import filament_from_length
     from slicer.mesh import load_stl
     from slicer.pipeline import slice_mesh
 
     mesh = load_stl(part)
+    uniform, adaptive_settings, choice = _oriented(part, mesh, machine, uniform,
+                                                   adaptive_settings, how)
     columns = {}
     optimal = _optimal_beside(adaptive_settings)
     pairs = [("uniform", uniform), ("adaptive", adaptive_settings)]
@@ -122,7 +146,7 @@ def _stl_columns(part: Path, machine, uniform, adaptive_settings) -> dict[str, d
         columns[label] = estimate_column(len(result.layers), thickness_text(result.layers),
                                          float(result.move_times.sum()), filament, settings,
                                          extra)
-    return columns
+    return columns, choice
 
 
 def inspect(part: Annotated[Path, typer.Argument(help="The STL to judge.")],
@@ -130,6 +154,7 @@ def inspect(part: Annotated[Path, typer.Argument(help="The STL to judge.")],
             layer_height: LayerHeightOpt = None, axis: AxisOpt = None, rotate: RotateOpt = None,
             adaptive: AdaptiveOpt = None, strategy: StrategyOpt = None,
             region: RegionOpt = None, set_: SetOpt = None, support: SupportOpt = None,
+            orient_how: OrientOpt = None,
             plot: Annotated[Optional[Path], typer.Option(
                 "--plot", help="Write the accuracy plot to this PNG.")] = None,
             exact: Annotated[bool, typer.Option(
@@ -141,10 +166,15 @@ def inspect(part: Annotated[Path, typer.Argument(help="The STL to judge.")],
     from slicer.mesh import load_stl, orient, place_on_bed
     from slicer.schedule import build_schedule
 
+    from host.slice_options import check_orient, orientation_summary
+
     printer, uniform, adaptive_settings = _resolve(profile, preset, layer_height, axis, rotate,
                                                    adaptive, strategy, region, set_, support)
-    mesh = place_on_bed(orient(load_stl(part), uniform.axis, uniform.rotate_deg),
-                        printer.machine)
+    check_orient(orient_how, part)
+    raw = load_stl(part)
+    uniform, adaptive_settings, choice = _oriented(part, raw, printer.machine, uniform,
+                                                   adaptive_settings, orient_how)
+    mesh = place_on_bed(orient(raw, uniform.axis, uniform.rotate_deg), printer.machine)
     schedules = {"uniform": build_schedule(mesh, uniform),
                  "adaptive": build_schedule(mesh, adaptive_settings)}
     optimal = _optimal_beside(adaptive_settings)
@@ -155,7 +185,7 @@ def inspect(part: Annotated[Path, typer.Argument(help="The STL to judge.")],
     if uniform.support != "off":
         from slicer.orient import support_volume
 
-        support, _ = support_volume(load_stl(part), uniform, printer.machine, uniform.axis,
+        support, _ = support_volume(raw, uniform, printer.machine, uniform.axis,
                                     uniform.rotate_deg)
     sections = None
     if exact:
@@ -175,10 +205,14 @@ def inspect(part: Annotated[Path, typer.Argument(help="The STL to judge.")],
         out = {"part": str(part), "reports": summaries}
         if support is not None:
             out["support_mm3"] = support
+        if choice is not None:
+            out["orientation"] = orientation_summary(choice)
         json.dump(out, sys.stdout, indent=2)
         print()
         return
     print(_accuracy_table(part.name, reports, sections))
+    if choice is not None:
+        print(choice.describe())
     if support is not None:
         print(f"support region ({uniform.support}, planned at {uniform.layer_height:g} mm layers): "
               f"{support:.0f} mm³")
@@ -229,14 +263,16 @@ def preview(part: Annotated[Path, typer.Argument(help="An STL to slice, or a G-c
             profile: ProfileOpt = "generic_marlin", preset: PresetOpt = "paper",
             layer_height: LayerHeightOpt = None, axis: AxisOpt = None, rotate: RotateOpt = None,
             adaptive: AdaptiveOpt = None, strategy: StrategyOpt = None,
-            region: RegionOpt = None, set_: SetOpt = None, support: SupportOpt = None) -> None:
+            region: RegionOpt = None, set_: SetOpt = None, support: SupportOpt = None,
+            orient_how: OrientOpt = None) -> None:
     """PNG previews: chosen layers' walls, skin, infill and travel; the layer thickness plot."""
     from host.errors import BadInput
-    from host.slice_options import resolve_settings
+    from host.slice_options import check_orient, oriented_settings, resolve_settings
     from slicer.report.preview import pick_layers, plot_toolpaths
 
     printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
                                          strategy, region, set_, support=support)
+    check_orient(orient_how, part)
     if part.suffix.lower() in GCODE_SUFFIXES:
         from slicer.gcode_reader import read_moves
 
@@ -247,6 +283,9 @@ def preview(part: Annotated[Path, typer.Argument(help="An STL to slice, or a G-c
     else:
         from slicer.pipeline import slice_file
 
+        settings, choice = oriented_settings(part, settings, printer.machine, orient_how)
+        if choice is not None:
+            print(choice.describe())
         result = slice_file(part, settings, printer.machine)
         moves, count = result.moves, len(result.layers)
         heights = {i: layer.top for i, layer in enumerate(result.layers)}

@@ -17,8 +17,8 @@ from typing import Annotated, Optional
 import typer
 
 from host.slice_options import (DEFAULT_PRESET, DEFAULT_PROFILE, AdaptiveOpt, AxisOpt,
-                                LayerHeightOpt, PresetOpt, ProfileOpt, RegionOpt, RotateOpt,
-                                SetOpt, StrategyOpt, SupportOpt, resolve_settings)
+                                LayerHeightOpt, OrientOpt, PresetOpt, ProfileOpt, RegionOpt,
+                                RotateOpt, SetOpt, StrategyOpt, SupportOpt, resolve_settings)
 from host.slice_options import (LayersBudgetOpt, MaxCuspOpt, MaxErrorOpt, TimeBudgetOpt,
                                 budget_sets)
 
@@ -41,6 +41,7 @@ def layers_command(
     region: RegionOpt = None,
     set_: SetOpt = None,
     support: SupportOpt = None,
+    orient_how: OrientOpt = None,
     plot: Annotated[Optional[Path], typer.Option(
         "--plot", metavar="PNG", help="Draw Figure 10 (thickness against Z, uniform beside "
         "adaptive, with the part's silhouette) to this file.", show_default=False)] = None,
@@ -63,12 +64,16 @@ def layers_command(
     printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
                                          strategy, region, sets, support=support)
     from host.files import check_plot_path
+    from host.slice_options import check_orient, orientation_summary, oriented_settings
+
+    check_orient(orient_how, stl)
 
     if plot is not None:
         plot = check_plot_path(plot, "--plot")
     if pareto is not None:
         pareto = check_plot_path(pareto, "--pareto")
     raw = load_stl(stl)
+    settings, choice = oriented_settings(stl, settings, printer.machine, orient_how, mesh=raw)
     mesh = place_on_bed(orient(raw, settings.axis, settings.rotate_deg), printer.machine)
     timed = settings.strategy == "optimal" and settings.target_time_s is not None
     # with a time budget the schedule comes from slicing (below); the plan gives the rest
@@ -85,6 +90,8 @@ def layers_command(
     uniform = plan_schedule(mesh, settings.model_copy(update={"adaptive": False}))
     summary = schedule_summary(plan, uniform.layers)
     summary["part"] = stl.name
+    if choice is not None:
+        summary["orientation"] = orientation_summary(choice)
     if all_layers:
         summary["layers"] = [[layer.bottom, layer.top, layer.reason] for layer in plan.layers]
     if time_fit is not None:
@@ -98,6 +105,8 @@ def layers_command(
     if as_json:
         print(json.dumps(summary))
     else:
+        if choice is not None:
+            print(choice.describe())
         _print(summary, plan)
 
 

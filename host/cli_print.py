@@ -18,8 +18,8 @@ from typing import Annotated, Optional
 import typer
 
 from host.slice_options import (DEFAULT_PRESET, AdaptiveOpt, AxisOpt, JobsOpt,
-                                LayerHeightOpt, PresetOpt, PrintProfileOpt, RegionOpt,
-                                RotateOpt, SetOpt, StrategyOpt, SupportOpt)
+                                LayerHeightOpt, OrientOpt, PresetOpt, PrintProfileOpt,
+                                RegionOpt, RotateOpt, SetOpt, StrategyOpt, SupportOpt)
 
 _REFRESH_S = 0.25
 
@@ -47,6 +47,7 @@ def print_command(
     region: RegionOpt = None,
     set_: SetOpt = None,
     support: SupportOpt = None,
+    orient: OrientOpt = None,
     jobs: JobsOpt = None,
     gcode_out: Annotated[Optional[Path], typer.Option(
         "--gcode-out", "-o", help="Keep the sliced G-code here (default: a temporary file).",
@@ -75,7 +76,7 @@ def print_command(
     from host.files import check_output, check_part, checked_gcode_lines, is_gcode
     from host.job import GcodeFile, load_part
     from host.ports import check_port, profile_for_port
-    from host.slice_options import resolve_settings
+    from host.slice_options import check_orient, oriented_settings, resolve_settings
 
     check_part(part)
     for name, value in (("--baud", baud), ("--connect-timeout", connect_timeout),
@@ -87,6 +88,7 @@ def print_command(
     profile, why = profile_for_port(port, profile)
     printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
                                          strategy, region, set_, support=support)
+    check_orient(orient, part)
     check_port(port)
     if gcode_out is not None:
         check_output(gcode_out, "--gcode-out")
@@ -97,6 +99,9 @@ def print_command(
     gcode = GcodeFile(part, checked_gcode_lines(part), temporary=False) if is_gcode(part) \
         else None
     mesh = None if gcode else load_part(part)
+    if orient is not None and mesh is not None:
+        settings, choice = oriented_settings(part, settings, printer.machine, orient, mesh=mesh)
+        print(f"adahost: {choice.describe()}", file=sys.stderr)
     log = _open_serial_log(serial_log)
     try:
         session, info = _connect(port, baud, one_line, connect_timeout, timeout, flow, printer,

@@ -15,7 +15,8 @@ import typer
 
 from host.slice_options import (DEFAULT_PRESET, DEFAULT_PROFILE, AdaptiveOpt, AxisOpt,
                                 JobsOpt, LayerHeightOpt, PresetOpt, ProfileOpt, RegionOpt, RotateOpt,
-                                OrientOpt, SetOpt, StrategyOpt, SupportOpt, oriented_settings,
+                                OrientOpt, SetOpt, StrategyOpt, SupportOpt, orientation_summary,
+                                oriented_settings,
                                 resolve_settings)
 from host.slice_options import (LayersBudgetOpt, MaxCuspOpt, MaxErrorOpt, TimeBudgetOpt,
                                 budget_sets)
@@ -75,10 +76,7 @@ def slice_command(
                                         ) from None
     summary = _summary(result, printer, out, lines)
     if choice is not None:
-        summary["orientation"] = {"axis": choice.chosen.axis,
-                                  "rotate_deg": choice.chosen.rotate_deg,
-                                  "support_mm3": round(choice.chosen.support_mm3, 1),
-                                  "chosen_because": choice.describe()}
+        summary["orientation"] = orientation_summary(choice)
     for warning in result.warnings:  # what will not print, said once each, also with --json
         print(f"adahost: warning: {warning}", file=sys.stderr)
     if as_json:

@@ -30,7 +30,8 @@ LayerHeightOpt = Annotated[Optional[float], typer.Option(
     "--layer-height", metavar="MM",
     help="Uniform layer thickness in mm; implies --uniform unless --adaptive is given.")]
 AxisOpt = Annotated[Optional[str], typer.Option(
-    "--axis", metavar="x|y|z", help="The part's axis that becomes the build axis: x, y or z.")]
+    "--axis", metavar="x|y|z|-x|-y|-z", help="The part's axis that becomes the build axis "
+    "(pointing up): x, y or z; -x, -y or -z turn the part over (--axis=-z: upside down).")]
 RotateOpt = Annotated[Optional[float], typer.Option(
     "--rotate", metavar="DEG",
     help="Rotation about the build axis in degrees (counter-clockwise from above).")]
@@ -67,7 +68,8 @@ SupportOpt = Annotated[Optional[str], typer.Option(
     "on the bed, and in the part's holes) or everywhere (also standing on the part).")]
 OrientOpt = Annotated[Optional[str], typer.Option(
     "--orient", metavar="auto", show_default=False,
-    help="auto: try the part's axes and quarter turns, keep the one needing the least support "
+    help="auto: try the six directions (upside down too) and quarter turns, keep the one "
+    "needing the least support "
     "(ties: the shortest print); overrides --axis/--rotate.")]
 SetOpt = Annotated[Optional[list[str]], typer.Option(
     "--set", metavar="KEY=VALUE", show_default=False,
@@ -195,19 +197,39 @@ def _check_thin_layers(settings: "SliceSettings") -> None:
                               "any FFF printer lays down")
 
 
-def oriented_settings(stl, settings: "SliceSettings", machine, orient: str | None):
-    """`settings` turned to the orientation `--orient auto` chooses (slicer/orient.py), and
-    the choice (None when no --orient was given)."""
+def check_orient(orient: str | None, part=None) -> None:
+    """One line for an --orient value other than auto, or for --orient on a G-code `part`
+    (sliced already: its orientation is in its moves)."""
     if orient is None:
-        return settings, None
+        return
     from host.config import ConfigError
 
     if orient.lower() != "auto":
         raise ConfigError(f"--orient '{orient}': expected auto (or --axis/--rotate)")
+    from host.files import is_gcode
+
+    if part is not None and is_gcode(part):
+        raise ConfigError(f"--orient auto: {part} is G-code, printed as it was sliced "
+                          "(orient the STL instead)")
+
+
+def oriented_settings(stl, settings: "SliceSettings", machine, orient: str | None, mesh=None):
+    """`settings` turned to the orientation `--orient auto` chooses (slicer/orient.py), and
+    the choice (None when no --orient was given); `mesh` is the STL's, when loaded already."""
+    if orient is None:
+        return settings, None
+    check_orient(orient)
     from slicer.mesh import load_stl
     from slicer.orient import choose_orientation
 
-    choice = choose_orientation(load_stl(stl), settings, machine)
+    choice = choose_orientation(mesh if mesh is not None else load_stl(stl), settings, machine)
     return settings.model_copy(update={"axis": choice.chosen.axis,
                                        "rotate_deg": choice.chosen.rotate_deg}), choice
+
+
+def orientation_summary(choice) -> dict:
+    """The --orient auto choice as the commands report it (in --json as "orientation")."""
+    return {"axis": choice.chosen.axis, "rotate_deg": choice.chosen.rotate_deg,
+            "support_mm3": round(choice.chosen.support_mm3, 1),
+            "chosen_because": choice.describe()}
 

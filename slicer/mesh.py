@@ -16,7 +16,7 @@ import weakref
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Literal, TypeVar
+from typing import TYPE_CHECKING, Callable, TypeVar
 
 import numpy as np
 
@@ -243,12 +243,18 @@ def mesh_from_trimesh(tm: "trimesh.Trimesh", name: str = "generated") -> Mesh:
     return mesh_from_triangles(np.asarray(tm.triangles, dtype=np.float64), name)
 
 
-def orient(mesh: Mesh, axis: Literal["x", "y", "z"] = "z", rotate_deg: float = 0.0) -> Mesh:
+def orient(mesh: Mesh, axis: str = "z", rotate_deg: float = 0.0) -> Mesh:
     """Paper 4.1: the part's `axis` becomes the build (+Z) axis, then a turn about it (CCW
-    seen from above)."""
-    if axis not in _AXIS_TO_Z:
-        raise SliceError(f"axis '{axis}': expected x, y or z")
-    vertices = mesh.vertices[:, _AXIS_TO_Z[axis]]
+    seen from above). With "-x", "-y" or "-z" the axis points down instead: the part turned
+    over ("-z": upside down)."""
+    flipped = axis.startswith("-")
+    base = axis[1:] if flipped else axis
+    if base not in _AXIS_TO_Z:
+        raise SliceError(f"axis '{axis}': expected x, y, z, -x, -y or -z")
+    vertices = mesh.vertices[:, _AXIS_TO_Z[base]]
+    if flipped:
+        # half a turn about X (y and z both negated): a rotation, so never a mirror image
+        vertices = vertices * np.array([1.0, -1.0, -1.0])
     if rotate_deg % 360.0:
         c, s = np.cos(np.radians(rotate_deg)), np.sin(np.radians(rotate_deg))
         x, y = vertices[:, 0], vertices[:, 1]

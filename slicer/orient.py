@@ -3,7 +3,8 @@ orientation needing the least support.
 
 Paper 4.1 and 5: the part's X, Y or Z becomes the build axis, with a turn about it; "the
 function enables the selection of the building orientation to minimize the support volume".
-Every candidate (each axis, turned 0 and 90 degrees) that fits the printer is sliced into its
+Every candidate (each of the six directions, +Z up first and the part turned over as -X, -Y,
+-Z, each turned 0 and 90 degrees about the build axis) that fits the printer is sliced into its
 sections at uniform layers and its buildplate support areas are planned (slicer/supports.py,
 areas only: no lines, no toolpath); the support volume is the areas times the layer
 thicknesses. The least volume wins; candidates within 1 % (or 1 mm^3) of it are tied, and the
@@ -23,6 +24,7 @@ from slicer.mesh import Mesh, orient, place_on_bed
 from slicer.settings import MachineSpec, SliceSettings
 from slicer.supports import plan_overhangs_and_supports
 
+AXES = ("z", "x", "y", "-z", "-x", "-y")  # the first of equal candidates wins: upright first
 TURNS = (0.0, 90.0)
 TIE_FRACTION = 0.01
 TIE_MM3 = 1.0
@@ -75,7 +77,7 @@ def choose_orientation(mesh: Mesh, settings: SliceSettings, machine: MachineSpec
     from slicer.pipeline import slice_mesh
 
     found: list[Candidate] = []
-    for axis in "xyz":
+    for axis in AXES:
         for turn in TURNS:
             try:
                 volume, height = support_volume(mesh, settings, machine, axis, turn)

@@ -11,7 +11,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-Axis = Literal["x", "y", "z"]
+Axis = Literal["x", "y", "z", "-x", "-y", "-z"]  # "-z": upside down
 Strategy = Literal["uniform", "paper", "cusp", "combined", "optimal"]
 SupportMode = Literal["off", "buildplate", "everywhere"]
 Adhesion = Literal["skirt", "brim", "none"]

@@ -183,11 +183,13 @@ def test_orient_auto_lays_the_tee_flat():
     choice = choose_orientation(t_part(), SliceSettings(support="buildplate"), MACHINE)
     upright = [c for c in choice.candidates if c.axis == "z"]
     assert choice.chosen.support_mm3 < 1.0 < min(c.support_mm3 for c in upright)
-    assert choice.chosen.axis == "y"  # the profile's plane on the bed: nothing hangs
+    assert choice.chosen.axis in ("y", "-y")  # the profile's plane on the bed: nothing hangs
     tied = [c for c in choice.candidates if c.support_mm3 < 1.0]
-    assert len(tied) == 2 and all(c.print_s is not None for c in tied)  # time broke the tie
+    # flat either way up (y, -y) or upside down (-z, the bar on the bed), each turned twice
+    assert {c.axis for c in tied} == {"y", "-y", "-z"} and len(tied) == 6
+    assert all(c.print_s is not None for c in tied)  # time broke the tie
     assert choice.chosen.print_s == min(c.print_s for c in tied)
-    assert "axis y" in choice.describe()
+    assert f"axis {choice.chosen.axis}," in choice.describe()
 
 
 @pytest.mark.shared
