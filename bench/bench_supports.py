@@ -27,7 +27,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-MODELS = ROOT.parent / "shared" / "models"
+# ADAHOST_SHARED_MODELS points a worktree or a clone elsewhere at the shared models (as in tests)
+MODELS = Path(os.environ.get("ADAHOST_SHARED_MODELS", ROOT.parent / "shared" / "models"))
 CURA_DEFINITIONS = Path("/usr/share/cura/resources/definitions")
 CURA_SETTINGS = {
     "machine_width": 300, "machine_depth": 300, "machine_height": 300, "center_object": "true",
