@@ -218,11 +218,13 @@ def _standing_on_bed(columns: np.ndarray, parts: np.ndarray | None) -> np.ndarra
         if j > 0 and not shapely.covers(reaching, c):
             # against the layer below grown a little, so the boundary kept is this layer's
             # own: intersecting nearly equal outlines layer after layer breeds slivers
-            keep = _intersection(c, shapely.buffer(reaching, _SLACK, quad_segs=1,
-                                                   join_style="mitre", mitre_limit=2))
-            if hulls is not None and not shapely.covers(keep, c):
-                keep = _union(keep, _intersection(c, hulls[j]))
-            keep = _drop_specks(shapely.simplify(keep, SIMPLIFY_MM))
+            standing = shapely.buffer(reaching, _SLACK, quad_segs=1, join_style="mitre",
+                                      mitre_limit=2)
+            if hulls is not None:
+                # (c & below) | (c & hull) as c & (below | hull): one overlay with the column,
+                # not three (the hull is convex: its union with the small area is cheap)
+                standing = _union(standing, hulls[j])
+            keep = _drop_specks(shapely.simplify(_intersection(c, standing), SIMPLIFY_MM))
         out[j] = keep
         reaching = keep
     return out
