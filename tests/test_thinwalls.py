@@ -116,3 +116,21 @@ def test_centre_line_of_a_strip_runs_down_its_middle_half_a_width_short_of_each_
     xy = lines[0]
     assert np.allclose(xy[:, 1], 0.25, atol=0.02)
     assert sorted([xy[0, 0], xy[-1, 0]]) == pytest.approx([0.25, 9.75], abs=0.1)
+
+
+def test_thin_walls_are_typed_as_outer_walls_as_cura_writes_them(tmp_path):
+    """A thin wall is the part's outside: `;TYPE:WALL-OUTER`, the name Cura gives its own thin
+    walls and the one every Cura-flavour reader (ours, Cura's, OctoPrint viewers) knows."""
+    from slicer import moves as mv
+    from slicer.gcode_reader import read_moves
+
+    result = sliced(False)
+    out = tmp_path / "fins.gcode"
+    out.write_text("\n".join(result.gcode_lines()) + "\n")
+    moves, _ = read_moves(out)
+    bx0, by0, bx1, by1 = fin_boxes(result)[WIDTHS.index(0.6)]  # one centre line, no loop
+    printing = moves[np.isin(moves["kind"], list(mv.EXTRUDING_KINDS))]
+    inside = printing[(printing["x"] > bx0 - 1e-3) & (printing["x"] < bx1 + 1e-3)
+                      & (printing["y"] > by0 - 1e-3) & (printing["y"] < by1 + 1e-3)]
+    assert len(inside) >= len(result.layers)
+    assert set(inside["kind"].tolist()) == {mv.WALL_OUTER}
