@@ -49,7 +49,17 @@ COMMAND_MODULES = ("cli_slice", "cli_layers", "cli_print", "cli_simulate", "cli_
                    "cli_daemon", "cli_settings")
 
 
+_registered = False
+
+
 def _register_commands() -> None:
+    """Add every command module's commands to `app`, once per process: typer appends on each
+    call, and every invocation builds every registered command, so calling main() again in one
+    process (the in-process CLI tests) grew 15 commands by 15 more each time."""
+    global _registered
+    if _registered:
+        return
+    _registered = True
     import importlib
 
     for name in COMMAND_MODULES:

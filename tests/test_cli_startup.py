@@ -27,3 +27,21 @@ def test_help_lists_every_command():
     for command in ("slice", "layers", "print", "ports", "simulate", "estimate", "inspect",
                     "preview", "serve", "status", "jobs", "submit", "cancel"):
         assert f"  {command} " in done.stdout
+
+
+def test_main_called_again_in_one_process_registers_each_command_once(monkeypatch, capsys):
+    """typer appends on every registration and builds every registered command per call: the
+    in-process CLI tests once grew the app by 15 commands per main() (0.03 s more each)."""
+    import pytest
+
+    from host import cli
+
+    monkeypatch.setattr(sys, "argv", ["adahost", "--help"])
+    counts = []
+    for _ in range(3):
+        with pytest.raises(SystemExit):
+            cli.main()
+        counts.append(len(cli.app.registered_commands))
+    names = [c.name or c.callback.__name__ for c in cli.app.registered_commands]
+    assert counts[0] == counts[-1] and len(names) == len(set(names))
+    assert "slice" in capsys.readouterr().out
