@@ -100,3 +100,44 @@ def test_cancel_stops_the_child_process(tmp_path, example_stl):
     with pytest.raises(SliceFailed, match="cancelled"):
         slice_in_subprocess(_request(tmp_path, example_stl), cancel)
     assert not (tmp_path / "out.gcode").exists()
+
+
+def test_a_burst_of_events_wakes_a_waiting_stream_once_and_arrives_as_one_batch():
+    import asyncio
+
+    from host.daemon.events import EventHub
+
+    async def scenario():
+        hub = EventHub()
+        subscription, remove = hub.add_subscriber()
+        loop = asyncio.get_running_loop()
+        wakeups = []
+
+        class CountingLoop:  # the subscription's view of the loop: counts the wake-ups
+            def call_soon_threadsafe(self, *args):
+                wakeups.append(args)
+                return loop.call_soon_threadsafe(*args)
+
+            def create_future(self):
+                return loop.create_future()
+        subscription.loop = CountingLoop()
+        assert await subscription.batch(0.01) == []  # nothing: the keepalive's turn
+        waiting = asyncio.ensure_future(subscription.batch(60))
+        await asyncio.sleep(0)  # the reader is now waiting on its future
+        burst = threading.Thread(target=lambda: [hub.publish("progress", n=n)
+                                                 for n in range(300)])
+        burst.start()
+        burst.join()
+        events = await asyncio.wait_for(waiting, 60)
+        # the first publish woke the reader; the rest of the burst just queued behind it
+        got = [e["n"] for e in events]
+        assert len(wakeups) == 1 and got[0] == 0
+        got += [e["n"] for e in await subscription.batch(0.01)]
+        assert got == list(range(300)) and len(wakeups) == 1
+        for n in range(600):  # a reader that fell behind loses the oldest, keeps the newest
+            hub.publish("progress", n=n)
+        kept = [e["n"] for e in await subscription.batch(0.01)]
+        assert kept == list(range(100, 600))
+        remove()
+        assert hub.subscriber_count == 0
+    asyncio.run(scenario())

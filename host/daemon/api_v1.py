@@ -32,7 +32,7 @@ from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from host.daemon.errors import BadRequest, Conflict, Unavailable
-from host.daemon.events import HubFull, sse_frame
+from host.daemon.events import BATCH_S, HubFull, sse_frame
 from host.daemon.station import Station
 from host.daemon.store import STATES
 from host.daemon.uploads import kind_of, store_stream, unique_path, upload_path
@@ -182,19 +182,19 @@ async def events(request: Request) -> StreamingResponse:
     station = station_of(request)
     snapshot = [station.printer_status(name, history=0) for name in station.workers]
     try:
-        queue, remove = station.hub.add_subscriber()
+        subscription, remove = station.hub.add_subscriber()
     except HubFull as exc:
         raise Unavailable(f"{exc}; close one or raise server.max_event_clients") from None
 
     async def stream():
         yield sse_frame({"type": "hello", "printers": snapshot})
         while True:
-            try:
-                event = await asyncio.wait_for(queue.get(), KEEPALIVE_S)
-            except TimeoutError:
+            events = await subscription.batch(KEEPALIVE_S)
+            if not events:
                 yield ": keepalive\n\n"  # proxies drop connections that stay silent
                 continue
-            yield sse_frame(event)
+            yield "".join(sse_frame(event) for event in events)
+            await asyncio.sleep(BATCH_S)  # what comes meanwhile goes in the next write
 
     return _EventStream(stream(), remove, media_type="text/event-stream",
                         headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
