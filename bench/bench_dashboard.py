@@ -7,7 +7,10 @@ open (the real page in headless Chromium, signed in, on the live event stream).
 One job streams to the simulated printer; windows of `--window` seconds alternate without
 and with the dashboard (a browser opened before its window starts and closed after, so its
 start-up and first load are not charged to the window), `--pairs` times, and the daemon's user+system CPU is
-divided by the lines the printer confirmed in each window. The browser runs in its own
+divided by the lines the printer confirmed in each window; the share of the daemon's main
+thread (the event loop: HTTP, the event streams) is printed apart, as that is where the
+page's own work lands, while the streaming threads' figures also move with the machine's
+load. The load average is printed before and after. The browser runs in its own
 processes, so its CPU is not the daemon's; on a loaded 2-core machine it still competes for
 the cores, which is why the rate of the stream is printed too. Figures are printed, never
 asserted. Needs selenium and Debian's chromium + chromium-driver. `--client sse` opens only
@@ -16,6 +19,7 @@ costs, apart from a browser busy drawing on the same two cores.
 """
 from __future__ import annotations
 
+import os
 import shutil
 import statistics
 import subprocess
@@ -108,15 +112,22 @@ def tree_cpu(root: int) -> float:
     return total
 
 
-def window(daemon, job_id: int, seconds: float) -> tuple[float, float]:
-    """(lines/s, daemon CPU us per confirmed line) over one window."""
+def loop_cpu(daemon) -> float:
+    """CPU seconds of the daemon's main thread (its tid is the pid): uvicorn's event loop."""
+    fields = Path(f"/proc/{daemon.proc.pid}/task/{daemon.proc.pid}/stat").read_text()
+    fields = fields.rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def window(daemon, job_id: int, seconds: float) -> tuple[float, float, float]:
+    """(lines/s, daemon CPU us per confirmed line, of it the event loop's) over one window."""
     t0, n0 = time.perf_counter(), daemon.job(job_id)["lines_confirmed"]
-    cpu0 = daemon.cpu
+    cpu0, loop0 = daemon.cpu, loop_cpu(daemon)
     time.sleep(seconds)  # a measuring window, not synchronisation
     t1, n1 = time.perf_counter(), daemon.job(job_id)["lines_confirmed"]
-    cpu1 = daemon.cpu
+    cpu1, loop1 = daemon.cpu, loop_cpu(daemon)
     lines = max(n1 - n0, 1)
-    return lines / (t1 - t0), 1e6 * (cpu1 - cpu0) / lines
+    return lines / (t1 - t0), 1e6 * (cpu1 - cpu0) / lines, 1e6 * (loop1 - loop0) / lines
 
 
 def dashboard_windows(daemon, gcode, seconds: float, pairs: int, client: str = "page") -> None:
@@ -144,11 +155,12 @@ def dashboard_windows(daemon, gcode, seconds: float, pairs: int, client: str = "
         print(f"  !! the job was {state} by the end: use more --lines")
     opened = "one dashboard " if client == "page" else "event stream  "
     for label, runs in (("no dashboard  ", without), (opened, with_page)):
-        rates, cpus = zip(*runs)
+        rates, cpus, loops = zip(*runs)
         print(f"  {label}: {statistics.mean(rates):7.0f} lines/s, daemon CPU per line "
-              f"{statistics.mean(cpus):6.1f} us (windows: "
-              + ", ".join(f"{c:.1f}" for c in cpus) + ")")
-    ratio = statistics.mean(c for _, c in with_page) / statistics.mean(c for _, c in without)
+              f"{statistics.mean(cpus):6.1f} us, of it the event loop {statistics.mean(loops):5.1f}"
+              " us (windows: " + ", ".join(f"{c:.1f}" for c in cpus) + ")")
+    ratio = statistics.mean(c for _, c, _ in with_page) / statistics.mean(
+        c for _, c, _ in without)
     print(f"  CPU per line with the {opened.strip()} open: x{ratio:.3f} of none open; "
           f"opening it cost the daemon {1e3 * statistics.mean(load_cpu):.0f} ms CPU; the "
           f"client itself used {100 * statistics.mean(client_cpu):.0f} % of a core meanwhile")
@@ -162,9 +174,11 @@ def dashboard_main(args) -> None:
         gcode = Path(tmp) / "segments.gcode"
         lines = make_gcode(gcode, args.lines)
         print(f"job: {lines} lines of short G1 segments, printer {port}; {args.pairs} pairs of "
-              f"{args.window:g} s windows without / with the dashboard ({args.client}) open")
+              f"{args.window:g} s windows without / with the dashboard ({args.client}) open; "
+              "load average %.1f %.1f %.1f" % os.getloadavg())
         daemon = Daemon(Path(tmp) / "state", port, args.profile)
         try:
             dashboard_windows(daemon, gcode, args.window, args.pairs, args.client)
         finally:
             daemon.close()
+        print("  load average at the end %.1f %.1f %.1f" % os.getloadavg())

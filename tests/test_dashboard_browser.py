@@ -120,6 +120,22 @@ def select_printer(browser, printer: str) -> None:
          f"{printer} selected")
 
 
+@pytest.fixture
+def signed_in(browser, station):
+    """The page open and signed in, whichever of this module's tests ran before on this
+    worker: pytest-xdist (`--dist worksteal` in .ci/run) may hand a worker the module from
+    its middle, with a fresh browser that never saw the sign-in test."""
+    if not (browser.current_url.startswith(station.url)
+            and browser.find_elements(By.CSS_SELECTOR, "[data-testid=printer-card]")):
+        browser.get(station.url + "/")
+        browser.execute_script("localStorage.setItem('adahost.apiKey', arguments[0])",
+                               station.key)
+        browser.get(station.url + "/")
+        wait(browser, lambda b: len(b.find_elements(
+            By.CSS_SELECTOR, "[data-testid=printer-card]")) == 2, "two printer cards")
+    wait(browser, lambda b: b.find_element(By.ID, "link-state").text == "live", "live")
+
+
 def test_a_wrong_key_is_refused_with_a_message_and_the_right_one_signs_in(browser, station):
     browser.get(station.url + "/")
     key_input = wait(browser, ec.visibility_of_element_located(
@@ -136,6 +152,7 @@ def test_a_wrong_key_is_refused_with_a_message_and_the_right_one_signs_in(browse
     assert browser.execute_script("return localStorage.getItem('adahost.apiKey')") == station.key
 
 
+@pytest.mark.usefixtures("signed_in")
 def test_both_printers_temperatures_change_live(browser, station):
     readings = {}
     for printer, heater, target in (("alpha", "hotend", 60), ("beta", "bed", 45)):
@@ -161,6 +178,7 @@ def test_both_printers_temperatures_change_live(browser, station):
     assert drawn > 100
 
 
+@pytest.mark.usefixtures("signed_in")
 def test_a_terminal_command_gets_its_reply(browser, station):
     select_printer(browser, "alpha")
     box = by_testid(browser, "terminal-input")
@@ -187,6 +205,7 @@ def upload(browser, path: Path, printer: str) -> None:
          "the job queued")
 
 
+@pytest.mark.usefixtures("signed_in")
 def test_an_uploaded_stl_is_estimated_then_prints_to_done(browser, station, tmp_path):
     upload(browser, small_part(tmp_path), "alpha")
     rows = browser.find_element(By.ID, "estimate-table").text
@@ -223,6 +242,7 @@ def layered_gcode(path: Path, layers: int, moves_per_layer: int) -> Path:
     return path
 
 
+@pytest.mark.usefixtures("signed_in")
 def test_a_job_pauses_resumes_shows_its_layers_and_cancels(browser, station, tmp_path):
     job = layered_gcode(tmp_path / "long.gcode", layers=4, moves_per_layer=1000)
     select_printer(browser, "beta")
@@ -253,6 +273,7 @@ def test_a_job_pauses_resumes_shows_its_layers_and_cancels(browser, station, tmp
     wait(browser, lambda b: jog.is_enabled(), "the controls enabled again")
 
 
+@pytest.mark.usefixtures("signed_in")
 def test_without_an_event_stream_the_page_polls_and_stays_current(browser, station):
     # a browser (or a proxy) without server-sent events: the page must fall back to polling
     script = browser.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument",
