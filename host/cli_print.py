@@ -96,8 +96,8 @@ def print_command(
         check_output(serial_log, "--serial-log")
     print(f"adahost: printer profile {printer.id} ({why})", file=sys.stderr)
     # bad G-code or a broken STL: one line and exit 1 before the printer is touched
-    gcode = GcodeFile(part, checked_gcode_lines(part), temporary=False) if is_gcode(part) \
-        else None
+    gcode = GcodeFile(part, checked_gcode_lines(part, printer.machine), temporary=False) \
+        if is_gcode(part) else None
     mesh = None if gcode else load_part(part)
     if orient is not None and mesh is not None:
         settings, choice = oriented_settings(part, settings, printer.machine, orient, mesh=mesh)

@@ -111,26 +111,32 @@ MAX_COMMAND_CHARS = 80
 _CHUNK = 1 << 20
 
 
-def checked_gcode_lines(path: Path) -> int:
+def checked_gcode_lines(path: Path, machine=None) -> int:
     """The line count of a G-code file to print, refusing (BadInput) what no printer
-    can take: an empty file, binary data, or a command longer than the firmware reads.
+    can take: an empty file, binary data, a command longer than the firmware reads, or (given
+    the profile's `machine`) a heater set above the profile's maximum.
 
     Read in 1 MB chunks; only the rare long lines are looked at one by one (a comment may be
-    long: the host strips it before sending).
+    long: the host strips it before sending), the heater commands by one regex per chunk.
     """
     count, last, carry = 0, b"\n", b""
     with path.open("rb") as fh:
         while chunk := fh.read(_CHUNK):
             if b"\0" in chunk:
                 raise BadInput(f"{path}: binary data (NUL bytes), not a G-code text file")
-            rows = (carry + chunk).split(b"\n")
+            text = carry + chunk
+            rows = text.split(b"\n")
             carry = rows.pop()
             for k, row in enumerate(rows):
                 _check_command_length(path, count + k + 1, row)
+            if machine is not None:
+                _check_heaters(path, count, text[:len(text) - len(carry)], machine)
             count += len(rows)
             last = chunk[-1:]
     if carry:
         _check_command_length(path, count + 1, carry)
+        if machine is not None:
+            _check_heaters(path, count, carry, machine)
     total = count + (last != b"\n")
     if total == 0:
         raise BadInput(f"{path}: empty G-code file, nothing to print")
@@ -144,3 +150,28 @@ def _check_command_length(path: Path, number: int, row: bytes) -> None:
             raise BadInput(f"{path}: line {number:,} is a command of {len(command)} characters; "
                        f"Marlin reads at most {MAX_COMMAND_CHARS} (96 with the line number "
                        "and checksum)")
+
+
+def check_gcode_heaters(path: Path, machine, label: str | None = None) -> None:
+    """BadInput (naming `label`, default the path) for the first heater command above the
+    profile's maxima; the file is read in 1 MB chunks of whole lines."""
+    count, carry = 0, b""
+    with path.open("rb") as fh:
+        while chunk := fh.read(_CHUNK):
+            text = carry + chunk
+            cut = text.rfind(b"\n") + 1
+            _check_heaters(label or path, count, text[:cut], machine)
+            count += text.count(b"\n", 0, cut)
+            carry = text[cut:]
+    if carry:
+        _check_heaters(label or path, count, carry, machine)
+
+
+def _check_heaters(path, lines_before: int, text: bytes, machine) -> None:
+    from slicer.limits import gcode_heat_refusal
+
+    refused = gcode_heat_refusal(text, machine)
+    if refused is not None:
+        at, why = refused
+        number = lines_before + text.count(b"\n", 0, at) + 1
+        raise BadInput(f"{path}: line {number:,}: {why}; nothing was sent")

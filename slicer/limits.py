@@ -1,5 +1,6 @@
 """What the printer can do, checked before any of it is asked: temperatures within the
-profile's maxima, every move inside the build volume.
+profile's maxima, every move inside the build volume, and the heater commands of a G-code file
+someone else sliced (`gcode_heat_refusal`, for `adahost print job.gcode` and the daemon).
 
 Each refusal is one SliceError line naming the value and the limit, so `adahost slice`,
 `print`, `estimate` and the daemon all stop with exit code 1 before a heater is set too hot or
@@ -9,6 +10,7 @@ reach past the part.
 """
 from __future__ import annotations
 
+import re
 from typing import TYPE_CHECKING
 
 from slicer.errors import SliceError
@@ -62,3 +64,29 @@ def check_inside_build_volume(moves: np.ndarray, machine: MachineSpec, name: str
         if high > hi + EDGE_EPS:
             raise SliceError(f"part {name}: the toolpath reaches {axis} = {high:.2f} mm, past "
                              f"the build volume's {hi:g} mm (the volume is {lo:g} to {hi:g} mm)")
+
+
+# a heater command (after an optional line number) and its words up to a comment or the end
+_HEAT_COMMAND = re.compile(rb"^[ \t]*(?:N\d+[ \t]*)?M(104|109|140|190)(?![0-9.])([^;\n]*)",
+                           re.IGNORECASE | re.MULTILINE)
+_TARGET_WORD = re.compile(rb"([SR])[ \t]*([-+]?(?:\d+\.?\d*|\.\d+))", re.IGNORECASE)
+_HEATERS = {b"104": "hotend", b"109": "hotend", b"140": "bed", b"190": "bed"}
+
+
+def gcode_heat_refusal(text: bytes, machine: MachineSpec) -> tuple[int, str] | None:
+    """(offset in `text`, one line) of the first M104/M109/M140/M190 whose target (S, or R:
+    M109/M190's heat-or-cool target) is above the profile's hotend_max_temp / bed_max_temp;
+    None when every one is within them. `text` is whole lines of G-code."""
+    for command in _HEAT_COMMAND.finditer(text):
+        code = command.group(1)
+        heater = _HEATERS[code]
+        key = f"{heater}_max_temp"
+        limit = machine.hotend_max_temp if heater == "hotend" else machine.bed_max_temp
+        for word in _TARGET_WORD.finditer(command.group(2)):
+            value = float(word.group(2))
+            if value > limit:
+                letter = word.group(1).decode().upper()
+                return command.start(), (f"M{code.decode()} {letter}{value:g} sets the {heater} "
+                                         f"to {value:g} C, above the printer's {key} "
+                                         f"{limit:g} C")
+    return None

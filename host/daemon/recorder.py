@@ -39,8 +39,17 @@ def estimated_seconds(raw: bytes) -> float | None:
     return None
 
 
-def scan_gcode(path: Path) -> tuple[int, int, float | None]:
-    """(number of lines, 1-based index of the last heat-and-wait line or 0, estimate in s)."""
+class GcodeRefused(Exception):
+    """A G-code file the printer must not run (its one-line reason is the job's)."""
+
+
+def scan_gcode(path: Path, machine=None) -> tuple[int, int, float | None]:
+    """(number of lines, 1-based index of the last heat-and-wait line or 0, estimate in s).
+
+    Given the profile's `machine`, GcodeRefused for the first heater command above its
+    maxima (slicer.limits.gcode_heat_refusal), before any line is sent."""
+    from slicer.limits import gcode_heat_refusal
+
     count = heat_line = 0
     estimate = None
     with path.open("rb") as fh:
@@ -49,6 +58,10 @@ def scan_gcode(path: Path) -> tuple[int, int, float | None]:
                 heat_line = count
             elif raw[:1] == b";" and estimate is None:
                 estimate = estimated_seconds(raw)
+            if machine is not None and raw[:1] not in b"G;" and b"1" in raw:
+                refused = gcode_heat_refusal(raw, machine)
+                if refused is not None:
+                    raise GcodeRefused(f"line {count:,}: {refused[1]}; nothing was sent")
     return count, heat_line, estimate
 
 

@@ -220,6 +220,8 @@ class Station:
             options = {"preset": preset, "overrides": list(overrides or [])}
         elif preset or overrides:
             raise BadRequest("preset and overrides apply to STL jobs; this is G-code")
+        else:
+            _refuse_too_hot(source, name, w.profile.machine)
         with self._submit_lock:  # two uploads racing for an idle printer: one wins
             if only_if_idle and self.is_busy(w.name):
                 raise Conflict(f"printer '{w.name}' is busy with another job")
@@ -247,6 +249,8 @@ class Station:
             options = {"preset": preset, "overrides": list(overrides or [])}
         elif preset or overrides:
             raise BadRequest("preset and overrides apply to STL jobs; this is G-code")
+        else:
+            _refuse_too_hot(source, name, fits[0].profile.machine)
         job = self.store.add(ANY_PRINTER, name, source, kind, source.stat().st_size, options,
                              profile=fits[0].profile.id)
         self.hub.publish("job", printer=ANY_PRINTER, job=job.id, state="queued")
@@ -324,6 +328,19 @@ class Station:
         self.store.delete(job_id)
         if job.gcode_path and job.kind == "stl":
             Path(job.gcode_path).unlink(missing_ok=True)
+
+
+def _refuse_too_hot(source: Path, name: str, machine) -> None:
+    """A G-code job heating past the printer profile's maxima is the submitter's error: 400
+    with the line, the value and the limit, and no job (the worker checks again before
+    streaming: host.daemon.recorder.scan_gcode)."""
+    from host.errors import BadInput
+    from host.files import check_gcode_heaters
+
+    try:
+        check_gcode_heaters(source, machine, label=name)
+    except BadInput as exc:
+        raise BadRequest(str(exc)) from None
 
 
 def _system_user() -> str:

@@ -29,7 +29,7 @@ from host.config import PrinterProfile
 from host.daemon.events import EventHub
 from host.daemon.printer_session import (SessionFactory, SessionLike, SliceFailed,
                                          SliceRequest, Slicer, open_printer_session)
-from host.daemon.recorder import ProgressRecorder, scan_gcode
+from host.daemon.recorder import GcodeRefused, ProgressRecorder, scan_gcode
 from host.daemon.scripts import HeadPosition, render
 from host.daemon.settings import PrinterSettings
 from host.daemon.jobstate import ACTIVE, FINISHED, ON_PRINTER, JobState
@@ -270,9 +270,9 @@ class PrinterWorker:
                 continue
             try:
                 self._run_job(job)
-            except Exception as exc:  # a bug must not take the other printers down
-                self._finish(job.id, JobState.FAILED,
-                             f"internal error: {type(exc).__name__}: {exc}")
+            except Exception as exc:  # a refused file, or a bug: never the other printers too
+                self._finish(job.id, JobState.FAILED, str(exc) if isinstance(exc, GcodeRefused)
+                             else f"internal error: {type(exc).__name__}: {exc}")
             finally:
                 with self._lock:
                     self.job_id, self.live, self._tracker = None, None, None
@@ -351,7 +351,7 @@ class PrinterWorker:
             if self.change(job.id, JobState.HEATING, expect=JobState.SLICING,
                            gcode_path=str(gcode)) is None:
                 return
-        total, heat_line, estimate = scan_gcode(gcode)
+        total, heat_line, estimate = scan_gcode(gcode, self.profile.machine)
         self.store.update(job.id, lines_total=total, estimated_s=estimate)
         tracker = ProgressRecorder(self, job.id, total, heat_line)
         with self._lock:
