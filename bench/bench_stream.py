@@ -13,7 +13,8 @@ receive buffer must obey (window bytes over the round trip).
 `--cli` measures what a user runs instead: the whole `adahost print job.gcode --port PTY`
 process (start-up, the G-code file check, connecting, streaming, the report), its CPU from
 wait4's rusage, per job line, at 0 ms latency; the start-up alone (a 20-line job) is printed
-beside it. `--tree` runs the same measurement, interleaved, with another checkout's code
+beside it. Each tree's bytecode is compiled first (compileall, into its __pycache__), as an
+installed adahost has it. `--tree` runs the same measurement, interleaved, with another checkout's code
 (e.g. a worktree of main), so both figures come from the same run under the same load.
 
     .venv/bin/python bench/bench_stream.py --firmware [--lines 3000]
@@ -108,18 +109,24 @@ def run_cli(tree: Path, gcode: Path, count: int, baud: int) -> dict:
     if os.waitstatus_to_exitcode(status) != 0:
         raise SystemExit(f"adahost print failed in {tree}: {errors.strip()[-300:]}")
     cpu = usage.ru_utime + usage.ru_stime
-    return {"lines_s": count / wall, "cpu_us": 1e6 * cpu / count, "cpu_s": cpu}
+    return {"lines_s": count / wall, "cpu_us": 1e6 * cpu / count, "cpu_s": cpu, "wall_s": wall}
 
 
 def main_cli(args, lines: list[str], link_limit: float) -> None:
     trees = [("this tree", ROOT)] + ([("--tree", Path(args.tree).resolve())] if args.tree else [])
+    for _, tree in trees:
+        # bytecode ahead, as an install has it: with PYTHONDONTWRITEBYTECODE set (as on this
+        # machine) every run would compile the project's modules again, 0.1 s of its start-up
+        subprocess.run([sys.executable, "-m", "compileall", "-q", *(str(tree / d) for d in
+                        ("host", "drivers", "slicer"))], check=True)
     with tempfile.TemporaryDirectory(prefix="bench_stream_") as tmp:
         job, tiny = Path(tmp) / "job.gcode", Path(tmp) / "tiny.gcode"
         job.write_text("\n".join(lines) + "\n")
         tiny.write_text("\n".join(lines[:20]) + "\n")
         print(f"`adahost print` over a pty at 0 ms latency, {len(lines)} lines, median of "
               f"{args.repeat}; load average {os.getloadavg()[0]:.1f} at the start")
-        print(f"{'code':>10} {'lines/s':>8} {'of link':>8} {'cpu us/l':>9} {'start-up s':>11}")
+        print(f"{'code':>10} {'lines/s':>8} {'of link':>8} {'wall s':>7} {'cpu s':>6} "
+              f"{'cpu us/l':>9} {'start-up cpu s':>15} {'streaming us/l':>15}")
         results = {name: [] for name, _ in trees}
         for _ in range(args.repeat):  # interleaved, so both see the same load
             for name, tree in trees:
@@ -128,8 +135,10 @@ def main_cli(args, lines: list[str], link_limit: float) -> None:
         for name, runs in results.items():
             runs.sort(key=lambda r: r[0]["cpu_us"])
             full, start = runs[len(runs) // 2]
+            streaming = 1e6 * (full["cpu_s"] - start["cpu_s"]) / len(lines)
             print(f"{name:>10} {full['lines_s']:>8.0f} {full['lines_s'] / link_limit:>8.0%}"
-                  f" {full['cpu_us']:>9.1f} {start['cpu_s']:>11.2f}")
+                  f" {full['wall_s']:>7.2f} {full['cpu_s']:>6.2f} {full['cpu_us']:>9.1f}"
+                  f" {start['cpu_s']:>15.2f} {streaming:>15.1f}")
         print(f"load average {os.getloadavg()[0]:.1f} at the end")
 
 
