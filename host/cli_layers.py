@@ -10,6 +10,7 @@ against estimated time (slicer.report.pareto); with `--json` the points are in t
 from __future__ import annotations
 
 import json
+import sys
 from collections import Counter
 from pathlib import Path
 from typing import Annotated, Optional
@@ -87,6 +88,10 @@ def layers_command(
 
         time_fit = slice_mesh(raw, settings, printer.machine).time_fit
         plan = replace(plan, layers=time_fit.layers)
+    from host.slice_options import budget_notes
+
+    for note in budget_notes(settings, len(plan.layers)):
+        print(f"adahost: note: {note}", file=sys.stderr)
     uniform = plan_schedule(mesh, settings.model_copy(update={"adaptive": False}))
     summary = schedule_summary(plan, uniform.layers)
     summary["part"] = stl.name

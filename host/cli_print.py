@@ -18,8 +18,9 @@ from typing import Annotated, Optional
 import typer
 
 from host.slice_options import (DEFAULT_PRESET, AdaptiveOpt, AxisOpt, JobsOpt,
-                                LayerHeightOpt, OrientOpt, PresetOpt, PrintProfileOpt,
-                                RegionOpt, RotateOpt, SetOpt, StrategyOpt, SupportOpt)
+                                LayerHeightOpt, LayersBudgetOpt, MaxCuspOpt, MaxErrorOpt,
+                                OrientOpt, PresetOpt, PrintProfileOpt, RegionOpt, RotateOpt,
+                                SetOpt, StrategyOpt, SupportOpt, TimeBudgetOpt)
 
 _REFRESH_S = 0.25
 
@@ -48,6 +49,10 @@ def print_command(
     set_: SetOpt = None,
     support: SupportOpt = None,
     orient: OrientOpt = None,
+    layers: LayersBudgetOpt = None,
+    time_budget: TimeBudgetOpt = None,
+    max_cusp: MaxCuspOpt = None,
+    max_error: MaxErrorOpt = None,
     jobs: JobsOpt = None,
     gcode_out: Annotated[Optional[Path], typer.Option(
         "--gcode-out", "-o", help="Keep the sliced G-code here (default: a temporary file).",
@@ -76,7 +81,8 @@ def print_command(
     from host.files import check_output, check_part, checked_gcode_lines, is_gcode
     from host.job import GcodeFile, load_part
     from host.ports import check_port, profile_for_port
-    from host.slice_options import check_orient, oriented_settings, resolve_settings
+    from host.slice_options import (budget_sets, check_orient, oriented_settings,
+                                    resolve_settings)
 
     check_part(part)
     for name, value in (("--baud", baud), ("--connect-timeout", connect_timeout),
@@ -86,8 +92,9 @@ def print_command(
     if flow is not None and flow not in RULES:
         raise BadInput(f"--flow {flow}: must be one of {', '.join(RULES)}")
     profile, why = profile_for_port(port, profile)
+    sets = list(set_ or ()) + budget_sets(layers, time_budget, max_cusp, max_error)
     printer, settings = resolve_settings(profile, preset, layer_height, axis, rotate, adaptive,
-                                         strategy, region, set_, support=support)
+                                         strategy, region, sets, support=support)
     check_orient(orient, part)
     check_port(port)
     if gcode_out is not None:

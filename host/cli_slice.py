@@ -19,7 +19,7 @@ from host.slice_options import (DEFAULT_PRESET, DEFAULT_PROFILE, AdaptiveOpt, Ax
                                 oriented_settings,
                                 resolve_settings)
 from host.slice_options import (LayersBudgetOpt, MaxCuspOpt, MaxErrorOpt, TimeBudgetOpt,
-                                budget_sets)
+                                budget_notes, budget_sets)
 
 # the share of the bar the G-code text takes after the slicing stages
 _GCODE_SHARE = 0.15
@@ -79,6 +79,8 @@ def slice_command(
         summary["orientation"] = orientation_summary(choice)
     for warning in result.warnings:  # what will not print, said once each, also with --json
         print(f"adahost: warning: {warning}", file=sys.stderr)
+    for note in budget_notes(settings, len(result.layers)):
+        print(f"adahost: note: {note}", file=sys.stderr)
     if as_json:
         print(json.dumps(summary))
     else:

@@ -95,6 +95,10 @@ def sliced_gcode(stl: Path, settings, machine, keep: Path | None = None,
                             source=stl.name)
     for warning in result.warnings:  # what will not print, said before the print starts
         print(f"adahost: warning: {warning}", file=sys.stderr)
+    from host.slice_options import budget_notes
+
+    for note in budget_notes(settings, len(result.layers)):
+        print(f"adahost: note: {note}", file=sys.stderr)
     if keep is not None:
         out, temporary = keep, False
     else:

@@ -156,6 +156,17 @@ def budget_sets(layers: int | None = None, time: str | None = None,
     return sets
 
 
+def budget_notes(settings, layer_count: int) -> list[str]:
+    """One line per optimal-strategy budget the schedule could not keep (for stderr)."""
+    wanted = settings.target_layers
+    if not (settings.adaptive and settings.strategy == "optimal" and wanted is not None
+            and layer_count > wanted):
+        return []
+    return [f"--layers {wanted}: the part needs at least {layer_count} layers (at most "
+            f"th_max {settings.th_max:g} mm each, with a boundary at every flat face and the "
+            f"first layer's top); sliced with {layer_count}"]
+
+
 def parse_duration(text: str) -> float:
     """Seconds in '1h20m', '95m', '45s', '1h', '1:20' (h:mm) or '1:20:30'."""
     import re

@@ -22,6 +22,24 @@ def test_layers_budget_gives_at_most_that_many_layers(monkeypatch, capsys):
     assert all(a[1] == b[0] for a, b in zip(layers, layers[1:]))
 
 
+def test_a_layer_budget_below_the_parts_minimum_says_so(monkeypatch, capsys):
+    code, out, err = run(monkeypatch, capsys, "layers", EXAMPLE_STL, "--layers", 3, "--json")
+    assert code == exitcodes.OK
+    count = json.loads(out)["layers"]
+    assert count > 3
+    assert f"--layers 3: the part needs at least {count} layers" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_print_takes_the_budget_options(monkeypatch, capsys):
+    """`print` slices with the same budgets as slice; a bad one stops it before any port."""
+    for args, message in ((["--layers", "0"], "--layers 0"), (["--time", "soon"], "--time")):
+        code, out, err = run(monkeypatch, capsys, "print", EXAMPLE_STL, "--port",
+                             "sim://generic_marlin", *args)
+        assert code == exitcodes.BAD_INPUT and message in err, err
+        assert len(err.strip().splitlines()) == 1
+
+
 @pytest.mark.parametrize("args, message", [
     (["--time", "soon"], "--time 'soon'"),
     (["--strategy", "cusp", "--layers", "90"], "budgets of the optimal strategy"),
