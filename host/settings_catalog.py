@@ -65,6 +65,9 @@ SLICE_KEYS: dict[str, tuple[str, str]] = {
     "bridge_fan_percent": ("%", "fan speed while printing ;TYPE:BRIDGE lines"),
     "min_layer_time": ("s", "quicker layers are slowed down so each can cool (0: off)"),
     "min_print_speed": ("mm/s", "the minimum layer time never slows a move below this"),
+    "min_layer_time_lift": ("mm", "a layer still too quick at min_print_speed lifts the head "
+                            "this far and waits out its minimum time, as Cura's lift head "
+                            "(0: off)"),
     "print_speed": ("mm/s", "speed of walls, skin and infill"),
     "first_layer_speed": ("mm/s", "speed of every line of the first layer"),
     "travel_speed": ("mm/s", "speed of moves that do not extrude"),

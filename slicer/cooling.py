@@ -8,6 +8,10 @@ Minimum layer time, as Cura and PrusaSlicer do it: a layer the estimate says tak
 `min_layer_time` seconds has its extruding moves slowed by one factor so that it takes that long,
 never below `min_print_speed` (travels keep their speed: slowing them cools nothing). The layer
 times come from the planner model (slicer.estimate), and the job is estimated again afterwards.
+A layer still quicker than that at `min_print_speed` (a tiny one) can, with
+`min_layer_time_lift` > 0, end by lifting the head that far off the part and waiting out the
+rest (G4), as Cura's "lift head" does; the wait is added to the layer's last move time, so the
+job's time, M73 progress and estimates count it (`lift_waits`).
 """
 from __future__ import annotations
 
@@ -63,3 +67,25 @@ def slow_short_layers(moves: np.ndarray, layer_starts: np.ndarray, times: np.nda
     floor = np.minimum(settings.min_print_speed, slowed["f"][rows])  # never speeds a move up
     slowed["f"][rows] = np.maximum(scaled, floor)
     return slowed, factor
+
+
+def lift_waits(times: np.ndarray, layer_starts: np.ndarray, settings: SliceSettings,
+               machine) -> tuple[np.ndarray, np.ndarray]:
+    """(move times with each wait added to its layer's last move, seconds each layer waits
+    with the head lifted). No layer waits without `min_layer_time_lift`, nor the last one
+    (nothing prints after it), nor one that prints nothing; the lift's own up and down
+    moves at the Z feed rate come out of the wait."""
+    n = len(layer_starts) - 1
+    waits = np.zeros(max(n, 0))
+    if settings.min_layer_time_lift <= 0 or settings.min_layer_time <= 0 or n < 2:
+        return times, waits
+    lift_s = 2 * settings.min_layer_time_lift / machine.max_feedrate[2]
+    short = settings.min_layer_time - layer_seconds(times, layer_starts) - lift_s
+    waits[:-1] = np.where(short[:-1] > 0.05, short[:-1], 0.0)
+    waits[np.diff(layer_starts) == 0] = 0.0
+    if not waits.any():
+        return times, waits
+    times = times.copy()
+    at = np.flatnonzero(waits)
+    times[layer_starts[at + 1] - 1] += waits[at] + lift_s
+    return times, waits

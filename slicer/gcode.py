@@ -40,8 +40,9 @@ def gcode_lines(moves: np.ndarray, layer_starts: np.ndarray, layers: Sequence[La
                 meta: Mapping[str, Any] | None = None) -> Iterator[str]:
     """Lines (without newline) of the whole job: header, start template, layers, end template.
 
-    `meta` may hold `move_times` (seconds per row, from slicer.estimate), `stats` (a JobStats)
-    and `source` (the STL's name).
+    `meta` may hold `move_times` (seconds per row, from slicer.estimate), `stats` (a JobStats),
+    `source` (the STL's name) and `layer_waits` (seconds each layer ends with the head lifted,
+    slicer.cooling.lift_waits).
     """
     for block in gcode_blocks(moves, layer_starts, layers, settings, machine, meta):
         yield from block.splitlines()
@@ -65,6 +66,7 @@ def gcode_blocks(moves: np.ndarray, layer_starts: np.ndarray, layers: Sequence[L
     state = _FieldState()
     fan = layer_fan(settings, len(layers))
     bridge_fan = fan_byte(settings.bridge_fan_percent)
+    waits = meta.get("layer_waits")
     for first, last in _batches(layer_starts):
         lo, hi = int(layer_starts[first]), int(layer_starts[last])
         pieces = _format_pieces(moves[lo:hi], state, layer_starts[first:last + 1] - lo)
@@ -80,6 +82,8 @@ def gcode_blocks(moves: np.ndarray, layer_starts: np.ndarray, layers: Sequence[L
                 head += _after_first_layer(settings)
             if bridge_fan != fan[n] and ";TYPE:BRIDGE" in piece:
                 piece = _with_bridge_fan(piece, bridge_fan, int(fan[n]))
+            if waits is not None and waits[n] > 0:
+                piece += _lift_and_wait(layer.top, float(waits[n]), settings, machine)
             yield "\n".join(head) + "\n" + piece
     yield "M73 P100 R0\nM107\n"
     yield _template(machine.end_gcode, "end_gcode", settings, machine)
@@ -87,6 +91,15 @@ def gcode_blocks(moves: np.ndarray, layer_starts: np.ndarray, layers: Sequence[L
 
 def _fan_command(value: int) -> str:
     return f"M106 S{int(value)}" if value > 0 else "M107"
+
+
+def _lift_and_wait(top: float, seconds: float, settings: SliceSettings,
+                   machine: MachineSpec) -> str:
+    """The head lifted off a layer too small to cool in min_layer_time, and the wait. No F:
+    the next layer's moves were formatted expecting the feed rate in force (Marlin caps the
+    Z move at its own maximum), and its first move states its Z, so it comes back down."""
+    z = min(top + settings.min_layer_time_lift, machine.max_z)
+    return f"G0 Z{_num(z)}\nG4 P{max(1, round(seconds * 1000))}\n"
 
 
 def _after_first_layer(settings: SliceSettings) -> list[str]:

@@ -17,7 +17,7 @@ import numpy as np
 
 from slicer import workers
 from slicer.contours import slice_sections
-from slicer.cooling import slow_short_layers
+from slicer.cooling import lift_waits, slow_short_layers
 from slicer.errors import SliceError
 from slicer.estimate import move_times
 from slicer.gcode import gcode_blocks, gcode_lines
@@ -59,9 +59,11 @@ class SliceResult:
     time_fit: object = None
     supports: SupportPlan | None = None  # the support areas and lines (None: support off)  # optimal strategy with a time budget: slicer.time_budget.TimeFit
     warnings: list[str] = field(default_factory=list)  # one line each: what will not print
+    layer_waits: np.ndarray | None = None  # s each layer waits with the head lifted (cooling)
 
     def _meta(self) -> dict:
-        return {"move_times": self.move_times, "stats": self.stats, "source": self.source}
+        return {"move_times": self.move_times, "stats": self.stats, "source": self.source,
+                "layer_waits": self.layer_waits}
 
     def gcode_lines(self) -> Iterator[str]:
         """The job's G-code, a line at a time (a generator: nothing is held in memory)."""
@@ -127,6 +129,7 @@ def _slice(mesh: Mesh, settings: SliceSettings, machine: MachineSpec, stages: _S
         layers = stages.run("schedule", build_schedule, placed, settings)
         sections, layer_paths, moves, starts, times, support = _toolpaths(
             placed, layers, settings, machine, stages.run)
+    times, waits = lift_waits(times, starts, settings, machine)
     stats = job_stats(moves, layers, settings, machine, times)
     warnings = thin_wall_warnings([p.too_thin for p in layer_paths if p.too_thin is not None],
                                   [p.layer for p in layer_paths if p.too_thin is not None],
@@ -138,7 +141,7 @@ def _slice(mesh: Mesh, settings: SliceSettings, machine: MachineSpec, stages: _S
                        layer_starts=starts, move_times=times, stats=stats,
                        timings=stages.timings, source=source, time_fit=time_fit,
                        supports=support if settings.support != "off" else None,
-                       warnings=warnings)
+                       warnings=warnings, layer_waits=waits)
 
 
 def _toolpaths(placed: Mesh, layers: list[Layer], settings: SliceSettings,

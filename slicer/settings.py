@@ -125,6 +125,8 @@ class SliceSettings(_Strict):
     fan_off_layers: int = Field(1, ge=0)  # the fan stays off for these first layers
     min_layer_time: float = Field(5.0, ge=0)  # s; quicker layers are slowed down
     min_print_speed: float = Field(10.0, gt=0)  # mm/s; the slow-down never goes below it
+    # mm; a layer still short at min_print_speed lifts the head this far and waits (0: off)
+    min_layer_time_lift: float = Field(0.0, ge=0, le=50)
 
     # speeds
     print_speed: float = Field(60.0, gt=0)

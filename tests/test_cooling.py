@@ -122,3 +122,30 @@ def test_bridge_lines_print_at_the_bridge_fan_from_the_gcode():
                       MACHINE)
     same_text = "\n".join(same.gcode_lines())
     assert same_text.count("M106") == 1 and ";TYPE:BRIDGE" in same_text
+
+
+def test_a_layer_too_small_even_at_min_print_speed_lifts_the_head_and_waits():
+    small = box(3, 3, 1)
+    settings = SliceSettings(min_layer_time=10, min_print_speed=40, min_layer_time_lift=3)
+    result = slice_mesh(small, settings, MACHINE)
+    seconds = layer_seconds(result.move_times, result.layer_starts)
+    assert seconds[:-1] == pytest.approx(10, rel=0.02)  # each waits out its minimum time
+    waits = result.layer_waits
+    assert (waits[:-1] > 1).all() and waits[-1] == 0  # nothing prints after the last layer
+    assert result.stats.time_s == pytest.approx(result.move_times.sum())
+    lines = list(result.gcode_lines())
+    dwell = [i for i, line in enumerate(lines) if line.startswith("G4 P")]
+    assert len(dwell) == len(result.layers) - 1
+    for n, i in enumerate(dwell):
+        layer = result.layers[n]
+        assert lines[i - 1] == f"G0 Z{layer.top + 3:.3f}".rstrip("0").rstrip(".")
+        assert int(lines[i][4:]) == round(waits[n] * 1000)
+        # back down: the next layer's first move states its own Z, at its own feed rate
+        after = next(line for line in lines[i + 1:] if line.startswith(("G0", "G1")))
+        assert f" Z{result.layers[n + 1].top:g}" in after or \
+            f"Z{result.layers[n + 1].top:.3f}".rstrip("0").rstrip(".") in after
+    # without the lift, no wait: the slow-down alone, floored at min_print_speed
+    plain = slice_mesh(small, settings.model_copy(update={"min_layer_time_lift": 0}), MACHINE)
+    assert not any(line.startswith("G4") for line in plain.gcode_lines())
+    assert layer_seconds(plain.move_times, plain.layer_starts).max() < 10 * 0.9
+    assert not plain.layer_waits.any()
