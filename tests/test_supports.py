@@ -211,12 +211,12 @@ def test_flats_stay_on_boundaries_with_support(path, adaptive):
     assert [(a.bottom, a.top) for a in plain.layers] == [(a.bottom, a.top)
                                                          for a in result.layers]
     bounds = np.array([0.0] + [layer.top for layer in result.layers])
-    if adaptive:  # the paper's schedule puts every flat on a boundary (or merges it into one)
-        # flat facets of non-zero area, found without the scheduler's code (a degenerate sliver
-        # lying flat is no face); a merged one lies closer than th_min to its boundary
-        merged = {round(m.z, 6) for m in plain.merges}
-        for z in flat_face_heights(result.mesh.triangles):
-            gap = np.abs(bounds - z).min()
-            assert gap < (settings.th_min if round(z, 6) in merged else 1e-6), z
+    # adaptive and uniform schedules put every flat on a boundary (or merge it into one):
+    # flat facets of non-zero area, found without the scheduler's code (a degenerate sliver
+    # lying flat is no face); a merged one lies closer than th_min to its boundary
+    merged = {round(m.z, 6) for m in plain.merges}
+    for z in flat_face_heights(result.mesh.triangles):
+        gap = np.abs(bounds - z).min()
+        assert gap < (settings.th_min if round(z, 6) in merged else 1e-6), z
     sup = result.moves[np.isin(result.moves["kind"], mv.SUPPORT_KINDS)]
     assert np.isin(np.round(sup["z"], 6), np.round(bounds, 6)).all()
