@@ -130,7 +130,7 @@ def checked_gcode_lines(path: Path, machine=None) -> int:
             for k, row in enumerate(rows):
                 _check_command_length(path, count + k + 1, row)
             if machine is not None:
-                _check_heaters(path, count, text[:len(text) - len(carry)], machine)
+                _check_heaters(path, count, text, machine, len(text) - len(carry))
             count += len(rows)
             last = chunk[-1:]
     if carry:
@@ -160,17 +160,17 @@ def check_gcode_heaters(path: Path, machine, label: str | None = None) -> None:
         while chunk := fh.read(_CHUNK):
             text = carry + chunk
             cut = text.rfind(b"\n") + 1
-            _check_heaters(label or path, count, text[:cut], machine)
+            _check_heaters(label or path, count, text, machine, cut)
             count += text.count(b"\n", 0, cut)
             carry = text[cut:]
     if carry:
         _check_heaters(label or path, count, carry, machine)
 
 
-def _check_heaters(path, lines_before: int, text: bytes, machine) -> None:
+def _check_heaters(path, lines_before: int, text: bytes, machine, end=None) -> None:
     from slicer.limits import gcode_heat_refusal
 
-    refused = gcode_heat_refusal(text, machine)
+    refused = gcode_heat_refusal(text, machine, end)
     if refused is not None:
         at, why = refused
         number = lines_before + text.count(b"\n", 0, at) + 1

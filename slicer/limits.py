@@ -66,18 +66,27 @@ def check_inside_build_volume(moves: np.ndarray, machine: MachineSpec, name: str
                              f"the build volume's {hi:g} mm (the volume is {lo:g} to {hi:g} mm)")
 
 
-# a heater command (after an optional line number) and its words up to a comment or the end
-_HEAT_COMMAND = re.compile(rb"^[ \t]*(?:N\d+[ \t]*)?M(104|109|140|190)(?![0-9.])([^;\n]*)",
-                           re.IGNORECASE | re.MULTILINE)
+# a heater command and its words up to a comment or the end of the line. Each pattern starts
+# with a literal, which re finds by a fast search (about 20x the speed of one line-anchored
+# case-blind pattern on a 40 MB file); Marlin also takes a lower-case command letter
+_HEAT_COMMANDS = tuple(re.compile(letter + rb"(104|109|140|190)(?![0-9.])([^;\n]*)")
+                       for letter in (b"M", b"m"))
+_LINE_HEAD = re.compile(rb"[ \t]*(?:[Nn]\d+[ \t]*)?")  # what may come before it on its line
 _TARGET_WORD = re.compile(rb"([SR])[ \t]*([-+]?(?:\d+\.?\d*|\.\d+))", re.IGNORECASE)
 _HEATERS = {b"104": "hotend", b"109": "hotend", b"140": "bed", b"190": "bed"}
 
 
-def gcode_heat_refusal(text: bytes, machine: MachineSpec) -> tuple[int, str] | None:
+def gcode_heat_refusal(text: bytes, machine: MachineSpec,
+                       end: int | None = None) -> tuple[int, str] | None:
     """(offset in `text`, one line) of the first M104/M109/M140/M190 whose target (S, or R:
     M109/M190's heat-or-cool target) is above the profile's hotend_max_temp / bed_max_temp;
-    None when every one is within them. `text` is whole lines of G-code."""
-    for command in _HEAT_COMMAND.finditer(text):
+    None when every one is within them. `text[:end]` is whole lines of G-code."""
+    end = len(text) if end is None else end
+    commands = [m for pattern in _HEAT_COMMANDS for m in pattern.finditer(text, 0, end)]
+    for command in sorted(commands, key=lambda m: m.start()):
+        line_start = text.rfind(b"\n", 0, command.start()) + 1
+        if _LINE_HEAD.fullmatch(text, line_start, command.start()) is None:
+            continue  # in a comment, or a word of another command
         code = command.group(1)
         heater = _HEATERS[code]
         key = f"{heater}_max_temp"
@@ -86,7 +95,7 @@ def gcode_heat_refusal(text: bytes, machine: MachineSpec) -> tuple[int, str] | N
             value = float(word.group(2))
             if value > limit:
                 letter = word.group(1).decode().upper()
-                return command.start(), (f"M{code.decode()} {letter}{value:g} sets the {heater} "
-                                         f"to {value:g} C, above the printer's {key} "
-                                         f"{limit:g} C")
+                return line_start, (f"M{code.decode()} {letter}{value:g} sets the {heater} "
+                                    f"to {value:g} C, above the printer's {key} "
+                                    f"{limit:g} C")
     return None
