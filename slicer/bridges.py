@@ -15,6 +15,7 @@ at the bridge's own angle and taken out of the layer's ordinary skin.
 from __future__ import annotations
 
 import math
+from functools import partial
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -25,6 +26,7 @@ from slicer import moves as mv
 from slicer.infill import raster
 from slicer.paths import LayerPaths
 from slicer.supports import empty_regions, robust_overlay
+from slicer.workers import elementwise
 
 # pieces of air smaller than this many line widths squared are section noise, not bridges
 MIN_AREA_WIDTHS2 = 4.0
@@ -35,6 +37,11 @@ class Bridges:
     air: np.ndarray  # object array per layer: the bridged air (walls over it are bridge lines)
     skin: np.ndarray  # per layer: the skin printed as bridge lines
     lines: list[np.ndarray]  # (B, 2, 2) bridge lines per layer
+
+
+_difference = partial(robust_overlay, shapely.difference)
+_intersection = partial(robust_overlay, shapely.intersection)
+_union = partial(robust_overlay, shapely.union)
 
 
 def no_bridges(n: int) -> Bridges:
@@ -57,19 +64,19 @@ def plan_bridges(overhang: np.ndarray, sections: np.ndarray, skin_area: np.ndarr
     if supported is not None:
         at = np.flatnonzero(~shapely.is_empty(air) & ~shapely.is_empty(supported))
         air = air.copy()
-        air[at] = robust_overlay(shapely.difference, air[at], supported[at])
+        air[at] = elementwise(_difference, air[at], supported[at])
         # a strip of air between the part and the support is held by both
         at = np.flatnonzero(~shapely.is_empty(supported))
-        holding[at] = robust_overlay(shapely.union, holding[at], supported[at])
+        holding[at] = elementwise(_union, holding[at], supported[at])
     pieces, layer = shapely.get_parts(air, return_index=True)
     keep = ((shapely.get_type_id(pieces) == 3) & (layer > 0)
             & (shapely.area(pieces) >= MIN_AREA_WIDTHS2 * w * w))
     pieces, layer = pieces[keep], layer[keep]
     if len(pieces) == 0:
         return out
-    reach = shapely.buffer(pieces, w, quad_segs=4)
+    reach = elementwise(shapely.buffer, pieces, w, quad_segs=4)
     below = holding[layer]
-    anchors = robust_overlay(shapely.intersection, reach, below)
+    anchors = elementwise(_intersection, reach, below)
     angles = np.full(len(pieces), np.nan)
     for k in range(len(pieces)):
         angles[k] = _bridge_angle(pieces[k], anchors[k], w)
@@ -77,7 +84,7 @@ def plan_bridges(overhang: np.ndarray, sections: np.ndarray, skin_area: np.ndarr
     if not bridged.any():
         return out
     pieces, layer, angles, reach = pieces[bridged], layer[bridged], angles[bridged], reach[bridged]
-    skin = robust_overlay(shapely.intersection, reach, np.asarray(skin_area, dtype=object)[layer])
+    skin = elementwise(_intersection, reach, np.asarray(skin_area, dtype=object)[layer])
     lines = raster(skin, angles, w, 0.5 * w)
     air_out, skin_out = empty_regions(n), empty_regions(n)
     for i in np.unique(layer):

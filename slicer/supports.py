@@ -178,8 +178,8 @@ def _footprints(overhang: np.ndarray, parts: np.ndarray, layers: Sequence[Layer]
     at = np.flatnonzero(~shapely.is_empty(overhang))
     if len(at):
         reach = np.array([layers[i].thickness for i in at]) * math.tan(math.radians(angle_deg))
-        out[at] = _intersection(shapely.buffer(overhang[at], reach + 0.02, quad_segs=4),
-                                       parts[at])
+        out[at] = elementwise(_intersection, elementwise(shapely.buffer, overhang[at],
+                                                         reach + 0.02, quad_segs=4), parts[at])
     return out
 
 
@@ -241,7 +241,7 @@ def _clearances(columns: np.ndarray, parts: np.ndarray, layers: Sequence[Layer],
         return area
     # grown a line width (away from the part: the clearances below cut it back there), so a
     # thin ring of overhang on a gentle slope still holds a line of support
-    area[has] = shapely.buffer(columns[has], s.extrusion_width, quad_segs=4)
+    area[has] = elementwise(shapely.buffer, columns[has], s.extrusion_width, quad_segs=4)
     gap = s.support_z_gap_layers
     for k in range(1, gap + 1):
         for sign in (1, -1):  # the part above (top gap) and the part below (bottom gap)
@@ -255,7 +255,8 @@ def _clearances(columns: np.ndarray, parts: np.ndarray, layers: Sequence[Layer],
         near = np.array([shapely.clip_by_rect(p, a, b, c, d) for p, a, b, c, d
                          in zip(parts[has], x0, y0, x1, y1)] + [None], dtype=object)[:-1]
     grown = elementwise(shapely.buffer, near, s.support_xy_distance, quad_segs=2)
-    area[has] = shapely.simplify(elementwise(_difference, area[has], grown), AREA_SIMPLIFY_MM)
+    area[has] = elementwise(shapely.simplify, elementwise(_difference, area[has], grown),
+                            AREA_SIMPLIFY_MM)
     area[has] = [_drop_specks(g, s.extrusion_width) for g in area[has]]
     return area
 
@@ -280,7 +281,7 @@ def _interface(area: np.ndarray, columns: np.ndarray, layers: Sequence[Layer],
     if len(has):
         # the paths are opened later (slicer/supports.py _open): only specks go here
         out[has] = [_drop_specks(g, s.extrusion_width)
-                    for g in _difference(area[has], columns[reach[has]])]
+                    for g in elementwise(_difference, area[has], columns[reach[has]])]
     return out
 
 
@@ -322,8 +323,8 @@ def _open(regions: np.ndarray, width: float, inset: float = 0.0) -> np.ndarray:
     if len(at):
         eroded = elementwise(shapely.buffer, regions[at], -(r + inset + AREA_SIMPLIFY_MM),
                              join_style="mitre", mitre_limit=2)
-        opened = elementwise(shapely.buffer, shapely.simplify(eroded, AREA_SIMPLIFY_MM), r,
-                             quad_segs=2)
+        opened = elementwise(shapely.buffer, elementwise(shapely.simplify, eroded,
+                                                         AREA_SIMPLIFY_MM), r, quad_segs=2)
         out[at] = [_drop_specks(g, width) for g in opened]
     return out
 
@@ -341,7 +342,7 @@ def _drop_specks(geom, width: float = 0.4):
 def _subtract(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     out = a.copy()
     at = np.flatnonzero(~shapely.is_empty(a) & ~shapely.is_empty(b))
-    out[at] = _difference(a[at], b[at])
+    out[at] = elementwise(_difference, a[at], b[at])
     return out
 
 

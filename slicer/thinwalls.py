@@ -23,6 +23,8 @@ from collections.abc import Sequence
 import numpy as np
 import shapely
 
+from slicer.workers import elementwise
+
 THIN_OPENING = 0.25  # line widths: the outer centre region loses what is narrower than twice it
 NOISE_WIDTH = 0.05  # mm: slivers this thin are offset noise (simplification is 0.01 mm)
 MIN_LENGTH_WIDTHS = 2.0  # a thin piece shorter than this (line widths) is a corner, not a wall
@@ -45,8 +47,8 @@ def thin_regions(islands: np.ndarray, outer_pieces: np.ndarray, piece_island: np
     if len(outer_pieces):
         present, group = np.unique(piece_island, return_inverse=True)
         grouped = shapely.multipolygons(outer_pieces, indices=group)
-        cover[present] = shapely.buffer(grouped, 0.5 * line_width, join_style="mitre",
-                                        mitre_limit=2.0)
+        cover[present] = elementwise(shapely.buffer, grouped, 0.5 * line_width,
+                                     join_style="mitre", mitre_limit=2.0)
     # the cover lies inside the island (up to the simplification), so where it has nearly the
     # island's area nothing wall-like is left: the overlay, the costly part, is skipped there
     room = NOISE_WIDTH * MIN_LENGTH_WIDTHS * line_width
@@ -54,7 +56,7 @@ def thin_regions(islands: np.ndarray, outer_pieces: np.ndarray, piece_island: np
     left[:] = shapely.MultiPolygon()
     some = shapely.area(islands) - shapely.area(cover) >= room
     try:
-        left[some] = shapely.difference(islands[some], cover[some])
+        left[some] = elementwise(shapely.difference, islands[some], cover[some])
     except shapely.errors.GEOSException:  # a nearly coincident pair: redo on a 1 nm grid
         left[some] = shapely.difference(islands[some], cover[some], grid_size=1e-6)
     return left
@@ -90,7 +92,8 @@ def voronoi_ridges(points: np.ndarray):
     Delaunay triangulation, whose dual the diagram is: a ridge joins the circumcentres of the
     two triangles that share an edge, and that edge's ends are the ridge's two generators.
     Returns (generator a (R, 2), generator b (R, 2), ridge ends (R, 2, 2), owner index (R,))."""
-    parts, owner = shapely.get_parts(shapely.delaunay_triangles(points), return_index=True)
+    parts, owner = shapely.get_parts(elementwise(shapely.delaunay_triangles, points),
+                                     return_index=True)
     xy = shapely.get_coordinates(shapely.get_exterior_ring(parts)).reshape(-1, 4, 2)[:, :3]
     ab, ac = xy[:, 1] - xy[:, 0], xy[:, 2] - xy[:, 0]
     det = 2 * (ab[:, 0] * ac[:, 1] - ab[:, 1] * ac[:, 0])
@@ -122,7 +125,7 @@ def centre_lines(pieces: np.ndarray, line_width: float) -> tuple[list[np.ndarray
     """The medial axis of each piece as open polylines ((N, 2) arrays) and the piece of each."""
     if len(pieces) == 0:
         return [], np.zeros(0, np.int64)
-    dense = shapely.segmentize(pieces, SAMPLE_WIDTHS * line_width)
+    dense = elementwise(shapely.segmentize, pieces, SAMPLE_WIDTHS * line_width)
     rings, ring_piece = shapely.get_rings(dense, return_index=True)
     coords, coord_ring = shapely.get_coordinates(rings, return_index=True)
     closing = np.r_[coord_ring[1:] != coord_ring[:-1], True]  # each ring repeats its start
@@ -142,8 +145,9 @@ def centre_lines(pieces: np.ndarray, line_width: float) -> tuple[list[np.ndarray
     present, group = np.unique(piece, return_inverse=True)
     order = np.argsort(group, kind="stable")
     segments = shapely.linestrings(ends[order])
-    merged = shapely.line_merge(shapely.multilinestrings(segments, indices=group[order]))
-    merged = shapely.simplify(merged, LINE_SIMPLIFY)
+    merged = elementwise(shapely.line_merge,
+                         shapely.multilinestrings(segments, indices=group[order]))
+    merged = elementwise(shapely.simplify, merged, LINE_SIMPLIFY)
     parts, part_group = shapely.get_parts(merged, return_index=True)
     lines, line_piece = [], []
     for line, g in zip(parts, part_group):
@@ -175,11 +179,12 @@ def gap_fill(gaps_per_layer: Sequence, min_width: float, line_width: float):
     width = np.minimum(width[keep], MAX_WIDTH_WIDTHS * line_width)
     if len(pieces) == 0:
         return lines, [np.zeros(0) for _ in range(n)]
-    cores = shapely.buffer(pieces, -GAP_CORE_SHARE * width, join_style="mitre", mitre_limit=2.0)
+    cores = elementwise(shapely.buffer, pieces, -GAP_CORE_SHARE * width, join_style="mitre",
+                        mitre_limit=2.0)
     parts, part_piece = shapely.get_parts(cores, return_index=True)
     real = (shapely.get_type_id(parts) == 3) & ~shapely.is_empty(parts)
     parts, part_piece = parts[real], part_piece[real]
-    rings = shapely.simplify(shapely.get_exterior_ring(parts), LINE_SIMPLIFY)
+    rings = elementwise(shapely.simplify, shapely.get_exterior_ring(parts), LINE_SIMPLIFY)
     coords, ring = shapely.get_coordinates(rings, return_index=True)
     bounds = np.searchsorted(ring, np.arange(len(parts) + 1))
     for k in range(len(parts)):
