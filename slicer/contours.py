@@ -22,6 +22,7 @@ import numpy as np
 import shapely
 from shapely.geometry import MultiPolygon, Polygon
 
+from slicer import workers
 from slicer.area_probe import area_probe
 from slicer.errors import SliceError
 from slicer.intersect import (PlaneSpans, Segments, horizontal_face_heights,
@@ -148,9 +149,14 @@ def slice_sections(mesh: Mesh, zs: np.ndarray) -> list[MultiPolygon]:
     spans = PlaneSpans(mesh, zs_sorted)
     n_edges = int(mesh.face_edges.max()) + 1
     by_height = np.empty(len(zs_sorted), dtype=object)
-    for p0, p1 in spans.chunks():
-        loops = chain(segments(mesh, spans, p0, p1), n_edges)
-        by_height[p0:p1] = polygons_by_plane(loops, p0, p1)
+
+    def run(p0: int, p1: int) -> None:
+        # each run of planes is sliced alone and written to its own slots: the sections do
+        # not depend on how the planes are cut into runs (tests compare --jobs 1 and 2)
+        by_height[p0:p1] = polygons_by_plane(chain(segments(mesh, spans, p0, p1), n_edges),
+                                             p0, p1)
+
+    workers.each(run, spans.chunks(workers.current_jobs()))
     out = np.empty_like(by_height)
     out[order] = by_height
     return list(out)

@@ -83,13 +83,15 @@ class PlaneSpans:
         delta = np.bincount(self.lo, minlength=n + 1) - np.bincount(self.hi, minlength=n + 1)
         return np.cumsum(delta)[:n]
 
-    def chunks(self) -> list[tuple[int, int]]:
-        """Runs of planes [p0, p1) each holding about CHUNK_PAIRS segments at most."""
+    def chunks(self, parts: int = 1) -> list[tuple[int, int]]:
+        """Runs of planes [p0, p1) each holding about CHUNK_PAIRS segments at most, and at
+        least `parts` runs when there are that many planes (one per worker)."""
         total = np.cumsum(self.plane_counts())
+        most = min(CHUNK_PAIRS, -(-int(total[-1]) // max(parts, 1))) if len(total) else 1
         bounds = [0]
         while bounds[-1] < len(self.zs):
             done = total[bounds[-1] - 1] if bounds[-1] else 0
-            nxt = int(np.searchsorted(total, done + CHUNK_PAIRS, side="right"))
+            nxt = int(np.searchsorted(total, done + most, side="right"))
             bounds.append(min(max(nxt, bounds[-1] + 1), bounds[-1] + CHUNK_PLANES,
                               len(self.zs)))
         return list(zip(bounds[:-1], bounds[1:]))

@@ -90,3 +90,22 @@ def elementwise(fn: Callable[..., np.ndarray], *args, **kwargs) -> np.ndarray:
     pending = [pool.submit(part, int(lo), int(hi)) for lo, hi in zip(cuts[1:-1], cuts[2:])]
     first = part(0, int(cuts[1]))  # this thread does a share too
     return np.concatenate([first, *(f.result() for f in pending)])
+
+
+def each(fn: Callable[..., None], items: list[tuple]) -> None:
+    """fn(*item) for every item, the items shared out over the workers (this thread takes
+    the first); for work whose items write to places of their own, so the order they finish
+    in does not matter. The first exception is raised once all are done."""
+    if current_jobs() <= 1 or len(items) <= 1:
+        for item in items:
+            fn(*item)
+        return
+    pool = _executor(min(current_jobs(), len(items)) - 1)
+    pending = [pool.submit(fn, *item) for item in items[1:]]
+    try:
+        fn(*items[0])
+    finally:
+        for future in pending:
+            future.exception()  # waits: nothing may still write after we return
+    for future in pending:
+        future.result()

@@ -79,3 +79,37 @@ def test_prepared_geometry_calls_are_refused_by_the_threads():
     for fn in (shapely.prepare, shapely.covers, shapely.contains_xy):
         with pytest.raises(TypeError):
             workers.elementwise(fn, geoms, geoms)
+
+
+def test_each_runs_every_item_on_several_threads_and_raises_the_first_error():
+    done: dict[int, int] = {}
+    gate = threading.Barrier(2, timeout=10)  # two items must run at once to pass it
+
+    def work(i: int) -> None:
+        if i < 2:
+            gate.wait()
+        done[i] = threading.get_ident()
+
+    with workers.using(2):
+        workers.each(work, [(i,) for i in range(5)])
+    assert sorted(done) == [0, 1, 2, 3, 4] and len(set(done.values())) == 2
+
+    def fail(i: int) -> None:
+        if i == 3:
+            raise RuntimeError("item 3")
+
+    with workers.using(2), pytest.raises(RuntimeError, match="item 3"):
+        workers.each(fail, [(i,) for i in range(5)])
+
+
+def test_sections_are_the_same_cut_into_one_run_of_planes_or_several():
+    from slicer.contours import slice_sections
+
+    mesh = mesh_from_trimesh(trimesh.creation.icosphere(subdivisions=4, radius=12.0), "sphere")
+    zs = np.arange(0.1, 24.0, 0.2) - 12.0
+    with workers.using(1):
+        one = slice_sections(mesh, zs)
+    with workers.using(3):
+        three = slice_sections(mesh, zs)
+    assert any(not s.is_empty for s in one)
+    assert all(shapely.equals_exact(a, b, tolerance=0.0) for a, b in zip(one, three))
