@@ -173,7 +173,8 @@ def _toolpaths(placed: Mesh, layers: list[Layer], settings: SliceSettings,
 def _fit_time(placed: Mesh, settings: SliceSettings, machine: MachineSpec):
     """The optimal schedule whose full estimate fits settings.target_time_s
     (slicer.time_budget), calibrated on the paper's schedule."""
-    from slicer.time_budget import Estimated, fit_time_budget, per_layer_seconds
+    from slicer.time_budget import (Estimated, calibration_thicknesses, fit_time_budget,
+                                    per_layer_seconds)
 
     def plain(_name, fn, *args, **kwargs):
         return fn(*args, **kwargs)
@@ -193,7 +194,11 @@ def _fit_time(placed: Mesh, settings: SliceSettings, machine: MachineSpec):
     from slicer.report.staircase import staircase_error
 
     paper = build_schedule(placed, settings.model_copy(update={"strategy": "paper"}))
-    return fit_time_budget(schedule, paper, estimate, error, settings.target_time_s)
+    calibrations = [(t, build_schedule(placed, settings.model_copy(update={
+        "adaptive": False, "layer_height": t, "first_layer_height": settings.first_layer})))
+        for t in calibration_thicknesses(settings.th_min, settings.th_max)]
+    return fit_time_budget(schedule, paper, estimate, error, settings.target_time_s,
+                           calibrations)
 
 
 def write_gcode(result: SliceResult, path: str | Path,

@@ -3,8 +3,8 @@
 Every fixed strategy is one point, sliced and estimated in full: uniform 0.1 / 0.15 / 0.2 mm,
 paper, cusp, combined. The optimal strategy is a curve: the lower hull of (time, error) its
 shortest paths reach as the price of a second goes from nothing to everything, timed by the
-per-layer model measured on the paper's schedule (slicer.time_budget), so the curve's times are
-the model's, not full estimates; the chosen schedule (the one `adahost layers` was asked for) is
+per-layer model measured on the uniform 0.1 and 0.2 mm slicings (slicer.time_budget's
+ThicknessTimeModel), so the curve's times are the model's, not full estimates; the chosen schedule (the one `adahost layers` was asked for) is
 sliced and estimated in full and marked.
 """
 from __future__ import annotations
@@ -35,7 +35,8 @@ def pareto(raw_mesh, settings, machine, chosen_name: str = "chosen") -> dict:
     from slicer.schedule.adaptive import paper_layers
     from slicer.schedule.build import schedule_portions
     from slicer.schedule.optimal import LayerGraph
-    from slicer.time_budget import LayerTimeModel, per_layer_seconds
+    from slicer.time_budget import (LayerTimeModel, ThicknessTimeModel, neighbour_mean,
+                                    per_layer_seconds)
 
     def point(name, result) -> Point:
         err = staircase_error(result.mesh, result.layers).total
@@ -44,26 +45,32 @@ def pareto(raw_mesh, settings, machine, chosen_name: str = "chosen") -> dict:
 
     base = settings.model_copy(update={"target_layers": None, "target_time_s": None,
                                        "target_cusp": None, "target_error_pct": None})
-    points, paper = [], None
+    points, paper, calibrations = [], None, {}
     for h in UNIFORM_HEIGHTS:
-        points.append(point(f"uniform {h:g}", slice_mesh(
-            raw_mesh, base.model_copy(update={"adaptive": False, "layer_height": h}), machine)))
+        result = slice_mesh(raw_mesh, base.model_copy(update={"adaptive": False,
+                                                              "layer_height": h}), machine)
+        points.append(point(f"uniform {h:g}", result))
+        if h in (min(UNIFORM_HEIGHTS), max(UNIFORM_HEIGHTS)):
+            seconds, _ = per_layer_seconds(result.moves, result.move_times, len(result.layers))
+            calibrations[h] = LayerTimeModel(result.layers, neighbour_mean(seconds))
     for name in FIXED:
         result = slice_mesh(raw_mesh, base.model_copy(update={"adaptive": True,
                                                               "strategy": name}), machine)
         points.append(point(name, result))
         if name == "paper":
             paper = result
-    seconds, overhead = per_layer_seconds(paper.moves, paper.move_times, len(paper.layers))
-    model = LayerTimeModel(paper.layers, seconds)
+    _, overhead = per_layer_seconds(paper.moves, paper.move_times, len(paper.layers))
+    model = ThicknessTimeModel(sorted(calibrations), [calibrations[h]
+                                                      for h in sorted(calibrations)])
     mesh = paper.mesh
     portions, probes, *_ = schedule_portions(mesh, base.model_copy(
         update={"adaptive": True, "strategy": "optimal"}))
     graph = LayerGraph(mesh, portions, probes, reference=paper_layers(portions, probes))
-    layer_s = model(0.5 * (graph.z[graph.i] + graph.z[graph.j]))
-    top = graph._big_price(layer_s)
+    bottom, top = graph.z[graph.i], graph.z[graph.j]
+    layer_s = model(0.5 * (bottom + top), top - bottom)
+    big = graph._big_price(layer_s)
     curve, seen = [], set()
-    for s in graph.solve_many(np.r_[0.0, np.geomspace(top * 1e-9, top, CURVE_PRICES - 1)],
+    for s in graph.solve_many(np.r_[0.0, np.geomspace(big * 1e-9, big, CURVE_PRICES - 1)],
                               layer_s):
         if s.count not in seen:
             seen.add(s.count)

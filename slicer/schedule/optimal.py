@@ -180,40 +180,77 @@ class LayerGraph:
             return self.best_splice(hi, lo, resource, budget) or hi
         return hi
 
+    def hull_bound(self, resource: np.ndarray, budget: float) -> float:
+        """The least error any path of these candidates can have with resource <= budget, as
+        far as the lower convex hull of (resource, error) says: the hull between the two
+        vertices either side of the budget, a lower bound (Lagrangian duality: for any price
+        p, error >= min(error + p resource) - p budget) that the best path may not reach."""
+        def fits(s: Solution) -> bool:
+            return s.resource <= budget * (1 + TOL)
+
+        lo, hi, others = self._ends(resource, self._guess(resource, budget=budget))
+        if fits(lo):
+            return lo.error
+        if not fits(hi):
+            return float("inf")
+        lo, hi = self._search(resource, *_narrowed(lo, hi, others, fits), fits,
+                              aim=("resource", budget))
+        if lo.resource - hi.resource <= 0:
+            return hi.error
+        share = (lo.resource - budget) / (lo.resource - hi.resource)
+        return lo.error + share * (hi.error - lo.error)
+
     def best_splice(self, fewer: Solution, more: Solution, resource: np.ndarray,
                     budget: float) -> Solution | None:
-        """The least-error path made of `fewer` up to one of its boundaries and `more` from a
-        later one of its boundaries, joined by one allowed layer, within the budget.
+        """The least-error path within the budget made of `fewer` with one stretch of `more`
+        put in (or `more` from some height to the top), joined by allowed layers.
 
         For a resource that is not the layer count (time), the price search stops at two hull
-        neighbours on either side of the budget; the splices between them fill the gap (not
-        proven optimal there: the time per layer is not Monge)."""
+        neighbours on either side of the budget; these splices fill the gap (not proven
+        optimal there: the time per layer is not Monge). A stretch of `more` can be as short
+        or as long as the budget needs, so the gap fills in fine steps."""
         p, q = fewer.nodes, more.nodes
+        a, c, ka = self._joins(p, q)  # fewer's node a to more's node c
+        d, f, kb = self._joins(q, p)  # more's node d back to fewer's node f
+        if not len(a):
+            return None
+        err_p = np.r_[0.0, np.cumsum(self.cost[fewer.edges])]  # along fewer to node i
+        res_p = np.r_[0.0, np.cumsum(resource[fewer.edges])]
+        err_q = np.r_[0.0, np.cumsum(self.cost[more.edges])]
+        res_q = np.r_[0.0, np.cumsum(resource[more.edges])]
+        # more to its top: d = its last node, no join back
+        d = np.r_[d, len(q) - 1]
+        f = np.r_[f, len(p) - 1]
+        kb_cost = np.r_[self.cost[kb], 0.0]
+        kb_res = np.r_[resource[kb], 0.0]
+        shape = (len(a), len(d))
+        err = ((err_p[a] + self.cost[ka] - err_q[c])[:, None]
+               + (err_q[d] + kb_cost + err_p[-1] - err_p[f])[None, :])
+        res = ((res_p[a] + resource[ka] - res_q[c])[:, None]
+               + (res_q[d] + kb_res + res_p[-1] - res_p[f])[None, :])
+        ok = (c[:, None] <= d[None, :]) & (res <= budget * (1 + TOL))
+        if not ok.any():
+            return None
+        best = np.unravel_index(np.argmin(np.where(ok, err, np.inf)), shape)
+        if err[best] >= fewer.error:
+            return None
+        i, j = best
+        nodes = np.concatenate([p[: a[i] + 1], q[c[i]: d[j] + 1], p[f[j]:]]
+                               if j < len(d) - 1 else [p[: a[i] + 1], q[c[i]:]])
+        return self._path(nodes, resource)
+
+    def _joins(self, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Allowed layers from path p's nodes to path q's (as in `spliced`: p_a to q_b+1 for
+        each layer of q inside p's layer a): (index in p, index in q, edge)."""
         zp, zq = self.z[p], self.z[q]
-        # junctions as in `spliced`: p_a to q_b+1 for every layer of `more` inside p's layer a
         a = np.clip(np.searchsorted(zp, zq[:-1], side="right") - 1, 0, len(p) - 2)
         c = np.arange(1, len(q))
         ok = (zq[1:] <= zp[a + 1]) & (q[1:] != p[a])
         a, c = a[ok], c[ok]
-        if not len(a):
-            return None
         want = p[a] * len(self.z) + q[c]
-        k = np.minimum(np.searchsorted(self.keys, want), len(self.keys) - 1)
+        k = np.minimum(np.searchsorted(self.keys, want), max(len(self.keys) - 1, 0))
         ok = self.keys[k] == want
-        a, c, k = a[ok], c[ok], k[ok]
-        err_p = np.r_[0.0, np.cumsum(self.cost[fewer.edges])]
-        res_p = np.r_[0.0, np.cumsum(resource[fewer.edges])]
-        err_q = np.r_[np.cumsum(self.cost[more.edges][::-1])[::-1], 0.0]
-        res_q = np.r_[np.cumsum(resource[more.edges][::-1])[::-1], 0.0]
-        total_res = res_p[a] + resource[k] + res_q[c]
-        total_err = err_p[a] + self.cost[k] + err_q[c]
-        fits = np.flatnonzero(total_res <= budget * (1 + TOL))
-        if not len(fits):
-            return None
-        best = fits[np.argmin(total_err[fits])]
-        if total_err[best] >= fewer.error:
-            return None
-        return self._path(np.concatenate([p[: a[best] + 1], q[c[best]:]]), resource)
+        return a[ok], c[ok], k[ok]
 
     def fewest_within(self, resource: np.ndarray, max_error: float) -> Solution:
         """The least resource whose error is at most max_error (the least error if none)."""
@@ -340,13 +377,13 @@ def _narrowed(lo: Solution, hi: Solution, sols: list[Solution],
 
 def optimal_layers(mesh, portions: list[Portion], probes: Probes, budget: Budget,
                    reference: list[Layer] = (), merged: list[tuple[float, float]] = (),
-                   layer_time: Callable[[np.ndarray], np.ndarray] | None = None
+                   layer_time: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
                    ) -> tuple[list[Layer], LayerGraph]:
     """The least-error schedule for `budget` over the portions (see the module docstring).
 
     `reference` is a schedule whose boundaries become candidates, and whose layer count is the
     budget when none is given; `merged` the (z, area) of flat faces that have no boundary of
-    their own; `layer_time(mid_heights)` the seconds a layer at each height takes (for a time
+    their own; `layer_time(mid_heights, thicknesses)` the seconds each layer takes (for a time
     budget).
     """
     graph = LayerGraph(mesh, portions, probes, reference, merged, budget.max_cusp)
@@ -354,7 +391,8 @@ def optimal_layers(mesh, portions: list[Portion], probes: Probes, budget: Budget
     if budget.time_s is not None:
         if layer_time is None:
             raise SliceError("a time budget needs the estimate's per-layer time model")
-        seconds = np.asarray(layer_time(0.5 * (graph.z[graph.i] + graph.z[graph.j])), float)
+        bottom, top = graph.z[graph.i], graph.z[graph.j]
+        seconds = np.asarray(layer_time(0.5 * (bottom + top), top - bottom), float)
         solution = graph.at_budget(seconds, budget.time_s)
     elif budget.max_error is not None:
         solution = graph.fewest_within(ones, budget.max_error)
