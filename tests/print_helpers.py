@@ -217,5 +217,27 @@ def print_over_pty(gcode: Path, printer: str = "generic_marlin", *, timeout: flo
         return print_file(server.path, gcode, printer, timeout=timeout, server=server)
 
 
+HOST_LINES_PER_S = 4000  # about what the host streams on a quiet 2-core machine
+
+
+def speedup_for(gcode: Path, most: float = 2000, least: float = 100) -> float:
+    """A sim speed-up that keeps the simulated printer just ahead of the host on this job.
+
+    A print is host-bound: whatever sim time runs past the job's own (its `;TIME:` estimate)
+    is the printer idling, and an idle simulated Marlin still ticks its heaters and reports
+    its temperatures every 2 sim s, which the host must read. At 2000x a 200,000-line job
+    spent more CPU on those reports than on its lines."""
+    seconds = None
+    with gcode.open("rb") as fh:
+        for _, raw in zip(range(50), fh):
+            if raw.startswith(b";TIME:"):
+                seconds = float(raw[6:])
+                break
+    if not seconds:
+        return most
+    host_seconds = count_lines(gcode) / HOST_LINES_PER_S
+    return max(least, min(most, round(seconds / host_seconds)))
+
+
 def sim_url(printer: str, **options) -> str:
     return f"sim://{printer}?" + "&".join(f"{k}={v}" for k, v in options.items())

@@ -23,7 +23,8 @@ import pytest
 from conftest import EXAMPLE_STL, shared_model, shared_model_params
 from host.job import count_lines
 from print_helpers import (HOUSEKEEPING, RANDOM_FAULTS, assert_exactly_once_in_order,
-                           expected_commands, print_file, print_over_pty, sim_url, sliced)
+                           expected_commands, print_file, print_over_pty, sim_url, sliced,
+                           speedup_for)
 
 __all__ = ["sliced"]  # the session fixture, imported to be found
 
@@ -46,7 +47,7 @@ def mixed_fault_rates(gcode) -> dict[str, float]:
 
 
 def print_with_mixed_faults(gcode):
-    return print_over_pty(gcode, timeout=0.5, speedup=SPEEDUP, seed=5,
+    return print_over_pty(gcode, timeout=0.5, speedup=speedup_for(gcode, most=SPEEDUP), seed=5,
                           **mixed_fault_rates(gcode))
 
 
