@@ -58,7 +58,7 @@ class PrinterSession:
 
     def __init__(self, port: str, baud: int = 250000, command_buffer: int = 8,
                  rx_buffer: int = 128, *, firmware: str = "marlin2", timeout: float = 5.0,
-                 long_timeout: float = 600.0, poll_interval: float = 2.0,
+                 long_timeout: float = 600.0, poll_interval: float = 2.0, max_probes: int = 3,
                  learn_buffer: bool = True, history: int = 300, log_traffic: bool = False,
                  flow: str | None = None) -> None:
         self.port = port
@@ -66,8 +66,8 @@ class PrinterSession:
         self.log_traffic = log_traffic
         self.protocol = MarlinProtocol(
             command_buffer, rx_buffer, firmware=firmware, timeout=timeout,
-            long_timeout=long_timeout, poll_interval=poll_interval, learn_buffer=learn_buffer,
-            flow=flow)
+            long_timeout=long_timeout, poll_interval=poll_interval, max_probes=max_probes,
+            learn_buffer=learn_buffer, flow=flow)
         self.firmware: FirmwareInfo | None = None
         self.temperatures: TemperatureReading | None = None
         self._history: deque[TemperatureReading] = deque(maxlen=history)

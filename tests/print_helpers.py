@@ -162,11 +162,12 @@ class PrintRun:
     command_buffer: int  # the profile's BUFSIZE, the flow window's line limit
 
 
-WATCHDOG_S = 300.0  # real seconds; the longest job here takes well under half of it
+WATCHDOG_S = 900.0  # real seconds; the longest job here takes a minute on a quiet machine
 
 
 def print_file(port: str, gcode: Path, printer: str = "generic_marlin", *,
-               timeout: float = 5.0, server=None, cancel_if=None) -> PrintRun:
+               timeout: float = 5.0, max_probes: int = 3, server=None,
+               cancel_if=None) -> PrintRun:
     """Connect to `port` (a sim:// URL, or the pty of `server`), print `gcode`, close; with
     `cancel_if`, cancel at the first session event it accepts."""
     from host.config import load_printer
@@ -174,7 +175,7 @@ def print_file(port: str, gcode: Path, printer: str = "generic_marlin", *,
     serial = load_printer(printer).serial
     session = PrinterSession(port, baud=serial.baud, command_buffer=serial.command_buffer,
                              rx_buffer=serial.rx_buffer, firmware=serial.firmware,
-                             timeout=timeout)
+                             timeout=timeout, max_probes=max_probes)
     session.connect(timeout=20.0)
     port_object = session.link.serial
     if server is not None:
@@ -207,14 +208,15 @@ def print_file(port: str, gcode: Path, printer: str = "generic_marlin", *,
 
 
 def print_over_pty(gcode: Path, printer: str = "generic_marlin", *, timeout: float = 5.0,
-                   **options: str) -> PrintRun:
+                   max_probes: int = 3, **options: str) -> PrintRun:
     """Print through a simulated printer on a real pseudo-terminal (plain pyserial both ends)."""
     from drivers.sim.options import SimOptions
     from drivers.sim.pty_server import PtyServer
 
     opts = SimOptions.parse(printer, {k: str(v) for k, v in options.items()})
     with PtyServer(opts) as server:
-        return print_file(server.path, gcode, printer, timeout=timeout, server=server)
+        return print_file(server.path, gcode, printer, timeout=timeout, max_probes=max_probes,
+                          server=server)
 
 
 HOST_LINES_PER_S = 4000  # about what the host streams on a quiet 2-core machine

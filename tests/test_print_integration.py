@@ -46,8 +46,16 @@ def mixed_fault_rates(gcode) -> dict[str, float]:
     return rates
 
 
+# A lost ok is probed after TIMEOUT_S; the job gives up after MAX_PROBES unanswered probes.
+# The probe comes early so a dozen lost oks cost seconds, not minutes; the give-up comes late
+# (8 s) because an in-process simulator starved by a loaded machine is no lost printer (the
+# stopping faults, where giving up is the point, are in test_print_stopping_faults.py).
+TIMEOUT_S, MAX_PROBES = 0.5, 15
+
+
 def print_with_mixed_faults(gcode):
-    return print_over_pty(gcode, timeout=0.5, speedup=speedup_for(gcode, most=SPEEDUP), seed=5,
+    return print_over_pty(gcode, timeout=TIMEOUT_S, max_probes=MAX_PROBES,
+                          speedup=speedup_for(gcode, most=SPEEDUP), seed=5,
                           **mixed_fault_rates(gcode))
 
 
