@@ -14,8 +14,9 @@ receive buffer must obey (window bytes over the round trip).
 process (start-up, the G-code file check, connecting, streaming, the report), its CPU from
 wait4's rusage, per job line, at 0 ms latency; the start-up alone (a 20-line job) is printed
 beside it. Each tree's bytecode is compiled first (compileall, into its __pycache__), as an
-installed adahost has it. `--tree` runs the same measurement, interleaved, with another checkout's code
-(e.g. a worktree of main), so both figures come from the same run under the same load.
+installed adahost has it. `--tree` runs the same measurement, interleaved, with another
+checkout's code (e.g. a worktree of main), so both figures come from the same run under the
+same load.
 
     .venv/bin/python bench/bench_stream.py --firmware [--lines 3000]
 
