@@ -22,7 +22,7 @@ is bounded per layer (skin follows the neighbours, the angle the parity). The bu
 T_p say how far off the model would have to be for 0.9 to be reachable.
 Times are CPU seconds; the machine is shared.
 Usage: .venv/bin/python bench/bench_optimal_frontier.py [--grids 2,4,8]
-       [--calibrate 0.05,0.1,0.2] [--no-pipeline] [PART ...]   (PART: STL path or "sphere")
+       [--calibrate 0.1,0.2] [--no-pipeline] [PART ...]   (PART: STL path or "sphere")
 """
 from __future__ import annotations
 
@@ -141,7 +141,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("parts", nargs="*")
     parser.add_argument("--grids", default="2,4,8")
-    parser.add_argument("--calibrate", default="0.05,0.1,0.2")
+    parser.add_argument("--calibrate", default="0.1,0.2")
     parser.add_argument("--no-pipeline", action="store_true")
     args = parser.parse_args()
     parts = args.parts or ["sphere", str(MODELS / "design_a.stl")]

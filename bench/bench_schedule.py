@@ -5,7 +5,8 @@ Per model and strategy (uniform, paper, cusp, combined): the layer count; the sc
 on a freshly placed mesh whose facet table is built (slice_sections builds and shares it, so
 this is what the schedule adds to a slicing), best of 3, and again on the same mesh (every
 per-mesh table cached); the first schedule in a fresh process ("cold": every lazy import it
-needs counted, the mesh loaded and its facet table built first); that cost as a share of slicing the part with uniform layers through
+needs beyond what slicer.pipeline, which every slicing loads, imports; the mesh loaded and its
+facet table built first); that cost as a share of slicing the part with uniform layers through
 the whole pipeline (the paper's Table 3: +2 %); the whole pipeline's time with that schedule
 (more layers cost more walls and infill, not only the schedule) and the estimated print time;
 the staircase error (slicer.report.staircase: volume between the part and its layer prisms) by the
@@ -63,6 +64,7 @@ def schedule_cost(raw, machine, settings):
 
 COLD = """
 import sys, time
+import slicer.pipeline  # what every slicing imports: the schedule's own imports are the rest
 from host.config import load_printer
 from slicer.intersect import facet_table
 from slicer.mesh import load_stl, orient, place_on_bed

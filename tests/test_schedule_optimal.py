@@ -360,3 +360,30 @@ def test_every_price_of_one_pass_is_the_shortest_path_that_price_alone_gives():
         assert solution.price == price
         assert solution.nodes[0] == 0 and solution.nodes[-1] == n - 1
         assert np.all(graph.i[solution.edges] == solution.nodes[:-1])
+
+
+def test_the_hull_bound_is_below_every_path_within_a_time_budget():
+    """LayerGraph.hull_bound (the Lagrangian bound bench_optimal_frontier reports) is at most
+    the least error of any path within the budget, found here by enumerating every path of a
+    tiny part; the time-budget search's own answer fits and is at least that least error."""
+    graph = graph_of(placed(trimesh.creation.cone(radius=0.8, height=0.7, sections=24)))
+    rng = np.random.default_rng(5)
+    seconds = rng.uniform(1.0, 3.0, len(graph.cost))
+    paths = []  # (error, seconds) of every path
+
+    def walk(node, cost, spent):
+        if node == len(graph.z) - 1:
+            paths.append((cost, spent))
+            return
+        for e in range(graph.indptr[node], graph.indptr[node + 1]):
+            walk(int(graph.j[e]), cost + float(graph.cost[e]), spent + float(seconds[e]))
+
+    walk(0, 0.0, 0.0)
+    errors, spent = np.array(paths).T
+    assert len(paths) >= 20
+    for budget in np.quantile(spent, [0.1, 0.3, 0.5, 0.8]):
+        best = errors[spent <= budget].min()
+        assert graph.hull_bound(seconds, budget) <= best + 1e-12
+        found = graph.at_budget(seconds, budget)
+        assert found.resource <= budget * (1 + 1e-9)
+        assert found.error >= best - 1e-12

@@ -43,18 +43,23 @@ class LayerDag:
         self.blocks = [(block, self.in_node[block]) for block in _blocks(latest)]
         self._src_list = self.src.tolist()
 
-    def shortest(self, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(distance from node 0, last edge of a shortest path) per node and price column, for
-        edge weights of shape (edges, prices); unreachable nodes have distance inf."""
-        prices = weights.shape[1]
-        padded = np.vstack([weights, np.full((1, prices), np.inf)])[self.in_edge]
-        dist = np.full((self.n + 1, prices), np.inf)
+    def padded(self, values: np.ndarray, missing: float) -> np.ndarray:
+        """A per-edge array laid out as the padded incoming lists (n, width)."""
+        return np.append(values, missing)[self.in_edge]
+
+    def shortest(self, cost: np.ndarray, resource: np.ndarray, prices: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """(distance from node 0, last edge of a shortest path) per node and price, for edge
+        weights cost + price x resource given padded (`padded`: cost with inf for the missing
+        edges, resource with 0); unreachable nodes have distance inf."""
+        weights = cost[:, :, None] + resource[:, :, None] * prices[None, None, :]
+        dist = np.full((self.n + 1, len(prices)), np.inf)
         dist[0] = 0.0
         take, least = dist.take, np.minimum.reduce
         for block, nodes in self.blocks:
-            least(take(nodes, axis=0) + padded[block], axis=1, out=dist[block])
+            least(take(nodes, axis=0) + weights[block], axis=1, out=dist[block])
         # the same sums again, so the minimum found in the loop is met exactly
-        slot = (dist[self.in_node] + padded).argmin(axis=1)
+        slot = (dist[self.in_node] + weights).argmin(axis=1)
         last = np.take_along_axis(self.in_edge, slot, axis=1)
         return dist[:-1], last
 

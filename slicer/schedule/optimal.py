@@ -39,6 +39,7 @@ from slicer.schedule.staircase_cost import layer_costs, slope_area
 
 _MAX_STEPS = 60  # price search passes; each finds a new hull vertex, so far fewer are used
 SPREAD = 8  # prices per pass of the search (one pass costs about the same for 1 or 16)
+FIRST = SPREAD - 2  # prices about the first guess (half an octave apart), with 0 and "big"
 
 
 @dataclass(frozen=True)
@@ -51,17 +52,22 @@ class Budget:
     max_error: float | None = None  # mm³: the fewest layers whose staircase error is below
 
 
-@dataclass(frozen=True)
 class Solution:
-    nodes: np.ndarray  # node indices bottom to top
-    edges: np.ndarray  # edge indices
-    error: float  # mm³
-    resource: float  # layer count or seconds
-    price: float = 0.0  # the Lagrangian price it is optimal at (error per unit of resource)
+    """A path bottom to top: its edges, error (mm³), resource (layer count or seconds), layer
+    count and the Lagrangian price it is optimal at (error per unit of resource); its nodes
+    are listed when first asked (the search weighs most solutions by their totals alone)."""
+
+    def __init__(self, error: float, resource: float, count: int, price: float,
+                 nodes_of: Callable[[np.ndarray], np.ndarray], edges: np.ndarray):
+        self.error, self.resource, self.count, self.price = error, resource, count, price
+        self.edges, self._nodes_of = edges, nodes_of
+        self._nodes = None
 
     @property
-    def count(self) -> int:
-        return len(self.edges)
+    def nodes(self) -> np.ndarray:  # node indices bottom to top
+        if self._nodes is None:
+            self._nodes = self._nodes_of(self.edges)
+        return self._nodes
 
 
 class LayerGraph:
@@ -88,6 +94,7 @@ class LayerGraph:
         # "fewest layers among equal errors", and no zero weight (csgraph drops those)
         self._tie = 1e-9 * max(float(self.cost.max(initial=0.0)), 1e-9)
         self._dag = None  # built on the first solve
+        self._padded_for = self._padded_resource = self._padded_cost = None
         kept_reference = is_reference[keep]
         # the reference's error and edges: the price search's first guess
         self.reference_edges = np.flatnonzero(kept_reference) if len(reference) else None
@@ -102,25 +109,37 @@ class LayerGraph:
             from slicer.schedule.layer_dag import LayerDag
 
             self._dag = LayerDag(len(self.z), self.i, self.j)
+            self._padded_cost = self._dag.padded(self.cost + self._tie, np.inf)
+        if self._padded_for is not resource:  # the search asks one resource many times
+            self._padded_for, self._padded_resource = resource, self._dag.padded(resource, 0.0)
         prices = np.asarray(prices, dtype=float)
-        weight = (self.cost + self._tie)[:, None] + resource[:, None] * prices[None, :]
-        dist, last = self._dag.shortest(weight)
+        dist, last = self._dag.shortest(self._padded_cost, self._padded_resource, prices)
         if not np.isfinite(dist[-1, 0]):
             raise SliceError("no schedule meets the limits: the thickness range, tolerance "
                              "regions or cusp target leave a stretch of the part unlayered")
         out = []
         for k, price in enumerate(prices.tolist()):
             edges = self._dag.path(last[:, k])
-            nodes = np.r_[self.i[edges[:1]], self.j[edges]]
-            out.append(Solution(nodes, edges, float(self.cost[edges].sum()),
-                                float(resource[edges].sum()), price))
+            out.append(self._solution(float(self.cost[edges].sum()),
+                                      float(resource[edges].sum()), len(edges), price,
+                                      edges=edges))
         return out
+
+    def _solution(self, error: float, resource: float, count: int, price: float = 0.0,
+                  edges: np.ndarray | None = None) -> Solution:
+        return Solution(error, resource, count, price, self._nodes_of, edges)
+
+    def _nodes_of(self, edges: np.ndarray) -> np.ndarray:
+        return np.r_[self.i[edges[:1]], self.j[edges]]
 
     def _path(self, nodes: np.ndarray, resource: np.ndarray) -> Solution | None:
         edge = self._edge_of(nodes[:-1], nodes[1:])
         if edge is None:
             return None
-        return Solution(nodes, edge, float(self.cost[edge].sum()), float(resource[edge].sum()))
+        solution = self._solution(float(self.cost[edge].sum()), float(resource[edge].sum()),
+                                  len(edge), edges=edge)
+        solution._nodes = nodes
+        return solution
 
     def _edge_of(self, a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
         """The edge index of each (a, b) step; None if one is not an allowed layer."""
@@ -288,7 +307,7 @@ class LayerGraph:
         resource), and, in the same pass, at prices about the guess (or spread over all)."""
         big = self._big_price(resource)
         if guess is not None and 0 < guess < big:
-            spread = guess * 2.0 ** ((np.arange(SPREAD - 2) - (SPREAD - 3) / 2) / 2)
+            spread = guess * 2.0 ** ((np.arange(FIRST) - (FIRST - 1) / 2) / 2)
         else:
             spread = np.geomspace(big * 1e-12, big, SPREAD)[1:-1]
         sols = self.solve_many(np.r_[0.0, big, spread], resource)
