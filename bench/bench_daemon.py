@@ -363,8 +363,8 @@ def main() -> None:
     ap.add_argument("--push", type=int, default=0, help="measure N push-socket clients "
                     "over --printers streaming printers instead")
     ap.add_argument("--printers", type=int, default=4)
-    ap.add_argument("--client", choices=("page", "sse"), default="page", help="with "
-                    "--dashboard: the page in Chromium, or only its event stream")
+    ap.add_argument("--client", choices=("page", "sse", "blank"), default="page", help="with "
+                    "--dashboard: the page in Chromium, its event stream, or about:blank")
     ap.add_argument("--farm", action="store_true", help="daemon CPU per line with --printers "
                     "printers streaming at once against one")
     args = ap.parse_args()

@@ -2,7 +2,7 @@
 open (the real page in headless Chromium, signed in, on the live event stream).
 
     .venv/bin/python bench/bench_daemon.py --dashboard [--speedup 10] [--lines 60000]
-        [--window 8] [--pairs 4] [--client page|sse]
+        [--window 8] [--pairs 4] [--client page|sse|blank]
 
 One job streams to the simulated printer; windows of `--window` seconds alternate without
 and with the dashboard (a browser opened before its window starts and closed after, so its
@@ -15,7 +15,9 @@ processes, so its CPU is not the daemon's; on a loaded 2-core machine it still c
 the cores, which is why the rate of the stream is printed too. Figures are printed, never
 asserted. Needs selenium and Debian's chromium + chromium-driver. `--client sse` opens only
 the page's event stream, from a small httpx reader in a child process: what the stream alone
-costs, apart from a browser busy drawing on the same two cores.
+costs, apart from a browser busy drawing on the same two cores; `--client blank` opens the
+same browser on about:blank: the cost of a browser on the machine, not of the page (at a
+station the browser runs on a phone or a desktop, not on the Pi).
 """
 from __future__ import annotations
 
@@ -35,9 +37,10 @@ SETTLE_S = 3.0  # after the page reports "live", before its window: its first lo
 
 
 class Dashboard:
-    """The dashboard page open in headless Chromium, signed in with the daemon's key."""
+    """The dashboard page open in headless Chromium, signed in with the daemon's key (or,
+    with `blank`, the same browser on about:blank: what a browser costs the machine)."""
 
-    def __init__(self, url: str, key: str):
+    def __init__(self, url: str, key: str, blank: bool = False):
         from selenium import webdriver
         from selenium.webdriver.chrome.service import Service
         from selenium.webdriver.common.by import By
@@ -51,6 +54,9 @@ class Dashboard:
         self.driver = webdriver.Chrome(
             service=Service(shutil.which("chromedriver") or "/usr/bin/chromedriver"),
             options=options)
+        if blank:
+            self.driver.get("about:blank")
+            return
         self.driver.get(url + "/")
         self.driver.execute_script("localStorage.setItem('adahost.apiKey', arguments[0])", key)
         self.driver.get(url + "/")
@@ -139,7 +145,8 @@ def dashboard_windows(daemon, gcode, seconds: float, pairs: int, client: str = "
         if pair % 2 == 0:  # the order alternates, so a drift of the job's cost cancels out
             without.append(window(daemon, job_id, seconds))
         cpu0 = daemon.cpu
-        page = (Dashboard if client == "page" else EventStreamOnly)(daemon.url, daemon.key)
+        page = (EventStreamOnly(daemon.url, daemon.key) if client == "sse" else
+                Dashboard(daemon.url, daemon.key, blank=client == "blank"))
         time.sleep(SETTLE_S)  # the page's first requests (lists, the layer index) are over
         load_cpu.append(daemon.cpu - cpu0)
         try:
@@ -153,7 +160,7 @@ def dashboard_windows(daemon, gcode, seconds: float, pairs: int, client: str = "
     state = daemon.job(job_id)["state"]
     if state != "printing":
         print(f"  !! the job was {state} by the end: use more --lines")
-    opened = "one dashboard " if client == "page" else "event stream  "
+    opened = {"page": "one dashboard ", "sse": "event stream  ", "blank": "blank browser "}[client]
     for label, runs in (("no dashboard  ", without), (opened, with_page)):
         rates, cpus, loops = zip(*runs)
         print(f"  {label}: {statistics.mean(rates):7.0f} lines/s, daemon CPU per line "
