@@ -24,6 +24,8 @@ What still differs by design, printed per model as the two estimates side by sid
 - Klipper limits every junction by its centripetal rule (half the move with the arc), Marlin
   only below 1 mm and past 135 degrees (JD_HANDLE_SMALL_SEGMENTS);
 - Marlin's MINIMUM_PLANNER_SPEED (0.05 mm/s) floor at full reversals.
+The "est stop" column is the estimate with a stop at every junction with an extrude-only move,
+so its ratio shows what is left once the second difference is taken out.
 
     .venv/bin/python bench/bench_estimate_klipper.py --klipper ~/klipper \
         [--models all|design_a,sphere,...] [--icv 1.0]
@@ -147,6 +149,21 @@ def klipper_time(moves, stops, machine, toolhead_module, extruder_module,
     return total + flush()
 
 
+def stops_at_extrude_only(moves, stops):
+    """The estimate's stops plus one at each junction with an extrude-only move, as Klipper
+    plans them (the "est stop" column: what is left against Klipper once that design
+    difference is taken out)."""
+    import numpy as np
+
+    end = np.stack([moves[a] for a in ("x", "y", "z", "e")])
+    delta = np.diff(end, axis=1, prepend=end[:, :1])
+    e_only = (np.sqrt((delta[:3] ** 2).sum(axis=0)) < 1e-9) & (delta[3] != 0)
+    out = np.zeros(len(moves), dtype=bool) if stops is None else stops.copy()
+    out |= e_only
+    out[1:] |= e_only[:-1]
+    return out
+
+
 def models(spec: str) -> list[str]:
     if spec != "all":
         return [m for m in spec.split(",") if m]
@@ -183,15 +200,16 @@ def main() -> None:
           f"max feed {machine.max_feedrate}, max accel {machine.max_acceleration}; Klipper "
           f"instantaneous_corner_velocity {'off' if args.icv is None else args.icv}; "
           f"{time.strftime('%H:%M:%S')}")
-    print(f"{'model':24} {'moves':>8} {'estimate':>10} {'est inf':>10} {'klipper':>10} "
-          f"{'est/kl':>7} {'inf/kl':>7}")
+    print(f"{'model':24} {'moves':>8} {'estimate':>10} {'est inf':>10} {'est stop':>10} "
+          f"{'klipper':>10} {'est/kl':>7} {'inf/kl':>7} {'stop/kl':>7}")
     for name in models(args.models):
         moves, meta = read_moves(model_gcode(name))
         est = plan_moves(moves, machine, stops=meta.stops).total
         est_inf = plan_moves(moves, machine, stops=meta.stops, lookahead=None).total
+        est_stop = plan_moves(moves, machine, stops=stops_at_extrude_only(moves, meta.stops)).total
         kl = klipper_time(moves, meta.stops, machine, toolhead_module, extruder_module, args.icv)
-        print(f"{name:24} {len(moves):8d} {est:10.1f} {est_inf:10.1f} {kl:10.1f} "
-              f"{est / kl:7.4f} {est_inf / kl:7.4f}", flush=True)
+        print(f"{name:24} {len(moves):8d} {est:10.1f} {est_inf:10.1f} {est_stop:10.1f} "
+              f"{kl:10.1f} {est / kl:7.4f} {est_inf / kl:7.4f} {est_stop / kl:7.4f}", flush=True)
 
 
 if __name__ == "__main__":
