@@ -13,7 +13,9 @@ sphere. Per part this prints:
   the least error the lower convex hull allows (slicer.schedule.optimal.LayerGraph.hull_bound,
   a Lagrangian lower bound on every schedule over those candidates, given the time model), as
   a ratio to E_p, and the full estimate of the hull vertex under the budget (is the model
-  right there?);
+  right there?); then REPRICE rounds of scaling the model by height by that schedule's real
+  over predicted seconds (2 mm windows) and bounding again: the model is then right to ~0.2 %
+  where the frontier is, so that bound is the one to read;
 - what `--time T_p` gives through the pipeline (the paper-calibrated model with up to 4 full
   estimates), as a ratio to E_p.
 
@@ -48,6 +50,7 @@ from slicer.time_budget import (LayerTimeModel, ThicknessTimeModel, neighbour_me
 
 MODELS = Path(os.environ.get("ADAHOST_SHARED_MODELS", ROOT.parent / "shared" / "models"))
 BUDGETS = (1.00, 1.02, 1.04, 1.06)
+REPRICE = 2  # rounds of re-pricing the model on the real estimate of its best schedule
 
 
 def load_part(name: str):
@@ -73,11 +76,29 @@ def calibrated(raw, machine, thicknesses) -> ThicknessTimeModel:
     return ThicknessTimeModel(thicknesses, models)
 
 
-def full_estimate(mesh, layers, settings, machine) -> float:
+def full_estimate(mesh, layers, settings, machine) -> tuple[float, np.ndarray]:
+    """The full estimate of a schedule and its per-layer seconds."""
     def plain(_name, fn, *args, **kwargs):
         return fn(*args, **kwargs)
 
-    return float(_toolpaths(mesh, layers, settings, machine, plain)[4].sum())
+    run = _toolpaths(mesh, layers, settings, machine, plain)
+    return float(run[4].sum()), per_layer_seconds(run[2], run[4], len(layers))[0]
+
+
+def repriced(seconds: np.ndarray, mids: np.ndarray, layers, predicted: np.ndarray,
+             real: np.ndarray, window: float = 2.0) -> np.ndarray:
+    """Candidate seconds scaled by height by real / model seconds of a sliced schedule's
+    `layers` (model seconds `predicted`, full-estimate seconds `real`, each averaged with its
+    neighbours), summed over `window` mm about each height."""
+    z = np.array([layer.slice_z for layer in layers])
+    order = np.argsort(z)
+    zs = z[order]
+    cum_real = np.r_[0.0, np.cumsum(neighbour_mean(real)[order])]
+    cum_model = np.r_[0.0, np.cumsum(predicted[order])]
+    lo = np.searchsorted(zs, zs - window / 2)
+    hi = np.searchsorted(zs, zs + window / 2, side="right")
+    ratio = (cum_real[hi] - cum_real[lo]) / np.maximum(cum_model[hi] - cum_model[lo], 1e-12)
+    return seconds * np.interp(mids, zs, ratio)
 
 
 def bench(name: str, raw, machine, grids, thicknesses, pipeline: bool) -> None:
@@ -120,11 +141,23 @@ def bench(name: str, raw, machine, grids, thicknesses, pipeline: bool) -> None:
                 bound = graph.hull_bound(seconds, budget)
                 row.append(f"x{factor:.2f}: {bound / e_p:.3f}")
             best = graph.at_budget(seconds, t_p - overhead)
-            real = full_estimate(mesh, graph.layers(best), paper.settings, machine)
+            real, real_layers = full_estimate(mesh, graph.layers(best), paper.settings, machine)
             print(f"  grid th_min/{grid:<2} ({len(graph.z)} nodes): hull bound / E_p at T_p "
                   + "  ".join(row) + f"; the best path at T_p: {best.error / e_p:.3f}, "
                   f"model {best.resource + overhead:.0f} s, full estimate {real:.0f} s "
                   f"({real / t_p - 1:+.2%})")
+            for round_ in range(1, REPRICE + 1):
+                # the model re-priced by height on the real estimate of its own best schedule:
+                # accurate where the frontier is, so the bound there is the one to trust
+                seconds = repriced(seconds, mids, graph.layers(best), seconds[best.edges],
+                                   real_layers)
+                bound = graph.hull_bound(seconds, t_p - overhead)
+                best = graph.at_budget(seconds, t_p - overhead)
+                real, real_layers = full_estimate(mesh, graph.layers(best), paper.settings,
+                                                  machine)
+                print(f"    re-priced on it ({round_}): hull bound / E_p at T_p {bound / e_p:.3f}; "
+                      f"best path {best.error / e_p:.3f}, model {best.resource + overhead:.0f} s,"
+                      f" full estimate {real:.0f} s ({real / t_p - 1:+.2%})")
     finally:
         candidates.GRID = default_grid
     if pipeline:
