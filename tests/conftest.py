@@ -41,3 +41,56 @@ def shared_model_params():
 @pytest.fixture
 def example_stl() -> Path:
     return EXAMPLE_STL
+
+
+# The suite's long poles, each a minute or so of one worker (measured: 10-50 CPU-s each, half
+# of the whole suite's CPU between them), biggest first. pytest-xdist's worksteal hands worker
+# i the i-th contiguous run of the collection and lets idle workers steal from the others'
+# tails: a long test collected late runs alone at the end while the other cores idle, and all
+# of them at the front would queue up on the first worker. So they are dealt round-robin, each
+# worker's share at the head of its run.
+LONG_POLES = (
+    ("test_print_integration.py::test_every_shared_model_prints", ("featuretype_mm", "design_b",
+                                                                    "3DBenchy", "design_a")),
+    ("test_schedule_optimal_models.py::test_at_the_paper_time", ("featuretype_mm", "3DBenchy",
+                                                                  "design_b")),
+    ("test_estimate.py::test_estimate_within_5_percent", ("featuretype_mm", "design_b",
+                                                           "3DBenchy")),
+    ("test_schedule_optimal_cli.py::test_pareto_points", ("",)),
+    ("test_supports.py::test_design_b_holes", ("",)),
+)
+
+
+def _long_pole_rank(nodeid: str) -> int | None:
+    rank = 0
+    for test, models in LONG_POLES:
+        for model in models:
+            if test in nodeid and model in nodeid:
+                return rank
+            rank += 1
+    return None
+
+
+@pytest.hookimpl(trylast=True)  # after -m/-k deselection: the runs are cut from what is left
+def pytest_collection_modifyitems(items):
+    workers = max(1, int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
+    ranked = sorted((r, i) for i, item in enumerate(items)
+                    if (r := _long_pole_rank(item.nodeid)) is not None)
+    if not ranked:
+        return
+    poles = [items[i] for _, i in ranked]
+    taken = {i for _, i in ranked}
+    rest = [item for i, item in enumerate(items) if i not in taken]
+    # worksteal's first deal: worker w gets len(pending) // (workers - w) of what is left
+    sizes, left = [], len(items)
+    for w in range(workers):
+        sizes.append(left // (workers - w))
+        left -= sizes[-1]
+    ordered = []
+    for w, size in enumerate(sizes):
+        share = poles[w::workers]
+        ordered += share
+        fill = max(0, size - len(share))
+        ordered += rest[:fill]
+        rest = rest[fill:]
+    items[:] = ordered + rest
