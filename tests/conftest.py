@@ -94,3 +94,14 @@ def pytest_collection_modifyitems(items):
         ordered += rest[:fill]
         rest = rest[fill:]
     items[:] = ordered + rest
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_xdist_auto_num_workers(config):
+    """`-n auto` is one worker more than the cores: about a third of the suite's wall time is
+    a test waiting on real time (a simulated printer at its speed-up, a browser, a daemon's
+    queue), which a spare worker fills (2 cores: 6 min 12 s with 3 workers, 6 min 59 s with 2).
+    PYTEST_XDIST_AUTO_NUM_WORKERS still decides when it is set."""
+    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
+        return None
+    return len(os.sched_getaffinity(0)) + 1
