@@ -9,7 +9,7 @@ from drivers.sim.lineproto import numbered
 from drivers.sim.options import SimOptions
 from drivers.sim.pty_server import PtyServer
 
-READ_TIMEOUT = 5.0  # real s; generous for a loaded machine, only reached when a test fails
+READ_TIMEOUT = 30.0  # real s; only reached when a test fails (5 s ran out once at load 16)
 
 
 @contextlib.contextmanager
