@@ -362,6 +362,24 @@ def test_every_price_of_one_pass_is_the_shortest_path_that_price_alone_gives():
         assert np.all(graph.i[solution.edges] == solution.nodes[:-1])
 
 
+def test_passes_reusing_the_buffers_of_a_wider_pass_give_what_a_fresh_graph_gives():
+    """The DP keeps its work buffers between passes and fills a narrower pass's spare
+    columns: every pass after the first must still be exactly the pass alone."""
+    reused = graph_of(part("cone"))
+    rng = np.random.default_rng(5)
+    resource = rng.uniform(0.5, 2.0, len(reused.cost))
+    passes = [np.geomspace(1e-3, 10.0, 8), np.array([0.02, 0.3, 4.0]), np.array([0.7]),
+              np.geomspace(1e-2, 1.0, 11)]
+    for prices in passes:
+        again = reused.solve_many(prices, resource)
+        alone = graph_of(part("cone")).solve_many(prices, resource)
+        assert len(again) == len(prices)
+        for a, b in zip(again, alone):
+            assert (a.error, a.resource, a.count, a.price) == (b.error, b.resource, b.count,
+                                                                b.price)
+            assert np.array_equal(a.edges, b.edges)
+
+
 def test_the_hull_bound_is_below_every_path_within_a_time_budget():
     """LayerGraph.hull_bound (the Lagrangian bound bench_optimal_frontier reports) is at most
     the least error of any path within the budget, found here by enumerating every path of a

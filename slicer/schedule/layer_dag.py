@@ -42,6 +42,7 @@ class LayerDag:
         latest = np.where(self.in_node < n, self.in_node, -1).max(axis=1)
         self.blocks = [(block, self.in_node[block]) for block in _blocks(latest)]
         self._src_list = self.src.tolist()
+        self._work = None
 
     def padded(self, values: np.ndarray, missing: float) -> np.ndarray:
         """A per-edge array laid out as the padded incoming lists (n, width)."""
@@ -52,16 +53,35 @@ class LayerDag:
         """(distance from node 0, last edge of a shortest path) per node and price, for edge
         weights cost + price x resource given padded (`padded`: cost with inf for the missing
         edges, resource with 0); unreachable nodes have distance inf."""
-        weights = cost[:, :, None] + resource[:, :, None] * prices[None, None, :]
-        dist = np.full((self.n + 1, len(prices)), np.inf)
+        # one (n, width, prices) buffer holds the weights, then in each block's rows the sums
+        # with the predecessors' distances: the predecessors are recovered from the very sums
+        # the loop took its minimum of, without gathering them again
+        count = len(prices)
+        sums, dist, steps = self._buffers(count)
+        if dist.shape[1] > count:  # spare columns of a wider earlier pass: the last price again
+            prices = np.r_[prices, np.repeat(prices[-1:], dist.shape[1] - count)]
+        np.multiply(resource[:, :, None], prices[None, None, :], out=sums)
+        sums += cost[:, :, None]
+        dist.fill(np.inf)
         dist[0] = 0.0
-        take, least = dist.take, np.minimum.reduce
-        for block, nodes in self.blocks:
-            least(take(nodes, axis=0) + weights[block], axis=1, out=dist[block])
-        # the same sums again, so the minimum found in the loop is met exactly
-        slot = (dist[self.in_node] + weights).argmin(axis=1)
+        take, add, least = dist.take, np.add, np.minimum.reduce
+        for rows, nodes, out in steps:
+            add(rows, take(nodes, 0), rows)
+            least(rows, 1, None, out)
+        slot = sums.argmin(axis=1)
         last = np.take_along_axis(self.in_edge, slot, axis=1)
-        return dist[:-1], last
+        return dist[:-1, :count].copy(), last[:, :count]
+
+    def _buffers(self, columns: int) -> tuple[np.ndarray, np.ndarray, list]:
+        """The DP's work buffers for at least `columns` prices and each block's views into them
+        (kept between passes: a fresh buffer costs its page faults, a view per block ~0.3 us;
+        a pass with fewer prices than the last computes spare columns instead)."""
+        if self._work is None or not 0 < columns <= self._work[1].shape[1]:
+            sums = np.empty(self.in_edge.shape + (columns,))
+            dist = np.empty((self.n + 1, columns))
+            self._work = sums, dist, [(sums[block], nodes, dist[block])
+                                      for block, nodes in self.blocks]
+        return self._work
 
     def path(self, last: np.ndarray) -> np.ndarray:
         """The edges of the shortest path to the target, bottom to top, from one column of
