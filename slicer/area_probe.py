@@ -59,6 +59,7 @@ class AreaProbe:
         k_short = np.stack([x0 * y1 - y0 * x1, x2 * y1 - y2 * x1]) * sign
         k_long = x2 * y0 - y2 * x0
         k_both = (x2 - x0) * (y1 - y0) - (y2 - y0) * (x1 - x0)
+        self.cross = k_both  # twice each facet's XY area, signed: staircase_cost weighs by it
         span = (z2 - z0) * sign
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             alpha = k_short / w + k_long / span

@@ -24,7 +24,8 @@ from collections.abc import Callable
 import numpy as np
 
 from slicer.area_probe import distinct
-from slicer.schedule.features import FLAT_TOL, facet_z_range, mesh_z_range
+from slicer.intersect import facet_table
+from slicer.schedule.features import FLAT_TOL, facet_z_range
 
 Box = tuple[float, float, float, float]
 AreaFn = Callable[[object, np.ndarray], np.ndarray]
@@ -185,7 +186,10 @@ class Probes:
     def z_range(self) -> tuple[np.ndarray, np.ndarray]:
         """Each facet's lowest and highest z, computed once for every user."""
         if self._z_range is None:
-            self._z_range = mesh_z_range(self.mesh)
+            # the facet table has each facet's corners sorted by z (the same floats min and max
+            # would pick), and every slicing builds it: the sections, the paper's area probe
+            z = facet_table(self.mesh).z
+            self._z_range = z[:, 0], z[:, 2]
         return self._z_range
 
     def __getitem__(self, box: Box | None) -> Probe:

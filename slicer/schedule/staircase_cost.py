@@ -46,12 +46,12 @@ class SlopeArea:
 
     def __init__(self, mesh):
         # |n_z| x area is the facet's area projected on XY: half the z of its edges' cross
-        # product, from the facet table slicing shares (corners already sorted by z)
-        table = facet_table(mesh)
-        xy, z = table.xy, table.z
-        x0, y0 = xy[:, 0, 0], xy[:, 0, 1]
-        projected = 0.5 * np.abs((xy[:, 1, 0] - x0) * (xy[:, 2, 1] - y0)
-                                 - (xy[:, 1, 1] - y0) * (xy[:, 2, 0] - x0))
+        # product, which slicer.area_probe (the paper's schedule builds it) keeps, from the
+        # facet table slicing shares (corners already sorted by z)
+        from slicer.area_probe import area_probe
+
+        z = facet_table(mesh).z
+        projected = 0.5 * np.abs(area_probe(mesh).cross)
         lo, mid, hi = z[:, 0], z[:, 1], z[:, 2]
         w1, w2 = mid - lo, hi - mid
         sloped = (hi - lo > FLAT_TOL) & (projected > 0)
