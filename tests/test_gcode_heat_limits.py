@@ -113,3 +113,23 @@ def test_the_worker_checks_again_before_streaming(tmp_path):
     with pytest.raises(GcodeRefused, match=r"^line 3: M190 S115 sets the bed to 115 C, above "
                                            r"the printer's bed_max_temp 110 C; nothing was sent$"):
         scan_gcode(hot, MACHINE)
+
+
+def test_a_file_the_worker_refuses_leaves_the_bed_clear(daemon, printers, tmp_path,
+                                                         monkeypatch):
+    """A file that turned too hot after it was queued (edited, or the profile changed) fails
+    in the worker's scan before any line is sent: nothing is on the bed, so the printer does
+    not wait for it to be cleared and takes the next job."""
+    monkeypatch.setattr("host.daemon.station._refuse_too_hot", lambda *a: None)
+    hot = gcode_file(tmp_path / "hot.gcode")
+    hot.write_text(hot.read_text().replace("M109 S200", "M109 S280"))
+    r = daemon.client.post("/api/v1/jobs", params={"filename": hot.name, "printer": "alpha"},
+                           content=hot.read_bytes())
+    failed = daemon.wait_job(r.json()["id"], "failed", "done")
+    assert failed["state"] == "failed" and "M109 S280" in failed["reason"]
+    assert daemon.station.store.bed_clear("alpha") and daemon.station.workers["alpha"].bed_clear
+    fine = gcode_file(tmp_path / "fine.gcode")
+    r = daemon.client.post("/api/v1/jobs", params={"filename": fine.name, "printer": "alpha"},
+                           content=fine.read_bytes())
+    assert daemon.wait_job(r.json()["id"], "done", "failed")["state"] == "done"
+    assert printers.latest("alpha").executed == commands_of(fine)

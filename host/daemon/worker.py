@@ -14,6 +14,7 @@ What status requests read (`status`, `live`, `link`) is kept in memory by the wo
 answering them touches neither SQLite nor a lock the streaming threads take."""
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import queue
@@ -271,8 +272,9 @@ class PrinterWorker:
             try:
                 self._run_job(job)
             except Exception as exc:  # a refused file, or a bug: never the other printers too
-                self._finish(job.id, JobState.FAILED, str(exc) if isinstance(exc, GcodeRefused)
-                             else f"internal error: {type(exc).__name__}: {exc}")
+                refused = isinstance(exc, GcodeRefused)  # found before a line was sent
+                self._finish(job.id, JobState.FAILED, str(exc) if refused else
+                             f"internal error: {type(exc).__name__}: {exc}", printed=not refused)
             finally:
                 with self._lock:
                     self.job_id, self.live, self._tracker = None, None, None
@@ -421,12 +423,12 @@ class PrinterWorker:
                          f"{outcome.reason or outcome.state}; confirmed up to line {line}")
             self._disconnect("offline", outcome.reason or outcome.state)
 
-    def _finish(self, job_id: int, state: JobState, reason: str) -> None:
+    def _finish(self, job_id: int, state: JobState, reason: str, printed: bool = True) -> None:
         job = self.store.get(job_id)
         if job is None or job.state in FINISHED:
             return  # deleted, or already ended (an internal error after the outcome)
-        if job.state in ON_PRINTER and (state != JobState.DONE
-                                        or self.settings.require_bed_clear):
+        if printed and job.state in ON_PRINTER and (state != JobState.DONE
+                                                    or self.settings.require_bed_clear):
             # the part (or half of it) is on the bed: no job starts until someone clears it
             self.store.set_bed(self.name, False, job_id)
             self.bed_clear = False
@@ -439,10 +441,8 @@ class PrinterWorker:
 
 
 def _close_quietly(session: SessionLike) -> None:
-    try:
+    with contextlib.suppress(Exception):  # a port that already vanished: nothing left to do
         session.close()
-    except Exception:  # closing a port that already vanished fails; nothing left to do
-        pass
 
 
 def _one_line(exc: BaseException) -> str:
