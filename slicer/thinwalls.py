@@ -71,15 +71,20 @@ def strip_size(pieces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return width, length
 
 
-def split_thin(thin_per_layer: Sequence, narrowest: float, line_width: float):
-    """The thin pieces of every layer, sorted: (printable, their layer, their width) and
-    (too thin, their layer, their width)."""
-    geoms = np.empty(len(thin_per_layer), dtype=object)
-    geoms[:] = list(thin_per_layer)
+def _strips(per_layer: Sequence):
+    """Every layer's non-empty polygons: (pieces, their layer, their strip width and length)."""
+    geoms = np.empty(len(per_layer), dtype=object)
+    geoms[:] = list(per_layer)
     pieces, layer = shapely.get_parts(geoms, return_index=True)
     keep = (shapely.get_type_id(pieces) == 3) & ~shapely.is_empty(pieces)
     pieces, layer = pieces[keep], layer[keep]
-    width, length = strip_size(pieces)
+    return (pieces, layer, *strip_size(pieces))
+
+
+def split_thin(thin_per_layer: Sequence, narrowest: float, line_width: float):
+    """The thin pieces of every layer, sorted: (printable, their layer, their width) and
+    (too thin, their layer, their width)."""
+    pieces, layer, width, length = _strips(thin_per_layer)
     wall = (width >= NOISE_WIDTH) & (length >= MIN_LENGTH_WIDTHS * line_width)
     printable = wall & (width >= narrowest * (1 - 1e-3))
     too_thin = wall & ~printable
@@ -168,12 +173,7 @@ def gap_fill(gaps_per_layer: Sequence, min_width: float, line_width: float):
     n = len(gaps_per_layer)
     lines: list[list[np.ndarray]] = [[] for _ in range(n)]
     widths: list[list[float]] = [[] for _ in range(n)]
-    geoms = np.empty(n, dtype=object)
-    geoms[:] = list(gaps_per_layer)
-    pieces, layer = shapely.get_parts(geoms, return_index=True)
-    keep = (shapely.get_type_id(pieces) == 3) & ~shapely.is_empty(pieces)
-    pieces, layer = pieces[keep], layer[keep]
-    width, length = strip_size(pieces)
+    pieces, layer, width, length = _strips(gaps_per_layer)
     keep = (width >= min_width) & (length >= MIN_LENGTH_WIDTHS * line_width)
     pieces, layer = pieces[keep], layer[keep]
     width = np.minimum(width[keep], MAX_WIDTH_WIDTHS * line_width)
