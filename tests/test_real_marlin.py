@@ -66,6 +66,19 @@ def run(session: PrinterSession, lines: list[str], *, during=None) -> tuple[JobO
     return outcome, events
 
 
+def run_through_relay(marlin, lines: list[str], timeout: float | None = None, **faults):
+    """Run a job on the firmware through a CorruptingRelay with `faults`: (outcome, events,
+    relay, session), the session closed."""
+    options = {} if timeout is None else {"timeout": timeout}
+    with CorruptingRelay(marlin.port, **faults) as relay:
+        session = session_on(relay.port, **options)
+        try:
+            outcome, events = run(session, lines)
+        finally:
+            session.close()
+    return outcome, events, relay, session
+
+
 def protocol_state(proto) -> str:
     """What a stuck protocol was waiting for, for the failure message."""
     window = [(sent.number, sent.command, sent.origin) for sent in proto.window]
@@ -160,12 +173,7 @@ def test_adahost_print_streams_a_file_to_real_marlin(marlin, tmp_path):
 
 def test_checksum_errors_on_the_wire_are_resent_and_run_once(marlin):
     lines, expected = relative_moves(110, start=(60.0, 40.0))
-    with CorruptingRelay(marlin.port, every=9) as relay:
-        session = session_on(relay.port)
-        try:
-            outcome, events = run(session, lines)
-        finally:
-            session.close()
+    outcome, events, relay, _ = run_through_relay(marlin, lines, every=9)
     assert outcome.state == "done", outcome
     assert len(relay.corrupted) >= 10
     texts = received(events)
@@ -233,12 +241,7 @@ def test_a_heater_wait_says_busy_and_a_cancel_ends_it_through_the_emergency_pars
 
 def test_lost_lines_are_asked_for_again_and_run_once(marlin):
     lines, expected = relative_moves(90, start=(30.0, 70.0))
-    with CorruptingRelay(marlin.port, drop_every=11) as relay:
-        session = session_on(relay.port)
-        try:
-            outcome, events = run(session, lines)
-        finally:
-            session.close()
+    outcome, events, relay, _ = run_through_relay(marlin, lines, drop_every=11)
     assert outcome.state == "done", outcome
     assert len(relay.dropped) >= 5 and outcome.resends >= 5
     assert counts(received(events)) == expected
@@ -250,13 +253,9 @@ def test_lost_oks_are_found_by_a_probe_and_nothing_runs_twice(marlin):
     # a dwell first, as a print's heating is: the host hears `busy:` and so knows that this
     # firmware keeps saying it while a command blocks (drivers/liveness.py)
     lines = ["G4 S3"] + lines
-    with CorruptingRelay(marlin.port, drop_ok_every=13) as relay:
-        session = session_on(relay.port, timeout=2.0)
-        try:
-            outcome, events = run(session, lines)
-            probes = session.protocol.stats.probes
-        finally:
-            session.close()
+    outcome, events, relay, session = run_through_relay(marlin, lines, timeout=2.0,
+                                                        drop_ok_every=13)
+    probes = session.protocol.stats.probes
     assert outcome.state == "done", outcome
     assert relay.dropped_oks >= 5 and probes >= 1
     assert counts(received(events)) == expected
@@ -266,12 +265,7 @@ def test_lost_oks_are_found_by_a_probe_and_nothing_runs_twice(marlin):
 def test_garbled_replies_cost_nothing_but_time(marlin):
     lines, expected = relative_moves(90, start=(50.0, 90.0))
     lines = ["G4 S3"] + lines  # busy: heard, as in the lost-ok test above
-    with CorruptingRelay(marlin.port, garble_every=29) as relay:
-        session = session_on(relay.port, timeout=2.0)
-        try:
-            outcome, events = run(session, lines)
-        finally:
-            session.close()
+    outcome, events, relay, _ = run_through_relay(marlin, lines, timeout=2.0, garble_every=29)
     assert outcome.state == "done", outcome
     assert len(relay.garbled) >= 3
     assert counts(received(events)) == expected
