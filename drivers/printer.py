@@ -170,7 +170,10 @@ class PrinterSession:
         self._call(lambda now: self.protocol.cancel())
 
     def emergency_stop(self) -> None:
-        """M112 straight onto the wire from the calling thread, then the protocol is told."""
+        """M112 straight onto the wire from the calling thread. The protocol's call is queued
+        before it, so the session's thread, which runs calls before it reads, never takes the
+        firmware's "kill() called" for a fault of its own."""
+        self._calls.append(lambda now: self.protocol.emergency_stop(already_sent=True))
         link = self._link
         if link is not None:
             if self.serial_log is not None:
@@ -179,7 +182,7 @@ class PrinterSession:
                 link.write(b"M112\n")
             except ConnectionLost:
                 pass
-        self._call(lambda now: self.protocol.emergency_stop(already_sent=True))
+        self._call(None)
 
     def send_command(self, command: str) -> None:
         self._call(lambda now: self.protocol.send_command(command))
@@ -200,8 +203,9 @@ class PrinterSession:
     # ------------------------------------------------------------------ the session's thread
 
     def _call(self, fn) -> None:
-        """Run `fn(now)` on the session's thread, woken through its pipe."""
-        self._calls.append(fn)
+        """Run `fn(now)` on the session's thread, woken through its pipe (None: only wake it)."""
+        if fn is not None:
+            self._calls.append(fn)
         with self._wake_lock:
             if self._wake:
                 try:
@@ -237,20 +241,22 @@ class PrinterSession:
                     deadline, wait = float("inf"), MAX_WAIT_S
                 else:
                     deadline, wait = next_at, min(MAX_WAIT_S, next_at - time.monotonic())
-                for fd in waiter.wait(wait if wait > 0 else 0):
-                    if fd == port_fd:
-                        # (the serial log may be switched on at any time: asked per read)
-                        on_line = proto.receive_line if self.serial_log is None and \
-                            not self.log_traffic else self._received
-                        try:
-                            link.receive(on_line, time.monotonic())
-                        except ConnectionLost as exc:
-                            waiter.forget(port_fd)
-                            self._lose(str(exc))
-                    elif self._take_calls():
-                        proto.connection_lost("the session was closed")
-                        self._dispatch(proto.events(), time.monotonic())
-                        return
+                ready = waiter.wait(wait if wait > 0 else 0)
+                # calls first: one handed over before this read (an M112 put on the wire by
+                # the caller) must reach the protocol before the firmware's answer to it does
+                if (wake_fd in ready or (ready and self._calls)) and self._take_calls():
+                    proto.connection_lost("the session was closed")
+                    self._dispatch(proto.events(), time.monotonic())
+                    return
+                if port_fd in ready:
+                    # (the serial log may be switched on at any time: asked per read)
+                    on_line = proto.receive_line if self.serial_log is None and \
+                        not self.log_traffic else self._received
+                    try:
+                        link.receive(on_line, time.monotonic())
+                    except ConnectionLost as exc:
+                        waiter.forget(port_fd)
+                        self._lose(str(exc))
         finally:
             waiter.close()
             self._lost = self._lost or "the printer session stopped"
