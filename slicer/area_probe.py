@@ -43,9 +43,10 @@ class AreaProbe:
 
     def __init__(self, mesh: Mesh):
         table = facet_table(mesh)
-        self.heights, rank = distinct(mesh.vertices[:, 2])
+        ranked = vertex_heights(mesh)
+        self.heights = ranked.heights
         n = len(table.z)
-        ranks = rank[table.corners.T]  # (3, F) height ranks of lo, mid, hi
+        ranks = ranked.corner_ranks  # (3, F) height ranks of lo, mid, hi
         self.corner_ranks = ranks  # slicer.schedule.staircase_cost sums its events by them
         x0, x1, x2 = (table.xy[:, i, 0] for i in range(3))
         y0, y1, y2 = (table.xy[:, i, 1] for i in range(3))
@@ -220,4 +221,15 @@ def distinct(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return ordered[new], rank
 
 
+class VertexHeights:
+    """The mesh's distinct vertex heights, sorted, and the rank among them of each facet's
+    lo, mid and hi corner (the facet table's order): the area probe's gaps, and the slope
+    profile's elementary intervals (slicer.schedule.probe), sorted once for both."""
+
+    def __init__(self, mesh: Mesh):
+        self.heights, rank = distinct(mesh.vertices[:, 2])
+        self.corner_ranks = rank[facet_table(mesh).corners.T]  # (3, F)
+
+
+vertex_heights = per_mesh(VertexHeights)
 area_probe = per_mesh(AreaProbe)  # the mesh's AreaProbe, built on first use

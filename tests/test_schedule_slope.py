@@ -45,3 +45,22 @@ def test_facets_touching_an_interval_only_at_its_end_do_not_count():
     assert profile.max_slope([9.9], [10.0])[0] == pytest.approx(side)
     # the flat base is excluded even though it lies inside (-1, 1)
     assert profile.max_slope([-1.0], [1.0])[0] == pytest.approx(side)
+
+
+@pytest.mark.parametrize("box", [None, (-3.0, -8.0, 4.0, 2.0), (50.0, 50.0, 60.0, 60.0)])
+def test_the_mesh_profile_is_the_triangle_profile(blob, box):
+    """SlopeProfile.of_mesh (per-mesh tables, vertex heights as intervals) answers exactly
+    as the profile built from triangles and normals, and its slopes are mesh.normals' floats."""
+    from slicer.mesh import mesh_from_triangles
+    from slicer.schedule.probe import facet_slopes
+
+    tri, _ = blob
+    mesh = mesh_from_triangles(tri)
+    assert np.array_equal(facet_slopes(mesh), np.abs(mesh.normals[:, 2]))
+    rng = np.random.default_rng(5)
+    lo = rng.uniform(-12, 12, 500)
+    hi = lo + rng.choice([1e-4, 0.05, 0.2, 3.0, 30.0], size=500)
+    want = SlopeProfile(mesh.triangles, mesh.normals, box).max_slope(lo, hi)
+    assert np.array_equal(SlopeProfile.of_mesh(mesh, box).max_slope(lo, hi), want)
+    # the far box meets no facet: every answer 0; the others see steep facets
+    assert (want.max() == 0) if box == (50.0, 50.0, 60.0, 60.0) else (want.max() > 0.9)

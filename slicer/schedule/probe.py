@@ -25,6 +25,7 @@ import numpy as np
 
 from slicer.area_probe import distinct
 from slicer.intersect import facet_table
+from slicer.mesh import per_mesh
 from slicer.schedule.features import FLAT_TOL, facet_z_range
 
 Box = tuple[float, float, float, float]
@@ -42,35 +43,57 @@ class SlopeProfile:
         zmin, zmax = z_range if z_range is not None else facet_z_range(tri)
         keep = (zmax - zmin) > FLAT_TOL
         if xy_box is not None:
-            x0, y0, x1, y1 = xy_box
-            xy_lo, xy_hi = tri[:, :, :2].min(axis=1), tri[:, :, :2].max(axis=1)
-            keep &= ((xy_lo[:, 0] <= x1) & (xy_hi[:, 0] >= x0)
-                     & (xy_lo[:, 1] <= y1) & (xy_hi[:, 1] >= y0))
+            keep &= _meets_box(tri[:, :, 0], tri[:, :, 1], xy_box)
         zmin, zmax, nz = zmin[keep], zmax[keep], nz[keep]
-        self.edges, where = distinct(np.concatenate([zmin, zmax]))
-        n = max(len(self.edges) - 1, 0)
-        # facet f spans elementary intervals i0[f] .. i1[f] - 1 (it ends at edges[i1])
-        i0, i1 = where[: len(zmin)], where[len(zmin):]
-        self._table: list[np.ndarray] = [self._paint(i0, i1, nz, n)]
+        edges, where = distinct(np.concatenate([zmin, zmax]))
+        self._build(edges, where[: len(zmin)], where[len(zmin):], nz)
+
+    @classmethod
+    def of_mesh(cls, mesh, xy_box: Box | None = None) -> "SlopeProfile":
+        """The profile of a mesh from its per-mesh tables: |n_z| as mesh.normals has it (the
+        same floats) without the (F, 3, 3) triangles, and as elementary intervals the gaps
+        between the mesh's distinct vertex heights (slicer.area_probe sorts them once; a finer
+        cut than the facets' ends alone, which changes no range maximum)."""
+        from slicer.area_probe import vertex_heights
+
+        table = facet_table(mesh)
+        ranked = vertex_heights(mesh)
+        keep = (table.z[:, 2] - table.z[:, 0]) > FLAT_TOL
+        if xy_box is not None:
+            corners = mesh.vertices[mesh.faces]
+            keep &= _meets_box(corners[:, :, 0], corners[:, :, 1], xy_box)
+        self = cls.__new__(cls)
+        self._build(ranked.heights, ranked.corner_ranks[0][keep], ranked.corner_ranks[2][keep],
+                    facet_slopes(mesh)[keep])
+        return self
+
+    def _build(self, edges: np.ndarray, i0: np.ndarray, i1: np.ndarray, nz: np.ndarray
+               ) -> None:
+        """Facet f spans elementary intervals i0[f] .. i1[f] - 1 (it ends at edges[i1])."""
+        self.edges = edges
+        self._table: list[np.ndarray] = [self._paint(i0, i1, nz, max(len(edges) - 1, 0))]
 
     def _paint(self, i0, i1, w, n) -> np.ndarray:
         """Per elementary interval, the largest weight of the facets spanning it."""
-        if n == 0:
-            return np.zeros(0)
+        if n == 0 or not len(w):
+            return np.zeros(n)
         span = i1 - i0
-        k = np.floor(np.log2(span)).astype(int)
-        levels = [np.zeros(n) for _ in range(int(k.max()) + 1)]
-        for level in np.unique(k):
-            sel = k == level
-            np.maximum.at(levels[level], i0[sel], w[sel])
-            np.maximum.at(levels[level], i1[sel] - (1 << level), w[sel])
+        k = np.floor(np.log2(span)).astype(np.intp)
+        # every level in one (levels, n) table: two maximum.at calls for all of them
+        levels = np.zeros((int(k.max()) + 1, n))
+        flat = levels.reshape(-1)
+        at = k * n
+        np.maximum.at(flat, at + i0, w)
+        at += i1
+        at -= np.left_shift(1, k)
+        np.maximum.at(flat, at, w)
         for level in range(len(levels) - 1, 0, -1):
             width, half = 1 << level, 1 << (level - 1)
             block = levels[level][: n - width + 1]
             below = levels[level - 1]
             np.maximum(below[: n - width + 1], block, out=below[: n - width + 1])
             np.maximum(below[half: half + len(block)], block, out=below[half: half + len(block)])
-        return levels[0]
+        return levels[0].copy()
 
     def _grow(self, level: int) -> None:
         while len(self._table) <= level:
@@ -104,6 +127,37 @@ class SlopeProfile:
             res[sel] = np.maximum(row[a[sel]], row[b[sel] - (1 << level) + 1])
         out[ok] = res
         return out
+
+
+def _meets_box(x: np.ndarray, y: np.ndarray, box: Box) -> np.ndarray:
+    """Facets (rows of corner x and y) whose XY extent meets the box."""
+    x0, y0, x1, y1 = box
+    return ((x.min(axis=1) <= x1) & (x.max(axis=1) >= x0)
+            & (y.min(axis=1) <= y1) & (y.max(axis=1) >= y0))
+
+
+def _facet_slopes(mesh) -> np.ndarray:
+    """|n_z| of each facet's unit normal, the very floats of abs(mesh.normals[:, 2]) (the same
+    products, differences and left-to-right sum of squares) from corner coordinate columns:
+    no (F, 3, 3) triangles nor (F, 3) normals are built (3DBenchy: ~38 ms of page faults and
+    temporaries)."""
+    x, y, z = np.asarray(mesh.vertices, dtype=float).T[:, mesh.faces]  # each (F, 3)
+    ax, ay, az = x[:, 1] - x[:, 0], y[:, 1] - y[:, 0], z[:, 1] - z[:, 0]
+    bx, by, bz = x[:, 2] - x[:, 0], y[:, 2] - y[:, 0], z[:, 2] - z[:, 0]
+    nx = ay * bz - az * by
+    ny = az * bx - ax * bz
+    nz = ax * by - ay * bx
+    nx *= nx
+    ny *= ny
+    nx += ny
+    np.abs(nz, out=nz)
+    ny = nz * nz
+    nx += ny
+    length = np.sqrt(nx, out=nx)
+    return np.divide(nz, length, out=np.zeros_like(nz), where=length > 0)
+
+
+facet_slopes = per_mesh(_facet_slopes)
 
 
 def _default_section_areas() -> AreaFn:
@@ -150,8 +204,7 @@ class Probe:
     def slopes(self) -> SlopeProfile:
         """Built on first use: the paper's default cusp range never asks for it."""
         if self._slopes is None:
-            self._slopes = SlopeProfile(self.mesh.triangles, self.mesh.normals, self.box,
-                                        self._z_range)
+            self._slopes = SlopeProfile.of_mesh(self.mesh, self.box)
         return self._slopes
 
     def areas(self, zs) -> np.ndarray:
