@@ -18,6 +18,8 @@ reason is the one that limited it (the paper layer's reason, or "cusp").
 """
 from __future__ import annotations
 
+from bisect import bisect_left, bisect_right
+
 import numpy as np
 
 from slicer.schedule.adaptive import SLACK, SLOPE_EPS, TOL, Portion
@@ -31,14 +33,14 @@ def allowed_thickness(portion: Portion, probes: Probes, z: float) -> tuple[float
     window_top = min(z + lim.th_max, portion.hi)
     t_global, t_region = np.inf, np.inf
     for c in lim.criteria:
-        slope = float(probes[c.box].max_slope(z + SLOPE_EPS, window_top - SLOPE_EPS)[0])
+        slope = probes[c.box].one_max_slope(z + SLOPE_EPS, window_top - SLOPE_EPS)
         t = c.max_cusp / slope if slope > 0 else np.inf
         if c.region is None:
             t_global = min(t_global, t)
         else:
             t_region = min(t_region, t)
     want = min(t_global, t_region)
-    t = float(np.clip(want, lim.th_min, lim.th_max))
+    t = min(max(want, lim.th_min), lim.th_max)  # np.clip's floats, without its overhead
     if want < lim.th_min * (1 - TOL):
         return t, "min"
     if t_region < t_global and t_region < lim.th_max:
@@ -49,21 +51,22 @@ def allowed_thickness(portion: Portion, probes: Probes, z: float) -> tuple[float
 
 
 class _Cap:
-    """The paper's schedule as a ceiling: the thinnest paper layer over an interval."""
+    """The paper's schedule as a ceiling: the thinnest paper layer over an interval (plain
+    Python lists: one lookup per layer of the walk)."""
 
     def __init__(self, layers: list[Layer]):
-        self.bottom = np.array([layer.bottom for layer in layers])
-        self.top = np.array([layer.top for layer in layers])
-        self.thick = self.top - self.bottom
+        self.bottom = [layer.bottom for layer in layers]
+        self.top = [layer.top for layer in layers]
+        self.thick = [layer.top - layer.bottom for layer in layers]
         self.reason = [layer.reason for layer in layers]
 
     def over(self, lo: float, hi: float) -> tuple[float, str]:
-        i0 = int(np.searchsorted(self.top, lo + SLOPE_EPS, side="right"))
-        i1 = int(np.searchsorted(self.bottom, hi - SLOPE_EPS, side="left"))
+        i0 = bisect_right(self.top, lo + SLOPE_EPS)
+        i1 = bisect_left(self.bottom, hi - SLOPE_EPS)
         if i1 <= i0:
             return np.inf, ""
-        k = i0 + int(np.argmin(self.thick[i0:i1]))
-        return float(self.thick[k]), self.reason[k]
+        k = min(range(i0, i1), key=self.thick.__getitem__)  # the first thinnest, as argmin
+        return self.thick[k], self.reason[k]
 
 
 def cusp_layers(portions: list[Portion], probes: Probes,

@@ -19,6 +19,7 @@ would be a Python loop over 225k facets for 3DBenchy.
 """
 from __future__ import annotations
 
+from bisect import bisect_left, bisect_right
 from collections.abc import Callable
 
 import numpy as np
@@ -72,6 +73,7 @@ class SlopeProfile:
         """Facet f spans elementary intervals i0[f] .. i1[f] - 1 (it ends at edges[i1])."""
         self.edges = edges
         self._table: list[np.ndarray] = [self._paint(i0, i1, nz, max(len(edges) - 1, 0))]
+        self._edge_list: list[float] | None = None  # for one_max_slope's bisect
 
     def _paint(self, i0, i1, w, n) -> np.ndarray:
         """Per elementary interval, the largest weight of the facets spanning it."""
@@ -100,6 +102,25 @@ class SlopeProfile:
             prev, half = self._table[-1], 1 << (len(self._table) - 1)
             self._table.append(np.maximum(prev[:-half], prev[half:]) if len(prev) > half
                                else np.zeros(0))
+
+    def one_max_slope(self, lo: float, hi: float) -> float:
+        """max_slope for one interval, in plain Python (the cusp walk asks one layer at a
+        time: numpy's per-call overhead was ~60 us of its ~70 us a layer); the same lookups,
+        so the same float."""
+        n = len(self._table[0])
+        if n == 0 or not hi > lo:
+            return 0.0
+        edges = self._edge_list
+        if edges is None:
+            edges = self._edge_list = self.edges.tolist()
+        j_lo = min(max(bisect_right(edges, lo) - 1, 0), n - 1)
+        j_hi = min(bisect_left(edges, hi) - 1, n - 1)
+        if j_hi < j_lo or not edges[j_lo + 1] > lo:
+            return 0.0
+        level = (j_hi - j_lo + 1).bit_length() - 1  # floor(log2(length))
+        self._grow(level)
+        row = self._table[level]
+        return float(max(row[j_lo], row[j_hi - (1 << level) + 1]))
 
     def max_slope(self, lo, hi) -> np.ndarray:
         """Largest |n_z| over facets whose z extent overlaps (lo, hi); 0 where none does."""
@@ -224,6 +245,9 @@ class Probe:
 
     def max_slope(self, lo, hi) -> np.ndarray:
         return self.slopes.max_slope(lo, hi)
+
+    def one_max_slope(self, lo: float, hi: float) -> float:
+        return self.slopes.one_max_slope(lo, hi)
 
 
 class Probes:
