@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Callable, TypeVar
 import numpy as np
 
 from slicer.errors import MeshError, SliceError
-from slicer.meshrepair import edge_ids, repair, signed_volume
+from slicer.meshrepair import column_bounds, edge_ids, repair, signed_volume
 from slicer.settings import MachineSpec
 
 if TYPE_CHECKING:
@@ -61,7 +61,7 @@ class Mesh:
     @cached_property
     def bounds(self) -> np.ndarray:
         """(2, 3): min corner, max corner."""
-        return np.array([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+        return np.array(column_bounds(self.vertices))
 
     @property
     def extents(self) -> np.ndarray:

@@ -31,21 +31,57 @@ def merge_vertices(triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
     points = np.ascontiguousarray(triangles.reshape(-1, 3) + 0.0)  # -0.0 and 0.0 merge
     key = _hash(points.view(np.uint64))
+    merged = _merged_by_packed_key(points, key)
+    if merged is not None:
+        return merged
     order = np.argsort(key)
     ranked = key[order]
     starts = np.empty(len(ranked), dtype=bool)
     starts[0] = True
     np.not_equal(ranked[1:], ranked[:-1], out=starts[1:])
     ranked_points = np.take(points, order, axis=0)  # take: 3x faster than points[order] here
-    same_as_previous = (ranked_points[1:] == ranked_points[:-1]).all(axis=1)
+    same_as_previous = _same_as_previous(ranked_points)
     if (same_as_previous == starts[1:]).any():  # a group holding two different points
         order = np.lexsort(points.T[::-1])
         ranked_points = points[order]
         np.any(ranked_points[1:] != ranked_points[:-1], axis=1, out=starts[1:])
+    return _grouped(ranked_points, order, starts)
+
+
+def _same_as_previous(ranked_points: np.ndarray) -> np.ndarray:
+    """Each point (but the first) equal to the one before it, compared column by column
+    (8x faster than an all(axis=1) over rows of three)."""
+    a, b = ranked_points[1:], ranked_points[:-1]
+    return (a[:, 0] == b[:, 0]) & (a[:, 1] == b[:, 1]) & (a[:, 2] == b[:, 2])
+
+
+def _grouped(ranked_points: np.ndarray, order: np.ndarray, starts: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
     ids = np.cumsum(starts) - 1
     inverse = np.empty_like(ids)
     inverse[order] = ids
     return ranked_points[starts], inverse.reshape(-1, 3)
+
+
+def _merged_by_packed_key(points: np.ndarray, key: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray] | None:
+    """merge_vertices' result from one plain sort: each point's index in the low bits, the
+    hash's top bits above it, so sorting values (SIMD, ~3x faster than argsort) gives the
+    order too. Distinct points whose top bits differ rank as by the whole hash, so the
+    vertices come out in the same order; None when the top bits of two points collide."""
+    bits = max(int(len(points) - 1).bit_length(), 1)
+    low = np.uint64((1 << bits) - 1)
+    packed = np.sort((key & ~low) | np.arange(len(points), dtype=np.uint64))
+    ranked = packed & ~low
+    order = (packed & low).astype(np.int64)
+    starts = np.empty(len(ranked), dtype=bool)
+    starts[0] = True
+    np.not_equal(ranked[1:], ranked[:-1], out=starts[1:])
+    ranked_points = np.take(points, order, axis=0)
+    same_as_previous = _same_as_previous(ranked_points)
+    if (same_as_previous == starts[1:]).any():
+        return None
+    return _grouped(ranked_points, order, starts)
 
 
 def _mix(x: np.ndarray) -> np.ndarray:
@@ -61,15 +97,21 @@ def _hash(bits: np.ndarray) -> np.ndarray:
 
 def drop_collapsed(faces: np.ndarray) -> tuple[np.ndarray, int]:
     """Facets with two equal vertex indices; their two real edges cancel, so removing is safe."""
-    keep = (faces != np.roll(faces, -1, axis=1)).all(axis=1)
+    keep = ((faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2])
+            & (faces[:, 2] != faces[:, 0]))
     return faces[keep], int((~keep).sum())
 
 
 def drop_duplicates(faces: np.ndarray) -> tuple[np.ndarray, int]:
     """One facet per vertex triple; a facet and its reverse twin cancel out entirely."""
+    keys = _triple_keys(_sorted_rows(faces))
+    if keys.ndim == 1 and len(keys):  # the usual answer, none, from a plain sort
+        ranked = np.sort(keys)
+        if (ranked[1:] != ranked[:-1]).all():
+            return faces, 0
     rolled = _canonical_rotation(faces)
     sign = np.where(rolled[:, 1] < rolled[:, 2], 1, -1)
-    _, inverse = np.unique(_triple_keys(np.sort(faces, axis=1)), axis=0, return_inverse=True)
+    _, inverse = np.unique(keys, axis=0, return_inverse=True)
     inverse = inverse.ravel()
     if inverse.max(initial=-1) + 1 == len(faces):
         return faces, 0
@@ -78,6 +120,15 @@ def drop_duplicates(faces: np.ndarray) -> tuple[np.ndarray, int]:
     _, first = np.unique(inverse[candidate], return_index=True)
     kept = np.sort(candidate[first])
     return faces[kept], len(faces) - len(kept)
+
+
+def _sorted_rows(faces: np.ndarray) -> np.ndarray:
+    """np.sort(faces, axis=1) for three columns, by min / max (a sort along rows of three
+    is ~10x slower)."""
+    a, b, c = faces[:, 0], faces[:, 1], faces[:, 2]
+    lo = np.minimum(np.minimum(a, b), c)
+    hi = np.maximum(np.maximum(a, b), c)
+    return np.column_stack([lo, a + b + c - lo - hi, hi])
 
 
 def _triple_keys(triples: np.ndarray) -> np.ndarray:
@@ -97,7 +148,8 @@ def _canonical_rotation(faces: np.ndarray) -> np.ndarray:
 
 def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
     """Volume by the divergence theorem, about the bounding-box centre for precision."""
-    centred = vertices - 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
+    lo, hi = column_bounds(vertices)
+    centred = vertices - 0.5 * (lo + hi)
     a, b, c = (centred[faces[:, k]] for k in range(3))
     return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)
 
@@ -106,15 +158,35 @@ def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
 MAX_FILLED_LOOP = 4
 
 
+def column_bounds(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-column min and max of an (N, k) array; a reduction down each column on its own
+    is ~20x faster than min(axis=0), whose inner loop runs over only k values."""
+    columns = [points[:, j] for j in range(points.shape[1])]
+    return (np.array([c.min() for c in columns]), np.array([c.max() for c in columns]))
+
+
 def _directed_edges(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return faces.ravel(), np.roll(faces, -1, axis=1).ravel()
+    return faces.ravel(), faces[:, [1, 2, 0]].ravel()
 
 
 def edge_ids(faces: np.ndarray, n_vertices: int) -> np.ndarray:
     """(F, 3) id of the undirected edge from corner k to corner k + 1 of each facet."""
     u, v = _directed_edges(faces)
     key = np.minimum(u, v) * np.int64(n_vertices) + np.maximum(u, v)
-    _, inverse = np.unique(key, return_inverse=True)
+    bits = max(int(len(key) - 1).bit_length(), 1)
+    if int(n_vertices) ** 2 >= 1 << (63 - bits):
+        _, inverse = np.unique(key, return_inverse=True)
+        return inverse.reshape(-1, 3)
+    # np.unique's inverse (the rank of each key among the distinct ones) from one plain sort
+    # of key and position packed together: a value sort is ~3x faster than an argsort
+    low = np.int64((1 << bits) - 1)
+    packed = np.sort((key << bits) | np.arange(len(key), dtype=np.int64))
+    ranked = packed >> bits
+    ids = np.empty(len(key), dtype=np.int64)
+    ids[0] = 0
+    np.cumsum(ranked[1:] != ranked[:-1], out=ids[1:])
+    inverse = np.empty_like(ids)
+    inverse[packed & low] = ids
     return inverse.reshape(-1, 3)
 
 
@@ -275,7 +347,8 @@ def _compacted(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.
 
 def _thick_extent(label: str, points: np.ndarray) -> np.ndarray:
     """The bounding-box size, refusing a part with no thickness along some axis."""
-    extent = np.ptp(points, axis=0)
+    lo, hi = column_bounds(points)
+    extent = hi - lo
     if (extent <= 1e-9 * max(float(extent.max()), 1e-300)).any():
         axis = "xyz"[int(np.argmin(extent))]
         raise MeshError(f"{label}: flat part: zero thickness along {axis} (extent "
