@@ -362,6 +362,30 @@ def test_every_price_of_one_pass_is_the_shortest_path_that_price_alone_gives():
         assert np.all(graph.i[solution.edges] == solution.nodes[:-1])
 
 
+def test_dp_blocks_are_maximal_runs_with_every_predecessor_before_them():
+    """layer_dag._blocks: each run's nodes have their predecessors below its first node (so a
+    run is one vectorised step), and the node after a run has one inside it (runs are as long
+    as can be), on random DAGs and on a part's graph."""
+    from slicer.schedule.layer_dag import _blocks
+
+    rng = np.random.default_rng(11)
+    sizes = rng.integers(2, 40, 300)
+    cases = [np.array([-1] + [int(rng.integers(-1, v)) for v in range(1, size)])
+             for size in sizes]
+    graph = graph_of(part("cone"))
+    graph.solve(0.1, np.ones(len(graph.cost)))
+    dag = graph._dag
+    cases.append(np.where(dag.in_node < dag.n, dag.in_node, -1).max(axis=1))
+    for latest in cases:
+        blocks = _blocks(latest)
+        assert [b.start for b in blocks[1:]] == [b.stop for b in blocks[:-1]]
+        assert blocks[0].start == 1 and blocks[-1].stop == len(latest)
+        for b in blocks:
+            assert latest[b].max() < b.start
+            if b.stop < len(latest):
+                assert latest[b.start: b.stop + 1].max() >= b.start
+
+
 def test_passes_reusing_the_buffers_of_a_wider_pass_give_what_a_fresh_graph_gives():
     """The DP keeps its work buffers between passes and fills a narrower pass's spare
     columns: every pass after the first must still be exactly the pass alone."""

@@ -62,7 +62,7 @@ class Portion:
 def area_deviation(s_lo: np.ndarray, s_hi: np.ndarray) -> np.ndarray:
     """Eq. 2, |S_i - S_i+1| / S_i+1, guarded where S_i+1 is (numerically) zero."""
     s_lo, s_hi = np.asarray(s_lo, dtype=float), np.asarray(s_hi, dtype=float)
-    tiny = 1e-12 * max(1.0, float(np.max(np.abs(np.r_[s_lo, s_hi, 0.0]))))
+    tiny = 1e-12 * max(1.0, float(np.max(np.abs(np.concatenate((s_lo, s_hi, [0.0]))))))
     dev = np.abs(s_lo - s_hi) / np.where(s_hi > tiny, s_hi, 1.0)
     return np.where(s_hi > tiny, dev, np.where(s_lo > tiny, np.inf, 0.0))
 
@@ -153,7 +153,7 @@ def paper_layers(portions: list[Portion], probes: Probes) -> list[Layer]:
         initial = np.zeros(len(c.bottom), dtype=bool)
         if rows:
             c = c.joined(_Candidates.of(rows))
-            initial = np.r_[initial, np.zeros(len(rows), dtype=bool)]
+            initial = np.concatenate((initial, np.zeros(len(rows), dtype=bool)))
     for v, i in variant_of.items():
         if (failing[v], len(layers[v])) < (failing[i], len(layers[i])):
             layers[i], failing[i] = layers[v], failing[v]
@@ -189,10 +189,11 @@ class _Candidates:
         unit = np.array([work[i].limits.th_min for i in o], dtype=float)
         mid = b + (m // 2) * unit
         why = cause[split]
-        return _Candidates(np.r_[b, mid], np.r_[mid, t], np.r_[m // 2, m - m // 2],
-                           np.r_[why, why].astype(object),
-                           np.r_[np.zeros(len(b), dtype=bool), self.odd[split]],  # top half
-                           np.r_[o, o], np.zeros(2 * len(b), dtype=bool))
+        cat = np.concatenate  # not np.r_: ~30 us a call, 30 calls a schedule
+        return _Candidates(cat((b, mid)), cat((mid, t)), cat((m // 2, m - m // 2)),
+                           cat((why, why)).astype(object),
+                           cat((np.zeros(len(b), dtype=bool), self.odd[split])),  # top half
+                           cat((o, o)), np.zeros(2 * len(b), dtype=bool))
 
     def joined(self, other: "_Candidates") -> "_Candidates":
         return _Candidates(*(np.concatenate([getattr(self, f), getattr(other, f)])

@@ -43,7 +43,7 @@ def candidates(portions: list[Portion], extra: list[float]
             inner = np.sort(np.concatenate([grid, splits, inside]))
             inner = inner[(inner > SAME) & (inner < length - SAME)] + p.lo
             if len(inner):
-                inner = inner[np.r_[True, np.diff(inner) > SAME]]
+                inner = inner[np.concatenate(([True], np.diff(inner) > SAME))]
         zs.append(np.concatenate([[p.lo], inner]))
         owners.append(np.full(len(inner) + 1, k))
         count += len(inner) + 1
@@ -90,7 +90,7 @@ def with_reference(z: np.ndarray, i: np.ndarray, j: np.ndarray, reference: list[
     keys = np.concatenate([i * n + j, ref_keys])  # i * n + j: sorted by i, then j
     order = np.argsort(keys, kind="stable")
     keys, is_ref = keys[order], order >= len(i)
-    first = np.r_[True, np.diff(keys) > 0]
+    first = np.concatenate(([True], np.diff(keys) > 0))
     # a duplicate key is a generated edge followed by the same reference edge
     is_ref = np.logical_or.reduceat(is_ref, np.flatnonzero(first))
     keys = keys[first]

@@ -64,7 +64,7 @@ def feature_heights(mesh, z_range: tuple[np.ndarray, np.ndarray] | None = None) 
         return []
     order = np.argsort(z)
     z, area = z[order], area[order]
-    starts = np.flatnonzero(np.r_[True, np.diff(z) > SAME_HEIGHT])
+    starts = np.flatnonzero(np.concatenate(([True], np.diff(z) > SAME_HEIGHT)))
     heights = np.add.reduceat(z * area, starts) / np.add.reduceat(area, starts)
     areas = np.add.reduceat(area, starts)
     return [Feature(float(h), float(a)) for h, a in zip(heights, areas)]

@@ -17,6 +17,8 @@ several times the whole schedule of 3DBenchy.
 """
 from __future__ import annotations
 
+from bisect import bisect_left
+
 import numpy as np
 
 
@@ -59,7 +61,7 @@ class LayerDag:
         count = len(prices)
         sums, dist, steps = self._buffers(count)
         if dist.shape[1] > count:  # spare columns of a wider earlier pass: the last price again
-            prices = np.r_[prices, np.repeat(prices[-1:], dist.shape[1] - count)]
+            prices = np.concatenate((prices, np.repeat(prices[-1:], dist.shape[1] - count)))
         np.multiply(resource[:, :, None], prices[None, None, :], out=sums)
         sums += cost[:, :, None]
         dist.fill(np.inf)
@@ -97,13 +99,16 @@ class LayerDag:
 
 
 def _blocks(latest: np.ndarray) -> list[slice]:
-    """Consecutive runs of nodes 1.. whose predecessors all lie before the run's first node."""
-    latest = latest.tolist()
+    """Consecutive runs of nodes 1.. whose predecessors all lie before the run's first node.
+
+    A run from `start` ends at the first later node with a predecessor at or above `start`:
+    the first node where the running maximum of the latest predecessors reaches `start` (no
+    node up to `start` has one there, every predecessor being below its node), one bisect
+    per run instead of a Python step per node."""
+    reach = np.maximum.accumulate(latest).tolist() if len(latest) else []
     out, start, n = [], 1, len(latest)
     while start < n:
-        node = start + 1
-        while node < n and latest[node] < start:
-            node += 1
-        out.append(slice(start, node))
-        start = node
+        end = bisect_left(reach, start, start + 1)
+        out.append(slice(start, end))
+        start = end
     return out

@@ -130,7 +130,7 @@ class LayerGraph:
         return Solution(error, resource, count, price, self._nodes_of, edges)
 
     def _nodes_of(self, edges: np.ndarray) -> np.ndarray:
-        return np.r_[self.i[edges[:1]], self.j[edges]]
+        return np.concatenate((self.i[edges[:1]], self.j[edges]))
 
     def _path(self, nodes: np.ndarray, resource: np.ndarray) -> Solution | None:
         edge = self._edge_of(nodes[:-1], nodes[1:])
@@ -233,15 +233,15 @@ class LayerGraph:
         d, f, kb = self._joins(q, p)  # more's node d back to fewer's node f
         if not len(a):
             return None
-        err_p = np.r_[0.0, np.cumsum(self.cost[fewer.edges])]  # along fewer to node i
-        res_p = np.r_[0.0, np.cumsum(resource[fewer.edges])]
-        err_q = np.r_[0.0, np.cumsum(self.cost[more.edges])]
-        res_q = np.r_[0.0, np.cumsum(resource[more.edges])]
+        err_p = np.concatenate(([0.0], np.cumsum(self.cost[fewer.edges])))  # along fewer to node i
+        res_p = np.concatenate(([0.0], np.cumsum(resource[fewer.edges])))
+        err_q = np.concatenate(([0.0], np.cumsum(self.cost[more.edges])))
+        res_q = np.concatenate(([0.0], np.cumsum(resource[more.edges])))
         # more to its top: d = its last node, no join back
-        d = np.r_[d, len(q) - 1]
-        f = np.r_[f, len(p) - 1]
-        kb_cost = np.r_[self.cost[kb], 0.0]
-        kb_res = np.r_[resource[kb], 0.0]
+        d = np.concatenate((d, [len(q) - 1]))
+        f = np.concatenate((f, [len(p) - 1]))
+        kb_cost = np.concatenate((self.cost[kb], [0.0]))
+        kb_res = np.concatenate((resource[kb], [0.0]))
         shape = (len(a), len(d))
         err = ((err_p[a] + self.cost[ka] - err_q[c])[:, None]
                + (err_q[d] + kb_cost + err_p[-1] - err_p[f])[None, :])
@@ -310,7 +310,7 @@ class LayerGraph:
             spread = guess * 2.0 ** ((np.arange(FIRST) - (FIRST - 1) / 2) / 2)
         else:
             spread = np.geomspace(big * 1e-12, big, SPREAD)[1:-1]
-        sols = self.solve_many(np.r_[0.0, big, spread], resource)
+        sols = self.solve_many(np.concatenate(([0.0, big], spread)), resource)
         return sols[0], sols[1], sols[2:]
 
     def _search(self, resource, lo: Solution, hi: Solution,
@@ -328,7 +328,7 @@ class LayerGraph:
             if done is not None and done(hi):
                 break
             price = (hi.error - lo.error) / (lo.resource - hi.resource)
-            sols = self.solve_many(np.r_[price, _aimed(lo, hi, price, aim)], resource)
+            sols = self.solve_many(np.concatenate(([price], _aimed(lo, hi, price, aim))), resource)
             mid = sols[0]
             bound = hi.error + price * hi.resource
             value = mid.error + price * mid.resource
