@@ -74,76 +74,109 @@ def plan_moves(moves: np.ndarray, machine: MachineSpec,
     `stops` is an optional boolean per row: True where the planner runs empty before that row
     (a dwell, a heat-up wait, homing), so the previous move comes to a halt.
     """
-    if lookahead is not None and lookahead < 2:
-        raise ValueError(f"lookahead {lookahead}: the planner needs at least 2 blocks")
-    if moves.dtype != MOVE_DTYPE:
-        raise TypeError(f"expected the slicer.moves array, got dtype {moves.dtype}")
-    n = len(moves)
-    zeros = np.zeros(n)
-    if n == 0:
-        return MotionPlan(zeros, zeros, zeros, zeros, zeros, zeros)
-
-    # axis-major (4, N): per-move sums over the axes are then whole-array operations
-    end = np.stack([moves[a] for a in _AXES])
-    first = end[:, :1] if start is None else np.asarray(start, dtype=float).reshape(4, 1)
-    delta = np.diff(end, axis=1, prepend=first)
-    xyz_len = np.sqrt(delta[0] ** 2 + delta[1] ** 2 + delta[2] ** 2)
-    e_only = xyz_len < _MIN_LENGTH
-    length = np.where(e_only, np.abs(delta[3]), xyz_len)
-    real = length >= _MIN_LENGTH
-    if stops is not None:
-        # a stop before a dropped row still applies to the next real row
-        carried = np.maximum.accumulate(np.where(stops, np.arange(n), -1))
-        last_real = np.maximum.accumulate(np.where(real, np.arange(n), -1))
-        stop_real = (carried > np.r_[-1, last_real[:-1]]) & real
-    else:
-        stop_real = np.zeros(n, dtype=bool)
-
-    idx = np.flatnonzero(real)
-    out = [zeros.copy() for _ in range(5)]
-    if len(idx):
-        d = delta[:, idx]
-        L = length[idx]
-        plan = _plan_blocks(d, L, e_only[idx], moves["f"][idx], stop_real[idx], machine,
-                            lookahead)
-        for arr, values in zip(out, plan):
-            arr[idx] = values
-    nominal, accel, entry, exit_, times = out
-    return MotionPlan(length * real, nominal, accel, entry, exit_, times)
+    return FeedPlanner(moves, machine, start, stops, lookahead).plan(moves["f"])
 
 
-def _plan_blocks(delta: np.ndarray, length: np.ndarray, e_only: np.ndarray, feed: np.ndarray,
-                 stop: np.ndarray, m: MachineSpec, lookahead: int | None):
-    """nominal, accel, entry, exit and time of each real block (columns of `delta`, (4, N))."""
-    absd = np.abs(delta)
-    max_fr = np.asarray(m.max_feedrate, dtype=float)[:, None]
-    max_acc = np.asarray(m.max_acceleration, dtype=float)[:, None]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        # an axis moving |d_i| of L mm runs at v |d_i| / L: cap v so every axis is within limits
-        share = np.where(absd > 0, length / absd, np.inf)
-    nominal = np.minimum(np.maximum(feed, 1e-3), _min4(max_fr * share))
-    extruding = absd[3] > 0
-    base_accel = np.where(e_only, m.retract_acceleration,
-                          np.where(extruding, m.acceleration, m.travel_acceleration))
-    accel = np.minimum(base_accel, _min4(max_acc * share))
+class FeedPlanner:
+    """The motion plan of one path for any feed rates.
 
-    unit = delta / np.sqrt(_sum4(delta * delta))  # XYZE, as Marlin 2 normalises
-    vmin2 = m.minimum_planner_speed ** 2
-    if m.junction_deviation:
-        junction = _junction_deviation_sqr(unit, nominal, accel, length, m, max_acc)
-    else:
-        junction = _classic_jerk_sqr(unit, nominal, m)
-    junction = np.where(stop, 0.0, junction)
+    What depends only on the path (lengths, directions, accelerations, the per-axis feed rate
+    caps, junction deviation's geometry) is worked out once; `plan(feed)` does the rest. The
+    minimum layer time (slicer.cooling) changes nothing but feed rates between its passes, so
+    each pass re-times the job at a fraction of a full estimate, with the same numbers.
+    """
 
-    # the classic-jerk firmware here is Marlin 1.0's (UM2), which does not pin the next entry
-    entry2, exit2 = _plan_speeds(junction, 2.0 * accel * length, vmin2, lookahead,
-                                 pinned=bool(m.junction_deviation))
-    times = _trapezoid_times(length, nominal, accel, entry2, exit2)
-    return nominal, accel, np.sqrt(entry2), np.sqrt(exit2), times
+    def __init__(self, moves: np.ndarray, machine: MachineSpec,
+                 start: tuple[float, float, float, float] | None = None,
+                 stops: np.ndarray | None = None, lookahead: int | None = LOOKAHEAD) -> None:
+        if lookahead is not None and lookahead < 2:
+            raise ValueError(f"lookahead {lookahead}: the planner needs at least 2 blocks")
+        if moves.dtype != MOVE_DTYPE:
+            raise TypeError(f"expected the slicer.moves array, got dtype {moves.dtype}")
+        n = self.rows = len(moves)
+        if n == 0:
+            self.idx = np.zeros(0, dtype=np.int64)
+            self.length = np.zeros(0)
+            return
+        # axis-major (4, N): per-move sums over the axes are then whole-array operations
+        end = np.stack([moves[a] for a in _AXES])
+        first = end[:, :1] if start is None else np.asarray(start, dtype=float).reshape(4, 1)
+        delta = np.diff(end, axis=1, prepend=first)
+        xyz_len = np.sqrt(delta[0] ** 2 + delta[1] ** 2 + delta[2] ** 2)
+        e_only = xyz_len < _MIN_LENGTH
+        length = np.where(e_only, np.abs(delta[3]), xyz_len)
+        real = length >= _MIN_LENGTH
+        if stops is not None:
+            # a stop before a dropped row still applies to the next real row
+            carried = np.maximum.accumulate(np.where(stops, np.arange(n), -1))
+            last_real = np.maximum.accumulate(np.where(real, np.arange(n), -1))
+            stop_real = (carried > np.r_[-1, last_real[:-1]]) & real
+        else:
+            stop_real = np.zeros(n, dtype=bool)
+        self.idx = np.flatnonzero(real)
+        self.length = length * real
+        if len(self.idx):
+            self.blocks = _Blocks(delta[:, self.idx], length[self.idx], e_only[self.idx],
+                                  stop_real[self.idx], machine, lookahead)
+
+    def plan(self, feed: np.ndarray) -> MotionPlan:
+        """The speed profile with `feed` (mm/s per row) as the commanded feed rates."""
+        zeros = np.zeros(self.rows)
+        out = [zeros.copy() for _ in range(5)]
+        if len(self.idx):
+            for arr, values in zip(out, self.blocks.plan(feed[self.idx])):
+                arr[self.idx] = values
+        nominal, accel, entry, exit_, times = out
+        return MotionPlan(self.length, nominal, accel, entry, exit_, times)
+
+    def times(self, feed: np.ndarray) -> np.ndarray:
+        return self.plan(feed).times
 
 
-def _junction_deviation_sqr(unit, nominal, accel, length, m: MachineSpec, max_acc):
-    """Max entry speed^2 of each block from Marlin 2's junction deviation; 0 for the first."""
+class _Blocks:
+    """The real blocks (columns of `delta`, (4, N)): their feed-independent part, then
+    nominal, accel, entry, exit and time for given feed rates."""
+
+    def __init__(self, delta: np.ndarray, length: np.ndarray, e_only: np.ndarray,
+                 stop: np.ndarray, m: MachineSpec, lookahead: int | None) -> None:
+        absd = np.abs(delta)
+        max_fr = np.asarray(m.max_feedrate, dtype=float)[:, None]
+        max_acc = np.asarray(m.max_acceleration, dtype=float)[:, None]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            # an axis moving |d_i| of L mm runs at v |d_i| / L: cap v so every axis is within
+            share = np.where(absd > 0, length / absd, np.inf)
+        self.feed_cap = _min4(max_fr * share)
+        extruding = absd[3] > 0
+        base_accel = np.where(e_only, m.retract_acceleration,
+                              np.where(extruding, m.acceleration, m.travel_acceleration))
+        accel = np.minimum(base_accel, _min4(max_acc * share))
+        self.unit = delta / np.sqrt(_sum4(delta * delta))  # XYZE, as Marlin 2 normalises
+        self.junction_geometry = (_junction_deviation_geometry_sqr(
+            self.unit, accel, length, m, max_acc) if m.junction_deviation else None)
+        self.length, self.accel, self.stop, self.machine = length, accel, stop, m
+        self.reach2 = 2.0 * accel * length
+        self.lookahead = lookahead
+
+    def plan(self, feed: np.ndarray):
+        m = self.machine
+        nominal = np.minimum(np.maximum(feed, 1e-3), self.feed_cap)
+        if self.junction_geometry is not None:
+            v2 = np.minimum(self.junction_geometry, np.minimum(nominal[1:], nominal[:-1]) ** 2)
+            junction = np.concatenate([[0.0], v2])
+        else:
+            junction = _classic_jerk_sqr(self.unit, nominal, m)
+        junction = np.where(self.stop, 0.0, junction)
+        # the classic-jerk firmware here is Marlin 1.0's (UM2), which does not pin the next
+        # entry
+        entry2, exit2 = _plan_speeds(junction, self.reach2, m.minimum_planner_speed ** 2,
+                                     self.lookahead, pinned=bool(m.junction_deviation))
+        times = _trapezoid_times(self.length, nominal, self.accel, entry2, exit2)
+        return nominal, self.accel, np.sqrt(entry2), np.sqrt(exit2), times
+
+
+def _junction_deviation_geometry_sqr(unit, accel, length, m: MachineSpec, max_acc):
+    """Max entry speed^2 of each block but the first from Marlin 2's junction deviation,
+    before the cap by the two blocks' nominal speeds (`_Blocks.plan` applies it)."""
     prev, cur = unit[:, :-1], unit[:, 1:]
     cos_theta = -_sum4(prev * cur)  # Marlin's sign: 1 is a full reversal
     cos_theta = np.clip(cos_theta, -0.999999, 1.0)
@@ -159,9 +192,7 @@ def _junction_deviation_sqr(unit, nominal, accel, length, m: MachineSpec, max_ac
         # short segments of a curve: the speed of the arc they approximate (JD_HANDLE_SMALL_SEGMENTS)
         arc = (length[1:] < 1.0) & (cos_theta < -0.7071067812)
         v2 = np.where(arc, np.minimum(v2, length[1:] * j_accel / _turn_angle(cos_theta)), v2)
-    v2 = np.where(cos_theta > 0.999999 - 1e-12, m.minimum_planner_speed ** 2, v2)
-    v2 = np.minimum(v2, np.minimum(nominal[1:], nominal[:-1]) ** 2)
-    return np.concatenate([[0.0], v2])
+    return np.where(cos_theta > 0.999999 - 1e-12, m.minimum_planner_speed ** 2, v2)
 
 
 def _turn_angle(cos_theta: np.ndarray) -> np.ndarray:

@@ -19,7 +19,7 @@ from slicer import workers
 from slicer.contours import slice_sections
 from slicer.cooling import lift_waits, slow_short_layers
 from slicer.errors import SliceError
-from slicer.estimate import move_times
+from slicer.estimate import FeedPlanner
 from slicer.gcode import gcode_blocks, gcode_lines
 from slicer.jobstats import JobStats, job_stats
 from slicer.layers import Layer
@@ -158,7 +158,7 @@ def _toolpaths(placed: Mesh, layers: list[Layer], settings: SliceSettings,
     moves, starts = run("toolpath", plan_moves, layer_paths, settings, machine,
                         sections=sections)
     check_inside_build_volume(moves, machine, placed.name)
-    times = run("estimate", move_times, moves, machine)
+    planner, times = run("estimate", _planned, moves, machine)
     for _ in range(COOLING_PASSES if settings.min_layer_time > 0 else 0):
         slowed, factor = slow_short_layers(moves, starts, times, settings)
         if not (factor < 0.99).any():
@@ -166,8 +166,15 @@ def _toolpaths(placed: Mesh, layers: list[Layer], settings: SliceSettings,
         # small layers slowed to cool; acceleration makes time not quite inverse to the feed
         # rate, so the estimate is redone and the layers still short are slowed again
         moves = slowed
-        times = run("estimate", move_times, moves, machine)
+        times = run("estimate", planner.times, moves["f"])
     return sections, layer_paths, moves, starts, times, support
+
+
+def _planned(moves: np.ndarray, machine: MachineSpec) -> tuple[FeedPlanner, np.ndarray]:
+    """The move times and the planner that re-times the same path for other feed rates
+    (the minimum layer time changes nothing else)."""
+    planner = FeedPlanner(moves, machine)
+    return planner, planner.times(moves["f"])
 
 
 def _fit_time(placed: Mesh, settings: SliceSettings, machine: MachineSpec):
