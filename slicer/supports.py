@@ -56,7 +56,6 @@ class SupportPlan:
 
     overhang: np.ndarray  # object array: the part of each section needing support below it
     area: np.ndarray  # object array: where support material goes (clearances applied)
-    interface_area: np.ndarray  # the dense part of `area`
     body: list[np.ndarray]  # (M, 2, 2) sparse lines per layer
     interface: list[np.ndarray]  # (K, 2, 2) dense lines per layer
     loops: list[list[np.ndarray]]  # closed (N, 2) outlines around the body islands per layer
@@ -97,7 +96,7 @@ def support_usage(moves: np.ndarray, move_times: np.ndarray, machine: MachineSpe
 
 def no_support(n: int) -> SupportPlan:
     empty = empty_regions(n)
-    return SupportPlan(overhang=empty, area=empty.copy(), interface_area=empty.copy(),
+    return SupportPlan(overhang=empty, area=empty.copy(),
                        body=[np.zeros((0, 2, 2)) for _ in range(n)],
                        interface=[np.zeros((0, 2, 2)) for _ in range(n)],
                        loops=[[] for _ in range(n)], interface_loops=[[] for _ in range(n)])
@@ -144,17 +143,13 @@ def plan_supports(sections: Sequence, layers: Sequence[Layer], settings: SliceSe
     columns = _columns(parts, _footprints(overhang, parts, layers, s.support_angle))
     if s.support == "buildplate":
         columns = _standing_on_bed(columns, parts if s.support_in_holes else None)
-    area = _clearances(columns, parts, layers, s)
-    interface_area = _interface(area, columns, layers, s)
-    body_area = _subtract(area, interface_area)
-    inset = 0.5 * w  # the plastic, not just its centre line, keeps the clearance
-    body_path = _open(body_area, w, inset)
-    face_path = _open(interface_area, w, inset)
+    area, widened = _clearances(columns, parts, layers, s)
+    body_path, face_path = _split_paths(area, columns, widened, _interface_reach(layers, s), w)
     body = _body_lines(body_path, s)
     base = np.full(n, s.support_line_angle)
     face_angles = base + np.where(np.arange(n) % 2 == 0, 90.0, 0.0)
     interface = raster(face_path, face_angles, w / s.support_interface_density, 0.5 * w)
-    return SupportPlan(overhang=overhang, area=area, interface_area=interface_area, body=body,
+    return SupportPlan(overhang=overhang, area=area, body=body,
                        interface=interface, loops=_outlines(body_path),
                        interface_loops=_outlines(face_path))
 
@@ -231,17 +226,19 @@ def _standing_on_bed(columns: np.ndarray, parts: np.ndarray | None) -> np.ndarra
 
 
 def _clearances(columns: np.ndarray, parts: np.ndarray, layers: Sequence[Layer],
-                s: SliceSettings) -> np.ndarray:
+                s: SliceSettings) -> tuple[np.ndarray, np.ndarray]:
     """The columns kept `support_z_gap_layers` off the part above and below and
-    `support_xy_distance` beside it."""
+    `support_xy_distance` beside it; and the columns grown a line width, before the
+    clearances."""
     n = len(columns)
     area = columns.copy()
     has = np.flatnonzero(~shapely.is_empty(columns))
     if len(has) == 0:
-        return area
+        return area, area.copy()
     # grown a line width (away from the part: the clearances below cut it back there), so a
     # thin ring of overhang on a gentle slope still holds a line of support
     area[has] = elementwise(shapely.buffer, columns[has], s.extrusion_width, quad_segs=4)
+    widened = area.copy()
     gap = s.support_z_gap_layers
     for k in range(1, gap + 1):
         for sign in (1, -1):  # the part above (top gap) and the part below (bottom gap)
@@ -258,30 +255,86 @@ def _clearances(columns: np.ndarray, parts: np.ndarray, layers: Sequence[Layer],
     area[has] = elementwise(shapely.simplify, elementwise(_difference, area[has], grown),
                             AREA_SIMPLIFY_MM)
     area[has] = [_drop_specks(g, s.extrusion_width) for g in area[has]]
-    return area
+    return area, widened
 
 
-def _interface(area: np.ndarray, columns: np.ndarray, layers: Sequence[Layer],
-               s: SliceSettings) -> np.ndarray:
-    """The part of each support area within the interface thickness under the part.
-
-    A point of layer j's support is interface unless its column of air still rises, under the
-    overhang it holds, past the layer m_j that lies the z gap and the interface thickness
-    above: area_j - C_(m_j), one vectorised difference."""
-    n = len(area)
-    out = empty_regions(n)
+def _interface_reach(layers: Sequence[Layer], s: SliceSettings) -> np.ndarray | None:
+    """Per layer j, the layer m_j that lies the z gap and the interface thickness above it
+    (None: no interface). A point of layer j's support is interface unless its column of air
+    still rises, under the overhang it holds, past m_j: the interface is area_j - C_(m_j)."""
     if s.support_interface_thickness <= 0:
-        return out
+        return None
+    n = len(layers)
     tops = np.array([layer.top for layer in layers])
     bottoms = np.array([layer.bottom for layer in layers])
     gap_top = tops[np.minimum(np.arange(n) + s.support_z_gap_layers, n - 1)]
-    reach = np.minimum(np.searchsorted(bottoms, gap_top + s.support_interface_thickness - 1e-6),
-                       n - 1)
-    has = np.flatnonzero(~shapely.is_empty(area))
-    if len(has):
-        # the paths are opened later (slicer/supports.py _open): only specks go here
-        out[has] = [_drop_specks(g, s.extrusion_width)
-                    for g in elementwise(_difference, area[has], columns[reach[has]])]
+    return np.minimum(np.searchsorted(bottoms, gap_top + s.support_interface_thickness - 1e-6),
+                      n - 1)
+
+
+def _split_paths(area: np.ndarray, columns: np.ndarray, widened: np.ndarray,
+                 reach: np.ndarray | None, width: float) -> tuple[np.ndarray, np.ndarray]:
+    """Where the body and the interface lines go: body area_j & C_(m_j), interface
+    area_j - C_(m_j) (see _interface_reach), each opened (_open) with the plastic kept half a
+    line inside.
+
+    The interface is not cut out and then eroded: most of area_j - C_(m_j) is the ring that
+    _clearances grew by a line width round each column, narrower than the erosion, so it
+    would be built only to vanish. Erosion by d turns a difference into
+    (A eroded by d) - (B grown by d): the interface is eroded area minus C_(m_j) grown by d,
+    which is the grown column grown by what d exceeds the line width (d = a line width plus
+    AREA_SIMPLIFY_MM). The body is eroded polygon by polygon (_eroded): GEOS offsets the
+    polygons of a MultiPolygon together, and the thin ones (the columns under a gentle
+    slope) cost it most while leaving nothing."""
+    r = 0.5 * width
+    depth = r + 0.5 * width + AREA_SIMPLIFY_MM  # the opening's radius plus the plastic's inset
+    n = len(area)
+    body, face = empty_regions(n), empty_regions(n)
+    at = np.flatnonzero(~shapely.is_empty(area))
+    if len(at) == 0:
+        return body, face
+    if reach is None:
+        return _dilated(_eroded(area, depth), r, width), face
+    above = reach[at]
+    # the interface's specks stay in the body, as when the two were cut apart before opening
+    face_cut = [_drop_specks(g, width) for g in elementwise(_difference, area[at],
+                                                           columns[above])]
+    body[at] = elementwise(_difference, area[at], np.array(face_cut + [None],
+                                                           dtype=object)[:-1])
+    body = _eroded(body, depth)
+    eroded = elementwise(shapely.buffer, area[at], -depth, join_style="mitre", mitre_limit=2)
+    has = np.flatnonzero(~shapely.is_empty(eroded))
+    rising = elementwise(shapely.buffer, widened[above[has]], depth - width, join_style="mitre",
+                         mitre_limit=2)
+    face[at[has]] = elementwise(_difference, eroded[has], rising)
+    return _dilated(body, r, width), _dilated(face, r, width)
+
+
+def _eroded(regions: np.ndarray, depth: float) -> np.ndarray:
+    """`regions` eroded by `depth` (mitred), each polygon on its own; the polygons too small
+    to hold a disc of that radius are dropped unbuffered (the mitred erosion lies inside the
+    round one, which leaves them nothing)."""
+    polys, layer = shapely.get_parts(regions, return_index=True)
+    keep = (shapely.get_type_id(polys) == 3) & (shapely.area(polys) >= math.pi * depth ** 2)
+    out = empty_regions(len(regions))
+    if not keep.any():
+        return out
+    eroded = elementwise(shapely.buffer, polys[keep], -depth, join_style="mitre",
+                         mitre_limit=2)
+    pieces, of = shapely.get_parts(eroded, return_index=True)
+    # the pieces of disjoint polygons are disjoint: regrouped as they are, nothing to merge
+    return shapely.multipolygons(pieces, indices=layer[keep][of], out=out)
+
+
+def _dilated(eroded: np.ndarray, r: float, width: float) -> np.ndarray:
+    """The second half of the opening: the eroded regions simplified and grown back by r,
+    without the specks."""
+    out = empty_regions(len(eroded))
+    at = np.flatnonzero(~shapely.is_empty(eroded))
+    if len(at):
+        opened = elementwise(shapely.buffer, elementwise(shapely.simplify, eroded[at],
+                                                         AREA_SIMPLIFY_MM), r, quad_segs=2)
+        out[at] = [_drop_specks(g, width) for g in opened]
     return out
 
 
@@ -312,23 +365,6 @@ def _outlines(regions: np.ndarray) -> list[list[np.ndarray]]:
     return out
 
 
-def _open(regions: np.ndarray, width: float, inset: float = 0.0) -> np.ndarray:
-    """The regions shrunk by `inset`, without the parts narrower than `width` and the specks:
-    a morphological opening. The mitred erosion takes at least what a round one would and the
-    octagonal dilation gives back at most as much, so the result stays inside the region
-    without clipping it (an overlay per layer saved)."""
-    r = 0.5 * width
-    out = empty_regions(len(regions))
-    at = np.flatnonzero(~shapely.is_empty(regions))
-    if len(at):
-        eroded = elementwise(shapely.buffer, regions[at], -(r + inset + AREA_SIMPLIFY_MM),
-                             join_style="mitre", mitre_limit=2)
-        opened = elementwise(shapely.buffer, elementwise(shapely.simplify, eroded,
-                                                         AREA_SIMPLIFY_MM), r, quad_segs=2)
-        out[at] = [_drop_specks(g, width) for g in opened]
-    return out
-
-
 def _drop_specks(geom, width: float = 0.4):
     """The polygons of `geom` of at least MIN_AREA_WIDTHS2 * width^2, as a MultiPolygon."""
     if geom is None or geom.is_empty:
@@ -337,13 +373,6 @@ def _drop_specks(geom, width: float = 0.4):
     polys = polys[(shapely.get_type_id(polys) == 3)]
     polys = polys[shapely.area(polys) >= MIN_AREA_WIDTHS2 * width ** 2]
     return shapely.multipolygons(polys) if len(polys) else shapely.MultiPolygon()
-
-
-def _subtract(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    out = a.copy()
-    at = np.flatnonzero(~shapely.is_empty(a) & ~shapely.is_empty(b))
-    out[at] = elementwise(_difference, a[at], b[at])
-    return out
 
 
 def robust_overlay(op, a, b):
