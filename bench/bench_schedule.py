@@ -4,16 +4,24 @@
 Per model and strategy (uniform, paper, cusp, combined): the layer count; the schedule's cost
 on a freshly placed mesh whose facet table is built (slice_sections builds and shares it, so
 this is what the schedule adds to a slicing), best of 3, and again on the same mesh (every
-per-mesh table cached); the first schedule in a fresh process ("cold": every lazy import it
-needs beyond what slicer.pipeline, which every slicing loads, imports; the mesh loaded and its
-facet table built first); that cost as a share of slicing the part with uniform layers through
-the whole pipeline (the paper's Table 3: +2 %); the whole pipeline's time with that schedule
+per-mesh table cached), as a share of slicing the part with uniform layers through the whole
+pipeline (the paper's Table 3: +2 %); the first schedule in a fresh process ("cold", see
+below) as a share of the first uniform slicing in a fresh process; the whole pipeline's time with that schedule
 (more layers cost more walls and infill, not only the schedule) and the estimated print time;
 the staircase error (slicer.report.staircase: volume between the part and its layer prisms) by the
 "facets" method and the "exact" reference, their ratio, and each against uniform.
 Times are CPU seconds of this process (the machine is shared; wall time would count others).
+
+"cold" is what the schedule adds to a first slicing: a fresh process that has imported what
+every slicing imports anyway (slicer.pipeline's modules, and numpy.ma, which numpy's first
+np.unique imports and the slicing's infill and perimeters call) and has loaded the mesh and
+built its facet table (the sections build it); the schedule's own lazy imports, first numpy
+calls and per-mesh tables are counted. The modules' bytecode is cached, as an installed
+package has it (a private PYTHONPYCACHEPREFIX, filled by one run not counted; this
+environment sets PYTHONDONTWRITEBYTECODE, under which every cold run also compiled them:
+--cold-compile measures that way). Best of 2 fresh processes.
 Usage: .venv/bin/python bench/bench_schedule.py [--no-slice] [--no-exact] [--samples N]
-       [--strategies uniform,paper,optimal] [STL ...]
+       [--strategies uniform,paper,optimal] [--cold-compile] [STL ...]
 """
 from __future__ import annotations
 
@@ -64,6 +72,7 @@ def schedule_cost(raw, machine, settings):
 
 COLD = """
 import sys, time
+import numpy.ma  # noqa: F401  a slicing's first np.unique imports it (infill, perimeters)
 import slicer.pipeline  # what every slicing imports: the schedule's own imports are the rest
 from host.config import load_printer
 from slicer.intersect import facet_table
@@ -80,15 +89,49 @@ build_schedule(mesh, settings)
 print(time.process_time() - start)
 """
 
+COLD_SLICE = """
+import sys, time
+from host.config import load_printer
+from slicer.mesh import load_stl
+from slicer.settings import SliceSettings
+machine = load_printer("generic_marlin").machine
+raw = load_stl(sys.argv[1])
+start = time.process_time()
+from slicer.pipeline import slice_mesh
+slice_mesh(raw, SliceSettings(adaptive=False), machine)
+print(time.process_time() - start)
+"""
 
-def cold_cost(path: Path, strategy: str) -> float:
-    """CPU seconds of the first schedule in a fresh process (imports included), best of 2."""
+
+def _fresh(script: str, *args: str, compile_each: bool = False, runs: int = 2) -> float:
+    """Least CPU seconds a script prints over `runs` fresh processes (see the module docstring:
+    bytecode cached unless `compile_each`)."""
     import subprocess
+    import tempfile
 
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return min(float(subprocess.run([sys.executable, "-c", COLD, str(path), strategy],
-                                    capture_output=True, text=True, check=True, env=env
-                                    ).stdout.split()[-1]) for _ in range(2))
+    if not compile_each:
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
+        env["PYTHONPYCACHEPREFIX"] = str(Path(tempfile.gettempdir()) / "bench_schedule_pyc")
+        runs += 1  # the first fills the cache
+
+    def once() -> float:
+        done = subprocess.run([sys.executable, "-c", script, *args], capture_output=True,
+                              text=True, check=True, env=env)
+        return float(done.stdout.split()[-1])
+
+    times = [once() for _ in range(runs)]
+    return min(times if compile_each else times[1:])
+
+
+def cold_cost(path: Path, strategy: str, compile_each: bool = False) -> float:
+    """CPU seconds of the first schedule in a fresh process (see the module docstring)."""
+    return _fresh(COLD, str(path), strategy, compile_each=compile_each)
+
+
+def cold_slice(path: Path, compile_each: bool = False) -> float:
+    """CPU seconds of the first uniform slicing in a fresh process, its lazy imports included."""
+    return _fresh(COLD_SLICE, str(path), compile_each=compile_each)
 
 
 def slice_seconds(mesh, settings, machine):
@@ -105,7 +148,7 @@ def hms(seconds: float) -> str:
 
 
 def bench(path: Path, machine, do_slice: bool, do_exact: bool, samples: int,
-          strategies=STRATEGIES) -> None:
+          strategies=STRATEGIES, compile_each: bool = False) -> None:
     raw = load_stl(path)
     mesh = place_on_bed(orient(raw), machine)
     print(f"\n{path.stem}: {mesh.facet_count} facets, {mesh.extents[2]:.2f} mm tall")
@@ -113,8 +156,9 @@ def bench(path: Path, machine, do_slice: bool, do_exact: bool, samples: int,
     if do_slice:
         base_slice, base_print = min(slice_seconds(raw, settings_for("uniform"), machine)
                                      for _ in range(2))
+        first_slice = cold_slice(path, compile_each)
         print(f"  uniform slicing (whole pipeline): {base_slice:.2f} s CPU, "
-              f"estimated print {hms(base_print)}")
+              f"estimated print {hms(base_print)}; in a fresh process {first_slice:.2f} s")
     print(f"  {'strategy':<9} {'layers':>6} {'sched ms':>8} {'% slice':>7} {'again ms':>8} "
           f"{'cold ms':>7} {'cold %':>6} "
           f"{'slice s':>7} {'print':>6} {'facets':>8} {'exact':>8} {'f/e':>5} "
@@ -125,8 +169,8 @@ def bench(path: Path, machine, do_slice: bool, do_exact: bool, samples: int,
         settings = settings_for(strategy)
         fresh, again, layers = schedule_cost(raw, machine, settings)
         share = f"{100 * fresh / base_slice:6.2f}%" if base_slice else f"{'-':>7}"
-        cold = cold_cost(path, strategy)
-        cold_share = f"{100 * cold / base_slice:5.2f}%" if base_slice else f"{'-':>6}"
+        cold = cold_cost(path, strategy, compile_each)
+        cold_share = f"{100 * cold / first_slice:5.2f}%" if base_slice else f"{'-':>6}"
         printed, sliced = "-", "-"
         if do_slice and strategy != "uniform":
             whole, printing = slice_seconds(raw, settings, machine)
@@ -159,6 +203,8 @@ def main() -> None:
                         help="section heights per layer for the exact staircase (default 4)")
     parser.add_argument("--strategies", default=",".join(STRATEGIES),
                         help="comma-separated, uniform first (default: all)")
+    parser.add_argument("--cold-compile", action="store_true",
+                        help="cold runs compile every module (no bytecode cache)")
     args = parser.parse_args()
     paths = args.stls or sorted(MODELS.glob("*.stl"))
     if not paths:
@@ -167,7 +213,7 @@ def main() -> None:
     machine = load_printer("generic_marlin").machine
     for path in paths:
         bench(path, machine, not args.no_slice, not args.no_exact, args.samples,
-              args.strategies.split(","))
+              args.strategies.split(","), args.cold_compile)
 
 
 if __name__ == "__main__":
