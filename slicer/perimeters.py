@@ -27,6 +27,7 @@ import shapely
 
 from slicer.moves import WALL_INNER, WALL_OUTER
 from slicer.paths import Loop
+from slicer.repeats import repeated_layers
 from slicer.settings import SliceSettings
 from slicer.thinwalls import THIN_OPENING, thin_regions
 from slicer.workers import elementwise
@@ -82,17 +83,31 @@ def simplify_regions(geoms: np.ndarray, tolerance: float) -> np.ndarray:
 
 def plan_walls(sections: Sequence, settings: SliceSettings,
                tolerance: float = SIMPLIFY_TOLERANCE) -> list[LayerWalls]:
-    """Wall loops and inner region of each layer's section (a (Multi)Polygon per layer)."""
+    """Wall loops and inner region of each layer's section (a (Multi)Polygon per layer).
+
+    A layer whose simplified islands repeat those of a layer below (slicer/repeats.py) gets
+    that layer's walls: the same loops and regions, computed once."""
     n_layers = len(sections)
+    islands, island_layer = _islands(sections)
+    region = simplify_regions(islands, tolerance)
+    source = repeated_layers(region, island_layer, n_layers)
+    own = source[island_layer] == island_layer
+    walls = _walls_of(region[own], island_layer[own], n_layers, settings, tolerance)
+    return [walls[i] if s == i else LayerWalls(loops=list(walls[s].loops), inner=walls[s].inner,
+                                               gaps=walls[s].gaps, thin=walls[s].thin)
+            for i, s in enumerate(source)]
+
+
+def _walls_of(region: np.ndarray, island_layer: np.ndarray, n_layers: int,
+              settings: SliceSettings, tolerance: float) -> list[LayerWalls]:
+    """plan_walls for the simplified islands `region` (layer index ascending)."""
     w = settings.extrusion_width
     count = wall_count(settings)
-    islands, island_layer = _islands(sections)
     island_no = _index_within_group(island_layer)
 
     loops: list[list[Loop]] = [[] for _ in range(n_layers)]
     gap_parts: list[tuple[np.ndarray, np.ndarray]] = []
     thin = np.empty(0, dtype=object)
-    region = simplify_regions(islands, tolerance)
     for depth in range(count):
         # each wall offsets the last one: short offsets of simplified rings are several times
         # cheaper than one long offset of the finely tessellated outline, and equal up to the

@@ -25,6 +25,7 @@ from slicer.infill import infill_spacing, layer_angle, raster
 from slicer.layers import Layer
 from slicer.paths import LayerPaths
 from slicer.perimeters import LayerWalls, offset_regions, plan_walls
+from slicer.repeats import unique_calls
 from slicer.settings import SliceSettings
 from slicer.skins import drop_narrow, intersect_regions, solid_regions, subtract_regions
 from slicer.supports import SupportPlan, empty_regions, no_support
@@ -75,7 +76,7 @@ class RegionStages:
         solid = solid_regions(inner, self.layers, s.bottom_thickness, s.top_thickness,
                               min_width=MIN_SKIN_WIDTHS * w)
         overlap = s.infill_overlap * w
-        grown = offset_regions(inner, overlap)
+        grown = unique_calls(offset_regions, inner, distance=overlap)
         has_skin = ~shapely.is_empty(solid)
         self.skin_area = solid.copy()
         self.skin_area[has_skin] = intersect_regions(offset_regions(solid[has_skin], overlap),
@@ -84,8 +85,8 @@ class RegionStages:
         sparse[has_skin] = subtract_regions(inner[has_skin], solid[has_skin])
         # what is left between skin and walls may be a hairline; a raster line falling along it
         # would be a long line of nothing, so sparse areas lose their narrow parts too
-        sparse = drop_narrow(sparse, MIN_SKIN_WIDTHS * w, grow=overlap)
-        self.sparse_area = intersect_regions(sparse, grown)
+        sparse = unique_calls(drop_narrow, sparse, min_width=MIN_SKIN_WIDTHS * w, grow=overlap)
+        self.sparse_area = unique_calls(intersect_regions, sparse, grown)
 
     def plan_bridges(self) -> None:
         """Skin over air held on two sides becomes bridge lines (slicer/bridges.py)."""
@@ -110,12 +111,14 @@ class RegionStages:
         w = s.extrusion_width
         angles = [layer_angle(i, s) for i in range(len(self.layers))]
         min_length = MIN_SEGMENT_WIDTHS * w
-        self.skin = raster(self.skin_area, angles, w, min_length)
+        self.skin = unique_calls(raster, self.skin_area, np.asarray(angles), spacing=w,
+                                 min_length=min_length)
         spacing = infill_spacing(s)
         if spacing is None:
             self.infill = [np.zeros((0, 2, 2)) for _ in self.layers]
         else:
-            self.infill = raster(self.sparse_area, angles, spacing, min_length)
+            self.infill = unique_calls(raster, self.sparse_area, np.asarray(angles),
+                                       spacing=spacing, min_length=min_length)
 
     def result(self) -> list[LayerPaths]:
         n = len(self.layers)

@@ -21,6 +21,7 @@ import numpy as np
 import shapely
 
 from slicer.layers import Layer
+from slicer.repeats import same_objects
 from slicer.workers import elementwise
 
 # Heights closer than this are the same height: a band ending within it of a layer boundary
@@ -98,9 +99,10 @@ def drop_narrow(regions: np.ndarray, min_width: float, grow: float = 0.0) -> np.
 def intersect_regions(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a & b elementwise; where one covers the other (prismatic parts: neighbouring layers
     alike) the answer is the smaller one, found without an overlay."""
-    shapely.prepare(a)
     out = np.empty(len(a), dtype=object)
-    b_inside = shapely.covers(a, b)
+    b_inside = same_objects(a, b)  # a repeated layer's region (slicer/repeats.py)
+    shapely.prepare(a[~b_inside])
+    b_inside[~b_inside] = shapely.covers(a[~b_inside], b[~b_inside])
     out[b_inside] = b[b_inside]
     rest = ~b_inside
     shapely.prepare(b[rest])
@@ -116,8 +118,9 @@ def subtract_regions(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a - b elementwise, with nothing left where b covers a (no overlay for those)."""
     out = np.empty(len(a), dtype=object)
     out[:] = shapely.MultiPolygon()
-    shapely.prepare(b)
-    rest = ~shapely.covers(b, a)
+    rest = ~same_objects(a, b)
+    shapely.prepare(b[rest])
+    rest[rest] = ~shapely.covers(b[rest], a[rest])
     out[rest] = _overlay(shapely.difference, a[rest], b[rest])
     return out
 
