@@ -196,5 +196,9 @@ class FlowWindow:
         """An M105 of the host's own (poll, probe, fence) is in flight."""
         return self._queries > 0
 
+    def has_slow_or_query(self) -> bool:
+        """A slow command or an M105 of the host's own is in flight."""
+        return bool(self._slow or self._queries)
+
     def only_queries_in_flight(self) -> bool:
         return self._queries == len(self._lines)

@@ -35,6 +35,7 @@ from drivers.errors import ConnectionLost
 from drivers.marlin_events import Confirmed, JobEnded, Message, Ready, State, Temperatures
 from drivers.marlin_parse import hotend_and_bed
 from drivers.print_job import EventCallback, PrintJob, Steer
+from drivers.reply_wait import reply_bytes_certain
 from drivers.sent_lines import Origin
 from drivers.serial_link import SerialLink
 from drivers.session_events import (FirmwareInfo, FirmwareWarning, JobOutcome, JobState,
@@ -241,6 +242,8 @@ class PrinterSession:
                     deadline, wait = float("inf"), MAX_WAIT_S
                 else:
                     deadline, wait = next_at, min(MAX_WAIT_S, next_at - time.monotonic())
+                # oks of lines that others followed onto the wire are woken for together
+                link.wake_after(reply_bytes_certain(proto))
                 ready = waiter.wait(wait if wait > 0 else 0)
                 # calls first: one handed over before this read (an M112 put on the wire by
                 # the caller) must reach the protocol before the firmware's answer to it does
@@ -248,7 +251,8 @@ class PrinterSession:
                     proto.connection_lost("the session was closed")
                     self._dispatch(proto.events(), time.monotonic())
                     return
-                if port_fd in ready:
+                if port_fd in ready or (not ready and link.gathering):
+                    # (at a deadline, what gathered is read before silence is acted on)
                     # (the serial log may be switched on at any time: asked per read)
                     on_line = proto.receive_line if self.serial_log is None and \
                         not self.log_traffic else self._received

@@ -59,6 +59,9 @@ class SerialLink:
         self._closing = threading.Event()
         self._write_lock = threading.Lock()
         self._pending = b""  # the start of a line whose end has not arrived
+        self._tty_attrs: list | None = None  # the tty's termios, once wake_after changed it
+        self._vmin = 1  # bytes that must wait before the tty reports itself readable
+        self._can_gather = False  # the port is a tty the session reads directly
         self.bytes_written = 0
         self.bytes_read = 0
 
@@ -86,6 +89,7 @@ class SerialLink:
         fd = getattr(port, "fd", None)  # pyserial's posix ports: a non-blocking descriptor
         if isinstance(fd, int) and fd >= 0:
             self._fd = self._read_fd = fd
+            self._can_gather = os.isatty(fd)
         else:
             self._read_fd, write_end = os.pipe()
             self._feeder = threading.Thread(target=self._feed, args=(write_end,),
@@ -95,6 +99,32 @@ class SerialLink:
     def fileno(self) -> int:
         """Readable when bytes arrived (or the port went away): what the session waits on."""
         return self._read_fd
+
+    @property
+    def gathering(self) -> bool:
+        """The port reports itself readable only once several bytes arrived (wake_after)."""
+        return self._vmin > 1
+
+    def wake_after(self, count: int) -> None:
+        """Be readable (to the session's wait) only once `count` bytes arrived, where the port
+        is a tty; 0 or 1: at the first byte. Linux's n_tty reports a non-canonical tty
+        readable to poll only when VMIN bytes wait (VTIME 0); a non-blocking read still
+        returns whatever is there. A line begun waits for its rest, which may be shorter."""
+        count = 1 if self._pending else min(max(count, 1), 255)
+        if count == self._vmin or not self._can_gather:
+            return
+        import termios
+
+        try:
+            if self._tty_attrs is None:
+                self._tty_attrs = termios.tcgetattr(self._fd)
+            cc = self._tty_attrs[6]
+            cc[termios.VMIN], cc[termios.VTIME] = count, 0
+            termios.tcsetattr(self._fd, termios.TCSANOW, self._tty_attrs)
+        except (termios.error, OSError):  # no tty after all: look at every byte
+            self._can_gather = False
+            return
+        self._vmin = count
 
     def receive(self, on_line: Callable[[str, float], None], now: float) -> None:
         """Read what has arrived (by `now`) and call `on_line(text, now)` for each complete

@@ -1,0 +1,48 @@
+"""How many reply bytes the host may let gather before it looks: fewer wake-ups than oks.
+
+Streaming over USB serial costs the host one wake-up per `ok` (each a poll, a read and a write,
+and the Python around them), more than the protocol's own work per line. Most of those
+wake-ups can be merged without waiting on a clock: a working firmware answers every line that
+another line followed onto the wire, with its own ok (`ok\\n`, 3 bytes at the least) or, were
+it lost or garbled, with an error and a resend request when the line behind it arrives. So
+while the job streams plain lines and nothing else is owed or waiting, the host need not look
+until the oks of all the lines in flight but the newest have come: the newest is still on the
+wire or being read then, so the link stays busy while the host sends the lines that now fit,
+in one write.
+
+Anything else (fewer than three lines in flight, a slow command, an M105 of the host's own, a
+resend being worked off, oks owed to unchecked commands, the host's own commands waiting, a
+firmware that keeps silent while it moves, the handshake) turns it off: the host looks at
+every byte. The wait on the port ends at the protocol's next deadline in any case, and what
+arrived by then is read before the protocol decides anything on silence; the answer is asked
+again before every wait, so a call from another thread (pause, cancel, a command) that wakes
+the session is acted on as before.
+
+The session carries this out with the tty's VMIN (drivers.serial_link.SerialLink.wake_after):
+Linux reports a tty in non-canonical mode readable to poll only once VMIN bytes wait (when
+VTIME is 0), while a read still returns whatever arrived.
+"""
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from drivers.marlin_events import State
+
+if TYPE_CHECKING:
+    from drivers.marlin import MarlinProtocol
+
+OK_BYTES = 3  # b"ok\n", the shortest answer a line gets
+MIN_GATHER = 2  # fewer oks than this to wait for merges nothing
+
+
+def reply_bytes_certain(proto: MarlinProtocol) -> int:
+    """The fewest reply bytes the firmware is certain to send before the host needs to look
+    (0: look at every byte)."""
+    window = proto.window
+    gather = len(window) - 1  # the newest line in flight keeps the link busy meanwhile
+    if (gather < MIN_GATHER or proto.state is not State.PRINTING or window.has_slow_or_query()
+            or window.ghost_bytes or proto.outbox or proto.numbers.rewound
+            or proto.acks.stray or proto.resends.oks_owed or proto.resends.target is not None
+            or proto.sender.moves is not None):
+        return 0
+    return gather * OK_BYTES
