@@ -21,13 +21,12 @@ SeamRule = Callable[[np.ndarray, np.ndarray], int]
 
 def job_anchor(layer_walls: Sequence[Sequence[Loop]]) -> np.ndarray | None:
     """The rear-left corner (x min, y max) of every wall of the job."""
-    lows = [np.asarray(w.points, float).min(axis=0) for walls in layer_walls for w in walls
-            if len(w.points)]
-    highs = [np.asarray(w.points, float).max(axis=0) for walls in layer_walls for w in walls
-             if len(w.points)]
-    if not lows:
+    points = [np.asarray(w.points, float) for walls in layer_walls for w in walls
+              if len(w.points)]
+    if not points:
         return None
-    return np.array([np.min(lows, axis=0)[0], np.max(highs, axis=0)[1]])
+    every = np.concatenate(points)  # one reduction per column, not two per loop
+    return np.array([every[:, 0].min(), every[:, 1].max()])
 
 
 def seam_rule(mode: str, anchor: np.ndarray | None) -> SeamRule | None:
@@ -35,8 +34,29 @@ def seam_rule(mode: str, anchor: np.ndarray | None) -> SeamRule | None:
     if mode == "rear":
         return rear_vertex
     if mode == "aligned" and anchor is not None:
-        return lambda points, pos: nearest_vertex(points, anchor)
+        return NearestTo(anchor)
     return None
+
+
+class NearestTo:
+    """The seam rule "the vertex nearest a fixed point" (the aligned seam's anchor): it does
+    not depend on the nozzle, so `starts` answers for every loop of a layer at once."""
+
+    def __init__(self, anchor: np.ndarray) -> None:
+        self.anchor = anchor
+
+    def __call__(self, points: np.ndarray, pos: np.ndarray) -> int:
+        return nearest_vertex(points, self.anchor)
+
+    def starts(self, x: np.ndarray, y: np.ndarray, offset: np.ndarray,
+               owner: np.ndarray) -> np.ndarray:
+        """The start vertex of each loop (its points x[offset[i]:offset[i + 1]], owner the
+        loop of each point): the first nearest, as nearest_vertex picks it."""
+        d2 = (x - self.anchor[0]) ** 2 + (y - self.anchor[1]) ** 2
+        hits = np.flatnonzero(d2 == np.minimum.reduceat(d2, offset)[owner])
+        first = np.ones(len(hits), bool)
+        np.not_equal(owner[hits[1:]], owner[hits[:-1]], out=first[1:])
+        return hits[first] - offset
 
 
 def nearest_vertex(points: np.ndarray, pos: np.ndarray) -> int:

@@ -80,10 +80,10 @@ def _ordered_strokes(paths: LayerPaths, settings: SliceSettings, machine: Machin
             pts = _closed_from(loop, _nearest(loop, pos))
             parts.append((pts, _stroke_kinds(len(pts), mv.SKIRT)))
             pos = pts[-1]
-    for loop, first in _wall_order(paths.walls, pos, seam):
-        pts = _closed_from(loop.points, first)
-        parts.append((pts, _stroke_kinds(len(pts), loop.kind)))
-        pos = pts[-1]
+    walls = _wall_order(paths.walls, pos, seam)
+    if walls:
+        parts.append(_closed_loops(walls))
+        pos = parts[-1][0][-1]
     thin_at = len(parts)
     thin_widths = []
     for pts, width in _thin_wall_order(paths.thin_walls, paths.thin_widths, pos):
@@ -149,6 +149,23 @@ def _closed_from(points: np.ndarray, first: int) -> np.ndarray:
     return np.concatenate([points[first:], points[:first + 1]])
 
 
+def _closed_loops(ordered: list[tuple[Loop, int]]) -> tuple[np.ndarray, np.ndarray]:
+    """The points and kinds of loops printed one after another, each from its first vertex
+    round to it again (`_closed_from` for all of them in one gather)."""
+    points = np.concatenate([np.asarray(loop.points, float) for loop, _ in ordered])
+    sizes = np.array([len(loop.points) for loop, _ in ordered])
+    firsts = np.array([first for _, first in ordered])
+    base = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    rows = sizes + 1
+    row_start = np.concatenate([[0], np.cumsum(rows)[:-1]])
+    which = np.repeat(np.arange(len(ordered)), rows)
+    step = np.arange(int(rows.sum())) - row_start[which]
+    pts = points[base[which] + (firsts[which] + step) % sizes[which]]
+    kinds = np.repeat(np.array([loop.kind for loop, _ in ordered], np.uint8), rows)
+    kinds[row_start] = mv.TRAVEL
+    return pts, kinds
+
+
 def _wall_order(walls: Sequence[Loop], start: np.ndarray | None,
                 seam: SeamRule | None = None) -> list[tuple[Loop, int]]:
     """Islands nearest first; in each, deeper (inner) loops first, nearest first among equals.
@@ -162,10 +179,12 @@ def _wall_order(walls: Sequence[Loop], start: np.ndarray | None,
     sizes = np.array([len(w.points) for w in loops])
     offset = np.concatenate([[0], np.cumsum(sizes)[:-1]])
     owner = np.repeat(np.arange(len(loops)), sizes)
+    ranges = np.split(np.arange(len(pts)), offset[1:])  # each loop's point indices
     island = np.array([w.island for w in loops])
     depth = np.array([w.depth for w in loops])
     alive = np.ones(len(loops), bool)
     pos = pts[0] if start is None else np.asarray(start, float)
+    fixed = seam.starts(px, py, offset, owner) if hasattr(seam, "starts") else None
     order: list[tuple[Loop, int]] = []
 
     def nearest_of(candidates: np.ndarray) -> int:
@@ -173,18 +192,25 @@ def _wall_order(walls: Sequence[Loop], start: np.ndarray | None,
         return int(candidates[int(np.argmin(d2))])
 
     while alive.any():
-        here = island[owner[nearest_of(np.flatnonzero(alive[owner]))]]
+        alive_islands = island[alive]
+        if (alive_islands == alive_islands[0]).all():
+            here = alive_islands[0]  # one island left: no need to look for the nearest
+        else:
+            here = island[owner[nearest_of(np.flatnonzero(alive[owner]))]]
         members = np.flatnonzero(alive & (island == here))
         for level in np.unique(depth[members])[::-1]:
             group = list(members[depth[members] == level])
             while group:
-                candidates = np.concatenate([np.arange(offset[g], offset[g] + sizes[g])
-                                             for g in group])
-                at = nearest_of(candidates)
-                chosen = int(owner[at])
+                if len(group) == 1 and seam is not None:
+                    chosen = int(group[0])  # the seam rule picks its start vertex anyway
+                else:
+                    at = nearest_of(np.concatenate([ranges[g] for g in group]))
+                    chosen = int(owner[at])
                 group.remove(chosen)
                 alive[chosen] = False
-                if seam is not None:
+                if fixed is not None:
+                    at = int(offset[chosen] + fixed[chosen])
+                elif seam is not None:
                     at = int(offset[chosen]) + seam(loops[chosen].points, pos)
                 order.append((loops[chosen], at - int(offset[chosen])))
                 pos = pts[at]  # the loop starts and ends here
@@ -204,13 +230,13 @@ def order_raster(segments: np.ndarray, start: np.ndarray | None) -> np.ndarray:
     segs, chains = _chains(segs)
     entries, exits = _chain_ends(segs, chains)
     pos = segs[0, 0] if start is None else np.asarray(start, float)
-    alive = np.ones(len(chains), bool)
+    entry_x, entry_y = entries[..., 0], entries[..., 1]
     picks = []
     for _ in range(len(chains)):
-        d2 = ((entries - pos) ** 2).sum(axis=2)
-        d2[~alive] = np.inf
+        d2 = (entry_x - pos[0]) ** 2 + (entry_y - pos[1]) ** 2
+        for c, _option in picks:
+            d2[c] = np.inf
         c, option = divmod(int(np.argmin(d2)), 4)
-        alive[c] = False
         picks.append((c, option))
         pos = exits[c, option]
     seq, flips = [], []
@@ -234,8 +260,9 @@ def _chains(segs: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
     along = segs @ u  # (M, 2) position of both ends along the scan direction
     backwards = along[:, 0] > along[:, 1]
     segs = np.where(backwards[:, None, None], segs[:, ::-1], segs)
-    along = np.sort(along, axis=1)
-    offset = segs.mean(axis=1) @ normal
+    along = np.column_stack([np.minimum(along[:, 0], along[:, 1]),
+                             np.maximum(along[:, 0], along[:, 1])])  # np.sort(axis=1), faster
+    offset = (0.5 * (segs[:, 0] + segs[:, 1])) @ normal
     by_line = np.lexsort((along[:, 0], offset))
     new_line = np.diff(offset[by_line]) > _SAME_LINE
     line = np.concatenate([[0], np.cumsum(new_line)])
