@@ -143,11 +143,13 @@ def paper_layers(portions: list[Portion], probes: Probes) -> list[Layer]:
                     variant_of[v], layers[v], failing[v] = int(i), [], 0
                     rows += [(*block, v) for block in _blocks(portions[i], int(spot))]
         split = fails & (c.units >= 2) & ~c.fixed
-        for k in np.flatnonzero(~split):
-            i = int(c.owner[k])
-            b, t, r = float(c.bottom[k]), float(c.top[k]), c.reason[k]
-            layers[i].append(Layer(b, t, "min" if fails[k] and r != "first" else r))
-            if fails[k] and not c.fixed[k] and t - b > work[i].limits.th_min + SLACK:
+        done = ~split  # the layers kept at this level, read as Python lists (per-element
+        # numpy indexing was most of this loop's time)
+        for i, b, t, r, bad, fixed in zip(c.owner[done].tolist(), c.bottom[done].tolist(),
+                                          c.top[done].tolist(), c.reason[done].tolist(),
+                                          fails[done].tolist(), c.fixed[done].tolist()):
+            layers[i].append(Layer(b, t, "min" if bad and r != "first" else r))
+            if bad and not fixed and t - b > work[i].limits.th_min + SLACK:
                 failing[i] += 1
         c = c.halved(split, cause, work)
         initial = np.zeros(len(c.bottom), dtype=bool)
@@ -214,9 +216,12 @@ def failure_cause(portions: list[Portion], probes: Probes, bottom: np.ndarray, t
     for i, p in enumerate(portions):
         for c in p.limits.criteria:
             by_box.setdefault(c.box, {}).setdefault(c, []).append(i)
+    everyone = np.arange(n)
     for box, by_criteria in by_box.items():
         members = sorted({i for ids in by_criteria.values() for i in ids})
-        sel = np.flatnonzero(np.isin(owner, members))
+        # every portion has the global criteria: with no region, no isin is needed
+        sel = everyone if len(members) == len(portions) else np.flatnonzero(
+            np.isin(owner, members))
         if not len(sel):
             continue
         probe = probes[box]
@@ -231,7 +236,7 @@ def failure_cause(portions: list[Portion], probes: Probes, bottom: np.ndarray, t
         else:
             cusp = np.zeros(len(sel))
         for c, ids in by_criteria.items():
-            mine = np.isin(owner[sel], ids)
+            mine = True if len(ids) == len(members) else np.isin(owner[sel], ids)
             bad_a = mine & (dev > c.delta * (1 + TOL))
             bad_c = mine & (cusp > c.cusp_max * (1 + TOL))
             if c.region is None:

@@ -233,7 +233,8 @@ class Probe:
         outer sections are its parent's, bit for bit)."""
         zs = np.asarray(zs, dtype=float)
         known = self._known
-        new = np.unique([z for z in zs.tolist() if z not in known])
+        # sorted distinct new heights, as np.unique gives them (without its overhead)
+        new = np.array(sorted({z for z in zs.tolist() if z not in known}), dtype=float)
         if len(new):
             if self.box is not None:
                 values = _box_areas(self.mesh, new, self.box)
