@@ -227,7 +227,7 @@ class VertexHeights:
     profile's elementary intervals (slicer.schedule.probe), sorted once for both."""
 
     def __init__(self, mesh: Mesh):
-        self.heights, rank = distinct(mesh.vertices[:, 2])
+        self.heights, rank = distinct(np.ascontiguousarray(mesh.vertices[:, 2]))
         self.corner_ranks = rank[facet_table(mesh).corners.T]  # (3, F)
 
 

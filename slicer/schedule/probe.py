@@ -162,7 +162,9 @@ def _facet_slopes(mesh) -> np.ndarray:
     products, differences and left-to-right sum of squares) from corner coordinate columns:
     no (F, 3, 3) triangles nor (F, 3) normals are built (3DBenchy: ~38 ms of page faults and
     temporaries)."""
-    x, y, z = np.asarray(mesh.vertices, dtype=float).T[:, mesh.faces]  # each (F, 3)
+    # one gather per coordinate (a (3, V)[:, faces] gather is ~3x slower)
+    x, y, z = (np.ascontiguousarray(column)[mesh.faces]
+               for column in np.asarray(mesh.vertices, dtype=float).T)  # each (F, 3)
     ax, ay, az = x[:, 1] - x[:, 0], y[:, 1] - y[:, 0], z[:, 1] - z[:, 0]
     bx, by, bz = x[:, 2] - x[:, 0], y[:, 2] - y[:, 0], z[:, 2] - z[:, 0]
     nx = ay * bz - az * by
