@@ -25,6 +25,9 @@ import shapely
 
 # below this many elements a chunk costs more in hand-over than GEOS saves
 MIN_CHUNK = 32
+# chunks per worker: the threads take the next chunk when done, so one dear chunk (the big
+# layers of a part) does not leave the other core idle
+CHUNKS_PER_WORKER = 4
 
 # shapely calls that prepare geometries or use them prepared (see the module docstring)
 _PREPARED = frozenset(getattr(shapely, name) for name in (
@@ -73,23 +76,55 @@ def _executor(workers: int) -> ThreadPoolExecutor:
 
 def elementwise(fn: Callable[..., np.ndarray], *args, **kwargs) -> np.ndarray:
     """fn(*args, **kwargs) for an elementwise function of the first argument's length; array
-    arguments of that length are cut into per-worker chunks, everything else is passed whole."""
+    arguments of that length are cut into chunks, everything else is passed whole."""
     if fn in _PREPARED:
         raise TypeError(f"{fn.__name__} uses prepared geometries, which are not thread-safe")
     n = len(args[0])
-    chunks = min(current_jobs(), n // MIN_CHUNK)
-    if chunks <= 1:
+    jobs = min(current_jobs(), n // MIN_CHUNK)
+    if jobs <= 1:
         return fn(*args, **kwargs)
-    cuts = np.linspace(0, n, chunks + 1).astype(np.int64)
+    cuts = _balanced_cuts(args, n, min(jobs * CHUNKS_PER_WORKER, n // MIN_CHUNK))
 
-    def part(lo: int, hi: int) -> np.ndarray:
+    def part(k: int) -> np.ndarray:
+        lo, hi = int(cuts[k]), int(cuts[k + 1])
         return fn(*(a[lo:hi] if isinstance(a, np.ndarray) and a.ndim and len(a) == n else a
                     for a in args), **kwargs)
 
-    pool = _executor(chunks - 1)
-    pending = [pool.submit(part, int(lo), int(hi)) for lo, hi in zip(cuts[1:-1], cuts[2:])]
-    first = part(0, int(cuts[1]))  # this thread does a share too
-    return np.concatenate([first, *(f.result() for f in pending)])
+    results: list[np.ndarray | None] = [None] * (len(cuts) - 1)
+    chunk_numbers = iter(range(len(results)))  # next() on it is atomic under the GIL
+
+    def drain() -> None:
+        for k in chunk_numbers:
+            results[k] = part(k)
+
+    pool = _executor(jobs - 1)
+    pending = [pool.submit(drain) for _ in range(jobs - 1)]
+    try:
+        drain()  # this thread takes chunks too
+    finally:
+        for future in pending:
+            future.exception()  # waits: nothing may still write after we return
+    for future in pending:
+        future.result()
+    return np.concatenate(results)
+
+
+def _balanced_cuts(args: tuple, n: int, chunks: int) -> np.ndarray:
+    """Chunk bounds with about equal vertex counts in the geometry arrays among `args` (GEOS's
+    work grows with them: the layers of a part differ tenfold), at least MIN_CHUNK apart."""
+    weight = np.ones(n)
+    for a in args:
+        if isinstance(a, np.ndarray) and a.dtype == object and a.ndim == 1 and len(a) == n:
+            weight += shapely.get_num_coordinates(a)
+    total = np.cumsum(weight)
+    cuts = np.searchsorted(total, total[-1] * np.arange(1, chunks) / chunks)
+    cuts = np.unique(np.r_[0, cuts, n])
+    # merge chunks shorter than MIN_CHUNK into the next one
+    keep = [0]
+    for c in cuts[1:-1]:
+        if c - keep[-1] >= MIN_CHUNK and n - c >= MIN_CHUNK:
+            keep.append(int(c))
+    return np.array(keep + [n], dtype=np.int64)
 
 
 def each(fn: Callable[..., None], items: list[tuple]) -> None:

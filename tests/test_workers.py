@@ -22,17 +22,36 @@ def digest(result) -> str:
 def test_elementwise_splits_the_array_across_threads_and_keeps_the_order():
     geoms = shapely.points(np.arange(300.0), np.zeros(300))
     calls: list[tuple[int, int]] = []
+    # the first two chunks wait for each other: they can only meet on two threads
+    both_threads = threading.Barrier(2, timeout=30)
 
     def buffer(g, d):
         calls.append((threading.get_ident(), len(g)))
+        if len(calls) <= 2:
+            both_threads.wait()
         return shapely.buffer(g, d)
 
     with workers.using(3):
         out = workers.elementwise(buffer, geoms, 0.5)
-    assert sorted(n for _, n in calls) == [100, 100, 100]  # three chunks ...
-    # ... one on this thread, the others on the pool's
-    assert threading.get_ident() in {t for t, _ in calls} and len({t for t, _ in calls}) >= 2
+    sizes = [n for _, n in calls]
+    assert sum(sizes) == 300 and len(sizes) >= 3 and min(sizes) >= workers.MIN_CHUNK
+    assert len({t for t, _ in calls}) >= 2  # the threads take the chunks in turn
     assert np.array_equal(shapely.centroid(out), shapely.centroid(shapely.buffer(geoms, 0.5)))
+
+
+def test_chunks_hold_about_equal_vertex_counts():
+    # a few big polygons then many small ones: cut by count, one chunk would get all the work
+    big = shapely.buffer(shapely.points(np.zeros(160), np.zeros(160)), 10, quad_segs=64)
+    small = shapely.box(np.zeros(480), 0, 1, 1)
+    geoms = np.concatenate([big, small])
+    cuts = workers._balanced_cuts((geoms,), len(geoms), 4)
+    assert cuts[0] == 0 and cuts[-1] == len(geoms) and (np.diff(cuts) >= workers.MIN_CHUNK).all()
+    weight = shapely.get_num_coordinates(geoms) + 1
+    per_chunk = np.add.reduceat(weight, cuts[:-1])
+    assert per_chunk.max() < 0.35 * weight.sum()  # by count the first would hold 0.93
+    with workers.using(2):
+        out = workers.elementwise(shapely.buffer, geoms, 0.5)
+    assert shapely.equals_exact(out, shapely.buffer(geoms, 0.5), tolerance=0).all()
 
 
 def test_one_job_or_a_small_array_stays_on_the_calling_thread():
