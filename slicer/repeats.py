@@ -35,28 +35,23 @@ def repeated_layers(islands: np.ndarray, island_layer: np.ndarray, n_layers: int
     starts = np.searchsorted(island_layer, np.arange(n_layers + 1))
     counts = np.diff(starts)
     rings = shapely.get_num_interior_rings(islands)
-    # a cheap vectorised first pass: only a layer alike to the one below can repeat its run
+    # a cheap vectorised first pass: only a layer alike to the one below can repeat its run,
+    # with as many islands, each of about the area of the one below (outlines within the
+    # tolerance differ in area by at most tolerance x perimeter)
     alike = np.zeros(n_layers, dtype=bool)
     alike[1:] = (counts[1:] == counts[:-1]) & (counts[1:] > 0)
+    layer = np.repeat(np.arange(n_layers), counts)
+    at = np.flatnonzero(alike[layer])  # islands of such layers, and the same island below
+    below = at - counts[layer[at]]
+    area, length = shapely.area(islands), shapely.length(islands)
+    near = (np.abs(area[at] - area[below])
+            <= tolerance * np.maximum(length[at], length[below]) + np.pi * tolerance ** 2)
+    alike[layer[at[~near]]] = False
     for i in np.flatnonzero(alike):
         s = source[i - 1]
         a, b = islands[starts[i]:starts[i + 1]], islands[starts[s]:starts[s + 1]]
         if (rings[starts[i]:starts[i + 1]] == rings[starts[s]:starts[s + 1]]).all() and \
                 (shapely.hausdorff_distance(a, b) <= tolerance).all():
-            source[i] = s
-    return source
-    starts = np.searchsorted(island_layer, np.arange(n_layers + 1))
-    counts = np.diff(starts)
-    # a cheap vectorised first pass: only layers alike to the one below can repeat a run
-    first = starts[:-1]
-    alike = np.zeros(n_layers, dtype=bool)
-    both = (counts[1:] == counts[:-1]) & (counts[1:] > 0)
-    alike[1:][both] = shapely.equals_exact(islands[first[1:][both]], islands[first[:-1][both]],
-                                           tolerance=tolerance)
-    for i in np.flatnonzero(alike):
-        s = source[i - 1]
-        a, b = islands[starts[i]:starts[i + 1]], islands[starts[s]:starts[s + 1]]
-        if len(a) == len(b) and shapely.equals_exact(a, b, tolerance=tolerance).all():
             source[i] = s
     return source
 
