@@ -47,22 +47,38 @@ app = typer.Typer(
 
 COMMAND_MODULES = ("cli_slice", "cli_layers", "cli_print", "cli_simulate", "cli_estimate",
                    "cli_daemon", "cli_settings")
+# the module of each command: a run of one command registers only its module, since typer
+# builds every registered command's parameters on each call (~35 ms for all of them, on every
+# `adahost slice`); tests/test_cli_startup.py checks this table against the modules
+COMMAND_HOMES = {"slice": "cli_slice", "layers": "cli_layers", "print": "cli_print",
+                 "ports": "cli_print", "simulate": "cli_simulate", "estimate": "cli_estimate",
+                 "inspect": "cli_estimate", "preview": "cli_estimate", "serve": "cli_daemon",
+                 "status": "cli_daemon", "jobs": "cli_daemon", "submit": "cli_daemon",
+                 "cancel": "cli_daemon", "clear": "cli_daemon", "settings": "cli_settings"}
 
 
-_registered = False
+@app.callback()
+def _group() -> None:
+    # a group even while one command is registered (typer would make that command the
+    # whole program, and `adahost slice part.stl` would read "slice" as the part)
+    pass
 
 
-def _register_commands() -> None:
-    """Add every command module's commands to `app`, once per process: typer appends on each
-    call, and every invocation builds every registered command, so calling main() again in one
-    process (the in-process CLI tests) grew 15 commands by 15 more each time."""
-    global _registered
-    if _registered:
-        return
-    _registered = True
+_registered: set[str] = set()
+
+
+def _register_commands(command: str | None = None) -> None:
+    """Add the commands to `app`: those of `command`'s module, or every module. Each module
+    once per process: typer appends on each call, and every invocation builds every
+    registered command, so calling main() again in one process (the in-process CLI tests)
+    grew 15 commands by 15 more each time."""
     import importlib
 
-    for name in COMMAND_MODULES:
+    home = COMMAND_HOMES.get(command) if command else None
+    for name in (home,) if home else COMMAND_MODULES:
+        if name in _registered:
+            continue
+        _registered.add(name)
         try:
             module = importlib.import_module(f"host.{name}")
         except ModuleNotFoundError as exc:
@@ -111,7 +127,8 @@ def _one_line(exc: BaseException) -> str:
 
 
 def main() -> None:
-    _register_commands()
+    args = sys.argv[1:]
+    _register_commands(args[0] if args and not args[0].startswith("-") else None)
     try:
         app()
     except KeyboardInterrupt:

@@ -45,3 +45,24 @@ def test_main_called_again_in_one_process_registers_each_command_once(monkeypatc
     names = [c.name or c.callback.__name__ for c in cli.app.registered_commands]
     assert counts[0] == counts[-1] and len(names) == len(set(names))
     assert "slice" in capsys.readouterr().out
+
+
+def test_each_commands_home_is_the_module_that_registers_it():
+    """main() registers only the invoked command's module (COMMAND_HOMES): every command
+    must be listed there under the module that defines it."""
+    from host import cli
+
+    cli._register_commands()
+    homes = {c.name or c.callback.__name__: c.callback.__module__
+             for c in cli.app.registered_commands}
+    assert homes == {name: f"host.{module}" for name, module in cli.COMMAND_HOMES.items()}
+
+
+def test_a_command_run_alone_registers_only_its_module():
+    probe = ("import sys; sys.argv = ['adahost', 'slice', '--help']; import host.cli\n"
+             "try:\n    host.cli.main()\nexcept SystemExit:\n    pass\n"
+             "print('MODULES', ' '.join(sorted(m for m in sys.modules if m.startswith('host.cli_'))))")
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                          cwd=ROOT, timeout=60, check=True)
+    assert "Slice an STL" in done.stdout
+    assert done.stdout.split("MODULES")[-1].split() == ["host.cli_slice"]
