@@ -20,7 +20,7 @@ lines are kept half a line inside the area, so the plastic keeps that clearance 
 The top `support_interface_thickness` mm under the part are dense interface lines (crossing the
 body lines) with a loop round each island, the rest is the sparse body (`lines`, stacking
 layer on layer like walls, or `grid`) with one loop around each island so narrow columns
-still stand.
+still stand (slicer/support_paths.py).
 """
 from __future__ import annotations
 
@@ -32,19 +32,18 @@ import numpy as np
 import shapely
 
 from slicer import moves as mv
-from slicer.infill import raster
 from slicer.layers import Layer
 from slicer.settings import MachineSpec, SliceSettings
-from slicer.skins import OVERLAY_GRID
+from slicer.support_geometry import (AREA_SIMPLIFY_MM, difference, drop_specks, empty_regions,
+                                     intersection, robust_overlay, union)
+from slicer.support_paths import support_paths
 from slicer.workers import elementwise
 
-# Support pieces smaller than this many line widths squared print as blobs, not support.
-MIN_AREA_WIDTHS2 = 1.0
+__all__ = ["SupportPlan", "SupportUsage", "empty_regions", "no_support", "overhang_regions",
+           "plan_overhangs_and_supports", "plan_supports", "robust_overlay", "support_usage"]
+
 # Section simplification (mm) for the support geometry: far below the xy clearance.
 SIMPLIFY_MM = 0.02
-# Support outlines are simplified coarser (mm); the paths are eroded by as much more, so the
-# simplification never eats into the clearance.
-AREA_SIMPLIFY_MM = 0.05
 _EMPTY = shapely.MultiPolygon()
 # mm a column may widen from one layer to the next and still count as standing on the one below
 _SLACK = 0.05
@@ -115,7 +114,7 @@ def overhang_regions(sections: np.ndarray, layers: Sequence[Layer],
     shapely.prepare(below)
     inside = shapely.covers(below, sections[1:])
     rest = np.flatnonzero(~inside & ~shapely.is_empty(sections[1:]))
-    out[rest + 1] = elementwise(_difference, sections[1:][rest], below[rest])
+    out[rest + 1] = elementwise(difference, sections[1:][rest], below[rest])
     return out
 
 
@@ -135,7 +134,6 @@ def plan_supports(sections: Sequence, layers: Sequence[Layer], settings: SliceSe
     if settings.support == "off" or n < 2:
         return no_support(n)
     s = settings
-    w = s.extrusion_width
     if parts is None:
         parts = _simplified(sections)
     if overhang is None:
@@ -144,14 +142,9 @@ def plan_supports(sections: Sequence, layers: Sequence[Layer], settings: SliceSe
     if s.support == "buildplate":
         columns = _standing_on_bed(columns, parts if s.support_in_holes else None)
     area, widened = _clearances(columns, parts, layers, s)
-    body_path, face_path = _split_paths(area, columns, widened, _interface_reach(layers, s), w)
-    body = _body_lines(body_path, s)
-    base = np.full(n, s.support_line_angle)
-    face_angles = base + np.where(np.arange(n) % 2 == 0, 90.0, 0.0)
-    interface = raster(face_path, face_angles, w / s.support_interface_density, 0.5 * w)
-    return SupportPlan(overhang=overhang, area=area, body=body,
-                       interface=interface, loops=_outlines(body_path),
-                       interface_loops=_outlines(face_path))
+    body, interface, loops, interface_loops = support_paths(area, columns, widened, layers, s)
+    return SupportPlan(overhang=overhang, area=area, body=body, interface=interface,
+                       loops=loops, interface_loops=interface_loops)
 
 
 def _simplified(sections: Sequence) -> np.ndarray:
@@ -173,7 +166,7 @@ def _footprints(overhang: np.ndarray, parts: np.ndarray, layers: Sequence[Layer]
     at = np.flatnonzero(~shapely.is_empty(overhang))
     if len(at):
         reach = np.array([layers[i].thickness for i in at]) * math.tan(math.radians(angle_deg))
-        out[at] = elementwise(_intersection, elementwise(shapely.buffer, overhang[at],
+        out[at] = elementwise(intersection, elementwise(shapely.buffer, overhang[at],
                                                          reach + 0.02, quad_segs=4), parts[at])
     return out
 
@@ -186,13 +179,13 @@ def _columns(parts: np.ndarray, overhang: np.ndarray) -> np.ndarray:
     has_overhang = ~shapely.is_empty(overhang)
     for j in range(n - 2, -1, -1):
         if has_overhang[j + 1]:
-            carried = overhang[j + 1] if carried.is_empty else _union(carried,
+            carried = overhang[j + 1] if carried.is_empty else union(carried,
                                                                              overhang[j + 1])
         if carried.is_empty:
             continue
         if shapely.intersects(carried, parts[j]):
-            carried = _difference(carried, parts[j])
-        carried = _drop_specks(shapely.simplify(carried, SIMPLIFY_MM))
+            carried = difference(carried, parts[j])
+        carried = drop_specks(shapely.simplify(carried, SIMPLIFY_MM))
         out[j] = carried
     return out
 
@@ -218,8 +211,8 @@ def _standing_on_bed(columns: np.ndarray, parts: np.ndarray | None) -> np.ndarra
             if hulls is not None:
                 # (c & below) | (c & hull) as c & (below | hull): one overlay with the column,
                 # not three (the hull is convex: its union with the small area is cheap)
-                standing = _union(standing, hulls[j])
-            keep = _drop_specks(shapely.simplify(_intersection(c, standing), SIMPLIFY_MM))
+                standing = union(standing, hulls[j])
+            keep = drop_specks(shapely.simplify(intersection(c, standing), SIMPLIFY_MM))
         out[j] = keep
         reaching = keep
     return out
@@ -243,7 +236,7 @@ def _clearances(columns: np.ndarray, parts: np.ndarray, layers: Sequence[Layer],
     for k in range(1, gap + 1):
         for sign in (1, -1):  # the part above (top gap) and the part below (bottom gap)
             at = has[(has + sign * k >= 0) & (has + sign * k < n)]
-            area[at] = elementwise(_difference, area[at], parts[at + sign * k])
+            area[at] = elementwise(difference, area[at], parts[at + sign * k])
     # only the part near the support matters: clipped to the support's box first, the
     # section's offset costs a fraction of the whole outline's
     x0, y0, x1, y1 = (shapely.bounds(area[has]) + np.array([-1, -1, 1, 1])
@@ -252,163 +245,10 @@ def _clearances(columns: np.ndarray, parts: np.ndarray, layers: Sequence[Layer],
         near = np.array([shapely.clip_by_rect(p, a, b, c, d) for p, a, b, c, d
                          in zip(parts[has], x0, y0, x1, y1)] + [None], dtype=object)[:-1]
     grown = elementwise(shapely.buffer, near, s.support_xy_distance, quad_segs=2)
-    area[has] = elementwise(shapely.simplify, elementwise(_difference, area[has], grown),
+    area[has] = elementwise(shapely.simplify, elementwise(difference, area[has], grown),
                             AREA_SIMPLIFY_MM)
-    area[has] = [_drop_specks(g, s.extrusion_width) for g in area[has]]
+    area[has] = [drop_specks(g, s.extrusion_width) for g in area[has]]
     return area, widened
-
-
-def _interface_reach(layers: Sequence[Layer], s: SliceSettings) -> np.ndarray | None:
-    """Per layer j, the layer m_j that lies the z gap and the interface thickness above it
-    (None: no interface). A point of layer j's support is interface unless its column of air
-    still rises, under the overhang it holds, past m_j: the interface is area_j - C_(m_j)."""
-    if s.support_interface_thickness <= 0:
-        return None
-    n = len(layers)
-    tops = np.array([layer.top for layer in layers])
-    bottoms = np.array([layer.bottom for layer in layers])
-    gap_top = tops[np.minimum(np.arange(n) + s.support_z_gap_layers, n - 1)]
-    return np.minimum(np.searchsorted(bottoms, gap_top + s.support_interface_thickness - 1e-6),
-                      n - 1)
-
-
-def _split_paths(area: np.ndarray, columns: np.ndarray, widened: np.ndarray,
-                 reach: np.ndarray | None, width: float) -> tuple[np.ndarray, np.ndarray]:
-    """Where the body and the interface lines go: body area_j & C_(m_j), interface
-    area_j - C_(m_j) (see _interface_reach), each opened (_open) with the plastic kept half a
-    line inside.
-
-    The interface is not cut out and then eroded: most of area_j - C_(m_j) is the ring that
-    _clearances grew by a line width round each column, narrower than the erosion, so it
-    would be built only to vanish. Erosion by d turns a difference into
-    (A eroded by d) - (B grown by d): the interface is eroded area minus C_(m_j) grown by d,
-    which is the grown column grown by what d exceeds the line width (d = a line width plus
-    AREA_SIMPLIFY_MM). The body is eroded polygon by polygon (_eroded): GEOS offsets the
-    polygons of a MultiPolygon together, and the thin ones (the columns under a gentle
-    slope) cost it most while leaving nothing."""
-    r = 0.5 * width
-    depth = r + 0.5 * width + AREA_SIMPLIFY_MM  # the opening's radius plus the plastic's inset
-    n = len(area)
-    body, face = empty_regions(n), empty_regions(n)
-    at = np.flatnonzero(~shapely.is_empty(area))
-    if len(at) == 0:
-        return body, face
-    if reach is None:
-        return _dilated(_eroded(area, depth), r, width), face
-    above = reach[at]
-    # the interface's specks stay in the body, as when the two were cut apart before opening
-    face_cut = [_drop_specks(g, width) for g in elementwise(_difference, area[at],
-                                                           columns[above])]
-    body[at] = elementwise(_difference, area[at], np.array(face_cut + [None],
-                                                           dtype=object)[:-1])
-    body = _eroded(body, depth)
-    eroded = elementwise(shapely.buffer, area[at], -depth, join_style="mitre", mitre_limit=2)
-    has = np.flatnonzero(~shapely.is_empty(eroded))
-    rising = elementwise(shapely.buffer, widened[above[has]], depth - width, join_style="mitre",
-                         mitre_limit=2)
-    face[at[has]] = elementwise(_difference, eroded[has], rising)
-    return _dilated(body, r, width), _dilated(face, r, width)
-
-
-def _eroded(regions: np.ndarray, depth: float) -> np.ndarray:
-    """`regions` eroded by `depth` (mitred), each polygon on its own; the polygons too small
-    to hold a disc of that radius are dropped unbuffered (the mitred erosion lies inside the
-    round one, which leaves them nothing)."""
-    polys, layer = shapely.get_parts(regions, return_index=True)
-    keep = (shapely.get_type_id(polys) == 3) & (shapely.area(polys) >= math.pi * depth ** 2)
-    out = empty_regions(len(regions))
-    if not keep.any():
-        return out
-    eroded = elementwise(shapely.buffer, polys[keep], -depth, join_style="mitre",
-                         mitre_limit=2)
-    pieces, of = shapely.get_parts(eroded, return_index=True)
-    # the pieces of disjoint polygons are disjoint: regrouped as they are, nothing to merge
-    return shapely.multipolygons(pieces, indices=layer[keep][of], out=out)
-
-
-def _dilated(eroded: np.ndarray, r: float, width: float) -> np.ndarray:
-    """The second half of the opening: the eroded regions simplified and grown back by r,
-    without the specks."""
-    out = empty_regions(len(eroded))
-    at = np.flatnonzero(~shapely.is_empty(eroded))
-    if len(at):
-        opened = elementwise(shapely.buffer, elementwise(shapely.simplify, eroded[at],
-                                                         AREA_SIMPLIFY_MM), r, quad_segs=2)
-        out[at] = [_drop_specks(g, width) for g in opened]
-    return out
-
-
-def _body_lines(body_path: np.ndarray, s: SliceSettings) -> list[np.ndarray]:
-    w = s.extrusion_width
-    spacing = w / s.support_density
-    n = len(body_path)
-    angles = [np.full(n, s.support_line_angle)]
-    if s.support_pattern == "grid":
-        angles.append(angles[0] + 90.0)
-    sets = [raster(body_path, a, spacing, 0.5 * w) for a in angles]
-    return [np.concatenate([lines[i] for lines in sets]) for i in range(n)]
-
-
-def _outlines(regions: np.ndarray) -> list[list[np.ndarray]]:
-    """Closed exterior rings (first point not repeated) of every polygon, per layer."""
-    out: list[list[np.ndarray]] = [[] for _ in range(len(regions))]
-    polys, layer = shapely.get_parts(regions, return_index=True)
-    keep = (shapely.get_type_id(polys) == 3) & ~shapely.is_empty(polys)
-    polys, layer = polys[keep], layer[keep]
-    if len(polys) == 0:
-        return out
-    rings = shapely.get_exterior_ring(polys)
-    coords, ring = shapely.get_coordinates(rings, return_index=True)
-    ends = np.flatnonzero(np.r_[ring[1:] != ring[:-1], True]) + 1
-    for s, e, at in zip(np.r_[0, ends[:-1]], ends, layer):
-        out[at].append(coords[s:e - 1])
-    return out
-
-
-def _drop_specks(geom, width: float = 0.4):
-    """The polygons of `geom` of at least MIN_AREA_WIDTHS2 * width^2, as a MultiPolygon."""
-    if geom is None or geom.is_empty:
-        return shapely.MultiPolygon()
-    polys = shapely.get_parts(geom)
-    polys = polys[(shapely.get_type_id(polys) == 3)]
-    polys = polys[shapely.area(polys) >= MIN_AREA_WIDTHS2 * width ** 2]
-    return shapely.multipolygons(polys) if len(polys) else shapely.MultiPolygon()
-
-
-def robust_overlay(op, a, b):
-    """op(a, b); should GEOS's floating overlay give up on a nearly coincident pair, it is
-    redone on a 1 nm grid, which always succeeds (as slicer/skins.py does)."""
-    try:
-        return op(a, b)
-    except shapely.errors.GEOSException:
-        if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
-            a, b = np.broadcast_arrays(np.asarray(a, dtype=object), np.asarray(b, dtype=object))
-            out = np.empty(a.shape, dtype=object)
-            for i, (x, y) in enumerate(zip(a, b)):
-                out[i] = robust_overlay(op, x, y)
-            return out
-        return op(a, b, grid_size=OVERLAY_GRID)
-
-
-def _difference(a, b):
-    return robust_overlay(shapely.difference, a, b)
-
-
-def _intersection(a, b):
-    return robust_overlay(shapely.intersection, a, b)
-
-
-def _union(a, b):
-    return robust_overlay(shapely.union, a, b)
-
-
-def empty_regions(n: int) -> np.ndarray:
-    """n empty geometries, each its own object: the region stages prepare arrays of
-    geometries from two threads (slicer.workers), and one object at many places would be
-    prepared by both at once."""
-    out = np.empty(n, dtype=object)
-    out[:] = [shapely.MultiPolygon() for _ in range(n)]
-    return out
 
 
 def _segment_length(segments: np.ndarray) -> float:
