@@ -37,7 +37,7 @@ from slicer.settings import MachineSpec, SliceSettings
 from slicer.support_geometry import (AREA_SIMPLIFY_MM, difference, drop_specks, empty_regions,
                                      intersection, robust_overlay, union)
 from slicer.support_paths import support_paths
-from slicer.workers import elementwise
+from slicer.workers import current_jobs, elementwise, in_background
 
 __all__ = ["SupportPlan", "SupportUsage", "empty_regions", "no_support", "overhang_regions",
            "plan_overhangs_and_supports", "plan_supports", "robust_overlay", "support_usage"]
@@ -120,10 +120,22 @@ def overhang_regions(sections: np.ndarray, layers: Sequence[Layer],
 
 def plan_overhangs_and_supports(sections: Sequence, layers: Sequence[Layer],
                                 settings: SliceSettings) -> tuple[np.ndarray, SupportPlan]:
-    """Per layer the section over air, and the support plan (empty when support is off)."""
+    """Per layer the section over air, and the support plan (empty when support is off).
+
+    With more than one worker the plan is made on a thread of its own (slicer.workers
+    .in_background) while the caller goes on: the region stages need it only for the bridges
+    and their result, and the columns' recursion, one thread's work, then runs beside theirs.
+    Reading any field of the plan waits for it (so a "supports" stage timing shows only the
+    overhangs). The thread reads only geometries of its own: the footprints are made first."""
     parts = _simplified(sections)
     overhang = overhang_regions(parts, layers, settings.support_angle)
-    return overhang, plan_supports(sections, layers, settings, overhang=overhang, parts=parts)
+    if settings.support == "off" or len(layers) < 2:
+        return overhang, no_support(len(layers))
+    footprints = _footprints(overhang, parts, layers, settings.support_angle)
+    if current_jobs() <= 1:
+        return overhang, _plan(overhang, footprints, parts, layers, settings)
+    return overhang, _PlanInProgress(in_background(_plan, overhang, footprints, parts, layers,
+                                                   settings))
 
 
 def plan_supports(sections: Sequence, layers: Sequence[Layer], settings: SliceSettings,
@@ -133,18 +145,34 @@ def plan_supports(sections: Sequence, layers: Sequence[Layer], settings: SliceSe
     n = len(layers)
     if settings.support == "off" or n < 2:
         return no_support(n)
-    s = settings
     if parts is None:
         parts = _simplified(sections)
     if overhang is None:
-        overhang = overhang_regions(parts, layers, s.support_angle)
-    columns = _columns(parts, _footprints(overhang, parts, layers, s.support_angle))
+        overhang = overhang_regions(parts, layers, settings.support_angle)
+    return _plan(overhang, _footprints(overhang, parts, layers, settings.support_angle), parts,
+                 layers, settings)
+
+
+def _plan(overhang: np.ndarray, footprints: np.ndarray, parts: np.ndarray,
+          layers: Sequence[Layer], s: SliceSettings) -> SupportPlan:
+    columns = _columns(parts, footprints)
     if s.support == "buildplate":
         columns = _standing_on_bed(columns, parts if s.support_in_holes else None)
     area, widened = _clearances(columns, parts, layers, s)
     body, interface, loops, interface_loops = support_paths(area, columns, widened, layers, s)
     return SupportPlan(overhang=overhang, area=area, body=body, interface=interface,
                        loops=loops, interface_loops=interface_loops)
+
+
+class _PlanInProgress:
+    """A SupportPlan still being made on another thread: reading any of its fields (or
+    volume_mm3) waits for it, and raises what its making raised."""
+
+    def __init__(self, future) -> None:
+        self._future = future
+
+    def __getattr__(self, name: str):
+        return getattr(self._future.result(), name)
 
 
 def _simplified(sections: Sequence) -> np.ndarray:

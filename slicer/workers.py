@@ -15,10 +15,11 @@ the cores); `elementwise(fn, *args)` runs one such call.
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Callable, Iterator
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
-from contextvars import ContextVar
+from contextvars import ContextVar, copy_context
 
 import numpy as np
 import shapely
@@ -37,6 +38,7 @@ _PREPARED = frozenset(getattr(shapely, name) for name in (
 _jobs: ContextVar[int] = ContextVar("slicer_jobs", default=1)
 _pool: ThreadPoolExecutor | None = None
 _pool_size = 0
+_pool_lock = threading.Lock()  # a stage on a background thread may ask for the pool too
 
 
 def default_jobs() -> int:
@@ -66,12 +68,13 @@ def current_jobs() -> int:
 
 def _executor(workers: int) -> ThreadPoolExecutor:
     global _pool, _pool_size
-    if _pool is None or _pool_size < workers:
-        if _pool is not None:
-            _pool.shutdown(wait=False)
-        _pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="slicer")
-        _pool_size = workers
-    return _pool
+    with _pool_lock:
+        if _pool is None or _pool_size < workers:
+            if _pool is not None:
+                _pool.shutdown(wait=False)
+            _pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="slicer")
+            _pool_size = workers
+        return _pool
 
 
 def elementwise(fn: Callable[..., np.ndarray], *args, **kwargs) -> np.ndarray:
@@ -144,3 +147,23 @@ def each(fn: Callable[..., None], items: list[tuple]) -> None:
             future.exception()  # waits: nothing may still write after we return
     for future in pending:
         future.result()
+
+
+def in_background(fn: Callable[..., object], *args) -> Future:
+    """fn(*args) on a thread of its own, with this thread's worker count, while the caller goes
+    on; the future holds its value or its error. Not a pool thread: fn's own elementwise calls
+    wait on the pool, which a pool thread must never do. A daemon thread, so an interrupted
+    slicing does not wait for it."""
+    future: Future = Future()
+    context = copy_context()
+
+    def run() -> None:
+        if not future.set_running_or_notify_cancel():
+            return
+        try:
+            future.set_result(context.run(fn, *args))
+        except BaseException as error:  # handed to whoever reads the result
+            future.set_exception(error)
+
+    threading.Thread(target=run, name="slicer-background", daemon=True).start()
+    return future

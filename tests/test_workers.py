@@ -132,3 +132,32 @@ def test_sections_are_the_same_cut_into_one_run_of_planes_or_several():
         three = slice_sections(mesh, zs)
     assert any(not s.is_empty for s in one)
     assert all(shapely.equals_exact(a, b, tolerance=0.0) for a, b in zip(one, three))
+
+
+def test_in_background_runs_on_another_thread_with_the_callers_worker_count_and_hands_back_errors():
+    seen: list[tuple[int, int]] = []
+
+    def job(x):
+        seen.append((threading.get_ident(), workers.current_jobs()))
+        if x < 0:
+            raise ValueError("negative")
+        return 2 * x
+
+    with workers.using(3):
+        assert workers.in_background(job, 21).result(timeout=30) == 42
+        failed = workers.in_background(job, -1)
+        with pytest.raises(ValueError, match="negative"):
+            failed.result(timeout=30)
+    assert [jobs for _, jobs in seen] == [3, 3]  # the context's count, not the default 1
+    assert threading.get_ident() not in {t for t, _ in seen}
+
+
+def test_a_supported_sphere_slices_to_the_same_bytes_with_its_supports_planned_beside_the_regions():
+    # two workers plan the support on a thread of their own while the regions are made
+    mesh = mesh_from_trimesh(trimesh.creation.icosphere(subdivisions=3, radius=8), "sphere")
+    settings = load_preset("paper").model_copy(update={"support": "buildplate"})
+    machine = load_printer("raise3d_n2").machine
+    one = slice_mesh(mesh, settings, machine, jobs=1)
+    two = slice_mesh(mesh, settings, machine, jobs=2)
+    assert sum(len(b) for b in two.supports.body) > 0
+    assert digest(one) == digest(two)
