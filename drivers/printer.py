@@ -35,7 +35,7 @@ from drivers.errors import ConnectionLost
 from drivers.marlin_events import Confirmed, JobEnded, Message, Ready, State, Temperatures
 from drivers.marlin_parse import hotend_and_bed
 from drivers.print_job import EventCallback, PrintJob, Steer
-from drivers.reply_wait import reply_bytes_certain
+from drivers.reply_wait import ReplyGathering
 from drivers.sent_lines import Origin
 from drivers.serial_link import SerialLink
 from drivers.session_events import (FirmwareInfo, FirmwareWarning, JobOutcome, JobState,
@@ -88,6 +88,7 @@ class PrinterSession:
         self.on_log: Callable[[LogLine], None] | None = None
         # every line both ways with the time (drivers.serial_log); set or cleared at any time
         self.serial_log: SerialLog | None = None
+        self.gathering = ReplyGathering()  # when oks are woken for together (drivers.reply_wait)
 
     # ------------------------------------------------------------------ the contract
 
@@ -224,6 +225,7 @@ class PrinterSession:
         link = self._link
         port_fd, wake_fd = link.fileno(), self._wake[0]
         waiter = _Waiter(port_fd, wake_fd)
+        gathering = self.gathering
         deadline = float("-inf")
         try:
             while True:
@@ -243,7 +245,8 @@ class PrinterSession:
                 else:
                     deadline, wait = next_at, min(MAX_WAIT_S, next_at - time.monotonic())
                 # oks of lines that others followed onto the wire are woken for together
-                link.wake_after(reply_bytes_certain(proto))
+                gather = gathering.bytes_to_wait(proto)
+                link.wake_after(gather)
                 ready = waiter.wait(wait if wait > 0 else 0)
                 # calls first: one handed over before this read (an M112 put on the wire by
                 # the caller) must reach the protocol before the firmware's answer to it does
@@ -261,6 +264,7 @@ class PrinterSession:
                     except ConnectionLost as exc:
                         waiter.forget(port_fd)
                         self._lose(str(exc))
+                    gathering.woke(proto, gather)
         finally:
             waiter.close()
             self._lost = self._lost or "the printer session stopped"

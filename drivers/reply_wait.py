@@ -18,6 +18,12 @@ arrived by then is read before the protocol decides anything on silence; the ans
 again before every wait, so a call from another thread (pause, cancel, a command) that wakes
 the session is acted on as before.
 
+The newest line gives the host about one line's time on the wire to answer; a host that wakes
+later than that (a loaded machine) finds every line in flight answered, the link having stood
+idle meanwhile. `ReplyGathering` then looks at every ok for the next BACKOFF_WAKES wake-ups, so
+under load the rate is that of a host that never gathers, and the wake-ups merge when it keeps
+up.
+
 The session carries this out with the tty's VMIN (drivers.serial_link.SerialLink.wake_after):
 Linux reports a tty in non-canonical mode readable to poll only once VMIN bytes wait (when
 VTIME is 0), while a read still returns whatever arrived.
@@ -33,6 +39,7 @@ if TYPE_CHECKING:
 
 OK_BYTES = 3  # b"ok\n", the shortest answer a line gets
 MIN_GATHER = 2  # fewer oks than this to wait for merges nothing
+BACKOFF_WAKES = 64  # wake-ups at every ok after one that came too late
 
 
 def reply_bytes_certain(proto: MarlinProtocol) -> int:
@@ -46,3 +53,24 @@ def reply_bytes_certain(proto: MarlinProtocol) -> int:
             or proto.sender.moves is not None):
         return 0
     return gather * OK_BYTES
+
+
+class ReplyGathering:
+    """The session's use of the rule: how many bytes to wait for before each wait, and what
+    the wake-up that followed says about the host keeping up."""
+
+    def __init__(self) -> None:
+        self.backoff = 0  # wake-ups still to look at every byte
+        self.late = 0  # wake-ups that found every line in flight answered (for benches)
+
+    def bytes_to_wait(self, proto: MarlinProtocol) -> int:
+        if self.backoff:
+            self.backoff -= 1
+            return 0
+        return reply_bytes_certain(proto)
+
+    def woke(self, proto: MarlinProtocol, waited: int) -> None:
+        """After the replies that gathered were read; `waited`: what bytes_to_wait said."""
+        if waited and not len(proto.window) and proto.job_active:
+            self.late += 1
+            self.backoff = BACKOFF_WAKES

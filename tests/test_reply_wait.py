@@ -15,7 +15,7 @@ import pytest
 
 from drivers.liveness import EARLY_PROBE_MIN_S
 from drivers.marlin import MarlinProtocol
-from drivers.reply_wait import OK_BYTES, reply_bytes_certain
+from drivers.reply_wait import BACKOFF_WAKES, OK_BYTES, ReplyGathering, reply_bytes_certain
 from drivers.serial_link import SerialLink
 from marlin_model import FirmwareModel
 from test_marlin_protocol import connected
@@ -153,6 +153,29 @@ def test_lines_lost_on_the_wire_are_sent_again_while_the_host_gathers(lose):
     # at worst one early probe later than the host that looks at every byte
     assert runs[True]["time"] <= runs[False]["time"] + EARLY_PROBE_MIN_S + 10 * STEP_S
     assert runs[True]["looks"] < runs[False]["looks"]
+
+
+def test_a_wake_up_that_finds_every_line_answered_turns_gathering_off_for_a_while():
+    proto = connected()
+    proto.start_job(plain_job(400))
+    gathering = ReplyGathering()
+    proto.bytes_to_send(1.0)
+    in_flight = len(proto.window)
+    waited = gathering.bytes_to_wait(proto)
+    assert waited == (in_flight - 1) * OK_BYTES
+    for _ in range(in_flight - 1):  # on time: the newest line is still unanswered
+        proto.receive_line("ok", 1.0)
+    gathering.woke(proto, waited)
+    assert gathering.late == 0
+    proto.bytes_to_send(1.0)
+    waited = gathering.bytes_to_wait(proto)
+    for _ in range(len(proto.window)):  # late: the firmware answered all and stood idle
+        proto.receive_line("ok", 1.0)
+    gathering.woke(proto, waited)
+    assert gathering.late == 1
+    proto.bytes_to_send(1.0)
+    assert [gathering.bytes_to_wait(proto) for _ in range(BACKOFF_WAKES)] == [0] * BACKOFF_WAKES
+    assert gathering.bytes_to_wait(proto) == waited
 
 
 def _wait_for_input(fd: int, count: int) -> None:
