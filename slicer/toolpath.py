@@ -26,12 +26,12 @@ from slicer.adhesion import adhesion_loops
 from slicer.bridges import mark_hanging
 from slicer.limits import bed_bounds  # noqa: F401  (re-exported for the toolpath's users)
 from slicer.paths import LayerPaths, Loop
+from slicer.raster_chains import Chains, raster_chains
 from slicer.seam import SeamRule, job_anchor, seam_rule
 from slicer.settings import MachineSpec, SliceSettings
 
 RETRACT_MIN_TRAVEL = 2.0  # mm; shorter travels ooze too little to matter
 SKIRT_GAP = SliceSettings.model_fields["skirt_distance"].default  # mm, the default skirt gap
-_SAME_LINE = 1e-3  # mm; raster segments this close in offset lie on one scan line
 
 # the rows one travel expands into, in this order (sort keys within a point)
 _RETRACT, _LIFT, _MAIN, _LOWER, _UNRETRACT = range(5)
@@ -51,8 +51,10 @@ def plan_moves(layer_paths: Sequence[LayerPaths], settings: SliceSettings, machi
     seam = seam_rule(settings.seam, job_anchor([p.walls for p in layer_paths])
                      if settings.seam == "aligned" else None)
     points, kinds, counts, widths = [], [], [], []
+    chains = raster_chains([s for p in layer_paths for s in _raster_sets(p)])
     for n, paths in enumerate(layer_paths):
-        pts, k, wf = _ordered_strokes(paths, settings, machine, pos, skirt=(n == 0), seam=seam)
+        pts, k, wf = _ordered_strokes(paths, settings, machine, pos, skirt=(n == 0), seam=seam,
+                                      chains=chains[n * _RASTER_SETS:(n + 1) * _RASTER_SETS])
         points.append(pts)
         kinds.append(k)
         widths.append(wf)
@@ -68,11 +70,21 @@ def plan_moves(layer_paths: Sequence[LayerPaths], settings: SliceSettings, machi
     return moves, starts.astype(np.int64)
 
 
+_RASTER_SETS = 5  # raster sets per layer, in `_raster_sets` order
+
+
+def _raster_sets(paths: LayerPaths) -> tuple[np.ndarray, ...]:
+    return paths.bridges, paths.skin, paths.infill, paths.support, paths.support_interface
+
+
 def _ordered_strokes(paths: LayerPaths, settings: SliceSettings, machine: MachineSpec,
-                     start: np.ndarray | None, skirt: bool,
-                     seam: SeamRule | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                     start: np.ndarray | None, skirt: bool, seam: SeamRule | None = None,
+                     chains: Sequence[Chains | None] | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """All points of the layer in printing order; kinds[i] is TRAVEL where a stroke begins;
-    the line width of each point's move in line widths (thin walls are not one wide)."""
+    the line width of each point's move in line widths (thin walls are not one wide).
+    `chains`: the raster chains of the layer's `_raster_sets` when already found."""
+    chains = list(chains) if chains is not None else raster_chains(_raster_sets(paths))
     pos = start
     parts: list[tuple[np.ndarray, np.ndarray]] = []
     if skirt:
@@ -90,20 +102,19 @@ def _ordered_strokes(paths: LayerPaths, settings: SliceSettings, machine: Machin
         parts.append((pts, _stroke_kinds(len(pts), mv.WALL_OUTER)))
         thin_widths.append(np.full(len(pts), width / settings.extrusion_width))
         pos = pts[-1]
-    for segments, kind in ((paths.bridges, mv.BRIDGE), (paths.skin, mv.SKIN),
-                           (paths.infill, mv.INFILL)):
-        pts = order_raster(segments, pos)
+    for found, kind in zip(chains[:3], (mv.BRIDGE, mv.SKIN, mv.INFILL)):
+        pts = order_raster(None, pos, found) if found is not None else ()
         if len(pts):
             parts.append((pts, np.tile(np.array([mv.TRAVEL, kind], np.uint8), len(pts) // 2)))
             pos = pts[-1]
-    for loops, segments, kind in (
-            (paths.support_loops, paths.support, mv.SUPPORT),
-            (paths.support_interface_loops, paths.support_interface, mv.SUPPORT_INTERFACE)):
+    for loops, found, kind in (
+            (paths.support_loops, chains[3], mv.SUPPORT),
+            (paths.support_interface_loops, chains[4], mv.SUPPORT_INTERFACE)):
         for loop in loops:
             pts = _closed_from(loop, _nearest(loop, pos))
             parts.append((pts, _stroke_kinds(len(pts), kind)))
             pos = pts[-1]
-        pts = order_raster(segments, pos)
+        pts = order_raster(None, pos, found) if found is not None else ()
         if len(pts):
             parts.append((pts, np.tile(np.array([mv.TRAVEL, kind], np.uint8), len(pts) // 2)))
             pos = pts[-1]
@@ -217,85 +228,45 @@ def _wall_order(walls: Sequence[Loop], start: np.ndarray | None,
     return order
 
 
-def order_raster(segments: np.ndarray, start: np.ndarray | None) -> np.ndarray:
+def order_raster(segments: np.ndarray, start: np.ndarray | None,
+                 chains: Chains | None = None) -> np.ndarray:
     """Raster segments (M, 2, 2) as 2M points in printing order: pairs (start, end).
 
-    Segments are grouped into chains (the k-th segment of consecutive scan lines, overlapping
-    along the line), printed back and forth; chains are visited nearest entry first.
+    Segments are grouped into chains (slicer/raster_chains.py: the k-th segment of
+    consecutive scan lines, overlapping along the line; `chains` when already found),
+    printed back and forth; chains are visited nearest entry first.
     """
-    segs = np.asarray(segments, dtype=float).reshape(-1, 2, 2)
+    if chains is None:
+        chains = raster_chains([segments])[0]
+        if chains is None:
+            return np.zeros((0, 2))
+    segs, seq, bounds = chains.segs, chains.seq, chains.bounds
+    entries, exits = chains.entries, chains.exits
     m = len(segs)
-    if m == 0:
-        return np.zeros((0, 2))
-    segs, chains = _chains(segs)
-    entries, exits = _chain_ends(segs, chains)
     pos = segs[0, 0] if start is None else np.asarray(start, float)
     entry_x, entry_y = entries[..., 0], entries[..., 1]
-    picks = []
-    for _ in range(len(chains)):
+    n_chains = len(bounds) - 1
+    alive = np.ones(n_chains, bool)
+    picked = np.empty(n_chains, np.int64)
+    options = np.empty(n_chains, np.int64)
+    for k in range(n_chains):
         d2 = (entry_x - pos[0]) ** 2 + (entry_y - pos[1]) ** 2
-        for c, _option in picks:
-            d2[c] = np.inf
+        d2[~alive] = np.inf
         c, option = divmod(int(np.argmin(d2)), 4)
-        picks.append((c, option))
+        alive[c] = False
+        picked[k], options[k] = c, option
         pos = exits[c, option]
-    seq, flips = [], []
-    for c, option in picks:
-        ids = chains[c] if option < 2 else chains[c][::-1]
-        seq.append(ids)
-        flips.append((np.arange(len(ids)) + option) % 2 == 1)
-    ids, flip = np.concatenate(seq), np.concatenate(flips)
+    # each picked chain's segments in turn (reversed for options 2 and 3), every other one
+    # printed from its end 1
+    lo, hi = bounds[picked], bounds[picked + 1]
+    sizes = hi - lo
+    which = np.repeat(np.arange(n_chains), sizes)
+    step = np.arange(m) - np.repeat(np.cumsum(sizes) - sizes, sizes)
+    ids = seq[np.where(options[which] >= 2, hi[which] - 1 - step, lo[which] + step)]
+    flip = (step + options[which]) % 2 == 1
     ordered = segs[ids]
     ordered[flip] = ordered[flip][:, ::-1]
     return ordered.reshape(-1, 2)
-
-
-def _chains(segs: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
-    """The segments all pointing along the scan direction, and their indices grouped into
-    back-and-forth chains, each in scan-line order."""
-    d = segs[:, 1] - segs[:, 0]
-    length = np.hypot(d[:, 0], d[:, 1])
-    u = d[int(np.argmax(length))] / max(float(length.max()), 1e-12)
-    normal = np.array([-u[1], u[0]])
-    along = segs @ u  # (M, 2) position of both ends along the scan direction
-    backwards = along[:, 0] > along[:, 1]
-    segs = np.where(backwards[:, None, None], segs[:, ::-1], segs)
-    along = np.column_stack([np.minimum(along[:, 0], along[:, 1]),
-                             np.maximum(along[:, 0], along[:, 1])])  # np.sort(axis=1), faster
-    offset = (0.5 * (segs[:, 0] + segs[:, 1])) @ normal
-    by_line = np.lexsort((along[:, 0], offset))
-    new_line = np.diff(offset[by_line]) > _SAME_LINE
-    line = np.concatenate([[0], np.cumsum(new_line)])
-    line_first = np.concatenate([[0], np.flatnonzero(new_line) + 1])
-    column = np.arange(len(segs)) - line_first[line]
-    gaps = np.diff(offset[by_line][line_first]) if len(line_first) > 1 else np.zeros(0)
-    spacing = float(np.sort(gaps)[len(gaps) // 2]) if len(gaps) else 0.0  # the usual one
-    by_chain = np.lexsort((line, column))
-    seq = by_line[by_chain]
-    ln, col, lo, hi, off = line[by_chain], column[by_chain], along[seq, 0], along[seq, 1], \
-        offset[seq]
-    cut = ((col[1:] != col[:-1]) | (ln[1:] != ln[:-1] + 1) | (lo[1:] > hi[:-1])
-           | (hi[1:] < lo[:-1]) | (off[1:] - off[:-1] > 2 * spacing + _SAME_LINE))
-    return segs, np.split(seq, np.flatnonzero(cut) + 1)
-
-
-def _chain_ends(segs: np.ndarray, chains: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Entry and exit point of each chain for its 4 ways of printing it.
-
-    Option 0/1: in scan-line order, first segment printed from its end 0/1; option 2/3: in
-    reverse order, last segment printed from its end 0/1. Segments alternate direction.
-    """
-    first = np.array([c[0] for c in chains])
-    last = np.array([c[-1] for c in chains])
-    even = np.array([len(c) % 2 == 0 for c in chains])  # the final segment runs backwards
-    entries = np.stack([segs[first, 0], segs[first, 1], segs[last, 0], segs[last, 1]], axis=1)
-    # a segment entered at end j leaves at end 1 - j; with an even count the final one flips
-    end_fwd0 = np.where(even[:, None], segs[last, 0], segs[last, 1])
-    end_fwd1 = np.where(even[:, None], segs[last, 1], segs[last, 0])
-    end_rev0 = np.where(even[:, None], segs[first, 0], segs[first, 1])
-    end_rev1 = np.where(even[:, None], segs[first, 1], segs[first, 0])
-    exits = np.stack([end_fwd0, end_fwd1, end_rev0, end_rev1], axis=1)
-    return entries, exits
 
 
 def extrusion_per_mm(settings: SliceSettings, machine: MachineSpec, thickness: float) -> float:
