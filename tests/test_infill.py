@@ -153,3 +153,42 @@ def test_infill_stays_clear_of_a_hole_and_inside_the_walls():
                 lines = shapely.linestrings(seg)
                 assert shapely.distance(lines, hole).min() >= clearance
                 assert shapely.distance(lines, part.exterior).min() >= clearance
+
+
+def _blobs(seed: int, n: int) -> list:
+    """Unions of discs with round holes: curved outlines, several islands, holes."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        discs = shapely.buffer(shapely.points(rng.uniform(0, 20, (6, 2))), rng.uniform(1, 4, 6),
+                               quad_segs=5)
+        holes = shapely.buffer(shapely.points(rng.uniform(0, 20, (3, 2))), 1.0, quad_segs=5)
+        out.append(shapely.union_all(discs).difference(shapely.union_all(holes)))
+    return out
+
+
+@pytest.mark.parametrize("angle", [0.0, 45.0, 90.0, 135.0, 17.0])
+def test_crossings_give_the_overlays_pieces(angle):
+    """The edge-crossing fill and shapely's clipping of the scan lines agree, and regions
+    with a vertex on a scan line (a box on the grid) are left to the overlay."""
+    from slicer import infill
+
+    regions = _blobs(7, 12) + [shapely.box(0.0, 0.0, 4.0, 2.0 * 0.4 + 0.2)]  # y = (2 + 1/2) 0.4
+    geoms = np.empty(len(regions), dtype=object)
+    geoms[:] = regions
+    rad = np.radians(np.full(len(regions), angle))
+    along = np.stack([np.cos(rad), np.sin(rad)], axis=1)
+    normal = np.stack([-np.sin(rad), np.cos(rad)], axis=1)
+    filled = np.ones(len(regions), dtype=bool)
+    seg, layer, rest = infill._crossing_spans(geoms, filled, along, normal, W)
+    if angle == 0.0:
+        assert rest[-1]  # its top edge lies on a scan line
+    assert not rest[:-1].any()
+    ref, ref_layer = infill._clipped_lines(geoms, ~rest, along, normal, W)
+    assert len(seg) == len(ref) > 100
+    key = np.lexsort((ref[:, 0, 1], ref[:, 0, 0], ref_layer))
+    mine = np.lexsort((seg[:, 0, 1], seg[:, 0, 0], layer))
+    assert np.array_equal(layer[mine], ref_layer[key])
+    # the overlay may end a piece on the other end, and clips long edges (1 ulp apart)
+    a, b = np.sort(seg[mine], axis=1), np.sort(ref[key], axis=1)
+    assert np.abs(a - b).max() < 1e-12
