@@ -190,40 +190,48 @@ def _wall_order(walls: Sequence[Loop], start: np.ndarray | None,
     sizes = np.array([len(w.points) for w in loops])
     offset = np.concatenate([[0], np.cumsum(sizes)[:-1]])
     owner = np.repeat(np.arange(len(loops)), sizes)
-    ranges = np.split(np.arange(len(pts)), offset[1:])  # each loop's point indices
-    island = np.array([w.island for w in loops])
-    depth = np.array([w.depth for w in loops])
-    alive = np.ones(len(loops), bool)
+    starts_at = offset.tolist()
+    # the bookkeeping of a layer's ten or so loops in plain Python: numpy's per-call cost
+    # was most of this function; numpy only measures distances
+    island = [w.island for w in loops]
+    depth = [w.depth for w in loops]
+    alive = [True] * len(loops)
+    alive_points = np.ones(len(loops), bool)
     pos = pts[0] if start is None else np.asarray(start, float)
-    fixed = seam.starts(px, py, offset, owner) if hasattr(seam, "starts") else None
+    fixed = seam.starts(px, py, offset, owner).tolist() if hasattr(seam, "starts") else None
     order: list[tuple[Loop, int]] = []
 
     def nearest_of(candidates: np.ndarray) -> int:
         d2 = (px[candidates] - pos[0]) ** 2 + (py[candidates] - pos[1]) ** 2
         return int(candidates[int(np.argmin(d2))])
 
-    while alive.any():
-        alive_islands = island[alive]
-        if (alive_islands == alive_islands[0]).all():
-            here = alive_islands[0]  # one island left: no need to look for the nearest
+    left = len(loops)
+    while left:
+        islands_left = {island[i] for i in range(len(loops)) if alive[i]}
+        if len(islands_left) == 1:
+            here = islands_left.pop()  # one island left: no need to look for the nearest
         else:
-            here = island[owner[nearest_of(np.flatnonzero(alive[owner]))]]
-        members = np.flatnonzero(alive & (island == here))
-        for level in np.unique(depth[members])[::-1]:
-            group = list(members[depth[members] == level])
+            here = island[int(owner[nearest_of(np.flatnonzero(alive_points[owner]))])]
+        members = [i for i in range(len(loops)) if alive[i] and island[i] == here]
+        for level in sorted({depth[i] for i in members}, reverse=True):
+            group = [i for i in members if depth[i] == level]
             while group:
                 if len(group) == 1 and seam is not None:
-                    chosen = int(group[0])  # the seam rule picks its start vertex anyway
+                    chosen = group[0]  # the seam rule picks its start vertex anyway
                 else:
-                    at = nearest_of(np.concatenate([ranges[g] for g in group]))
+                    at = nearest_of(np.concatenate([
+                        np.arange(starts_at[g], starts_at[g] + len(loops[g].points))
+                        for g in group]))
                     chosen = int(owner[at])
                 group.remove(chosen)
                 alive[chosen] = False
+                alive_points[chosen] = False
+                left -= 1
                 if fixed is not None:
-                    at = int(offset[chosen] + fixed[chosen])
+                    at = starts_at[chosen] + fixed[chosen]
                 elif seam is not None:
-                    at = int(offset[chosen]) + seam(loops[chosen].points, pos)
-                order.append((loops[chosen], at - int(offset[chosen])))
+                    at = starts_at[chosen] + seam(loops[chosen].points, pos)
+                order.append((loops[chosen], at - starts_at[chosen]))
                 pos = pts[at]  # the loop starts and ends here
     return order
 
