@@ -177,6 +177,7 @@ class SerialLink:
             os.close(self._read_fd)
             self._read_fd = -1
         if self._serial is not None:
+            self.wake_after(1)  # the tty as pyserial left it, for whoever opens it next
             try:
                 self._serial.close()
             except Exception:  # closing a port that is already gone

@@ -215,7 +215,12 @@ def test_a_tty_is_readable_only_once_the_bytes_asked_for_arrived():
         os.write(master, b"k\n")
         _wait_for_input(fd, 2)
         assert [f for f, _ in poller.poll(0)] == [fd]
+        link.receive(lambda text, at: got.append(text), 0.0)
+        link.wake_after(9)
+        assert termios.tcgetattr(slave)[6][termios.VMIN] == 9
         poller.close()
+        link.close()
+        assert termios.tcgetattr(slave)[6][termios.VMIN] == 1  # as it was for the next user
     finally:
         link.close()
         os.close(master)
