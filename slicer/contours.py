@@ -156,7 +156,9 @@ def slice_sections(mesh: Mesh, zs: np.ndarray) -> list[MultiPolygon]:
         by_height[p0:p1] = polygons_by_plane(chain(segments(mesh, spans, p0, p1), n_edges),
                                              p0, p1)
 
-    workers.each(run, spans.chunks(workers.current_jobs()))
+    jobs = workers.current_jobs()
+    # a few runs per worker, taken in turn: the planes through a part's widest layers cost most
+    workers.each(run, spans.chunks(jobs * workers.CHUNKS_PER_WORKER if jobs > 1 else 1))
     out = np.empty_like(by_height)
     out[order] = by_height
     return list(out)

@@ -94,22 +94,35 @@ def elementwise(fn: Callable[..., np.ndarray], *args, **kwargs) -> np.ndarray:
                     for a in args), **kwargs)
 
     results: list[np.ndarray | None] = [None] * (len(cuts) - 1)
-    chunk_numbers = iter(range(len(results)))  # next() on it is atomic under the GIL
+
+    def store(k: int) -> None:
+        results[k] = part(k)
+
+    _share(store, len(results), jobs)
+    return np.concatenate(results)
+
+
+def _share(task: Callable[[int], None], count: int, jobs: int) -> None:
+    """task(0) .. task(count - 1) on this thread and up to jobs - 1 pool threads, each taking
+    the next number when done. Helpers still queued when the work is done (the pool busy with
+    another stage's chunks) are cancelled instead of waited for."""
+    numbers = iter(range(count))  # next() on it is atomic under the GIL
 
     def drain() -> None:
-        for k in chunk_numbers:
-            results[k] = part(k)
+        for k in numbers:
+            task(k)
 
     pool = _executor(jobs - 1)
-    pending = [pool.submit(drain) for _ in range(jobs - 1)]
+    pending = [pool.submit(drain) for _ in range(min(jobs, count) - 1)]
     try:
-        drain()  # this thread takes chunks too
+        drain()  # this thread takes its share too
     finally:
         for future in pending:
-            future.exception()  # waits: nothing may still write after we return
+            if not future.cancel():
+                future.exception()  # waits: nothing may still write after we return
     for future in pending:
-        future.result()
-    return np.concatenate(results)
+        if not future.cancelled():
+            future.result()
 
 
 def _balanced_cuts(args: tuple, n: int, chunks: int) -> np.ndarray:
@@ -121,10 +134,9 @@ def _balanced_cuts(args: tuple, n: int, chunks: int) -> np.ndarray:
             weight += shapely.get_num_coordinates(a)
     total = np.cumsum(weight)
     cuts = np.searchsorted(total, total[-1] * np.arange(1, chunks) / chunks)
-    cuts = np.unique(np.r_[0, cuts, n])
-    # merge chunks shorter than MIN_CHUNK into the next one
+    # merge chunks shorter than MIN_CHUNK into the next one (the cuts are sorted)
     keep = [0]
-    for c in cuts[1:-1]:
+    for c in cuts:
         if c - keep[-1] >= MIN_CHUNK and n - c >= MIN_CHUNK:
             keep.append(int(c))
     return np.array(keep + [n], dtype=np.int64)
@@ -132,21 +144,14 @@ def _balanced_cuts(args: tuple, n: int, chunks: int) -> np.ndarray:
 
 def each(fn: Callable[..., None], items: list[tuple]) -> None:
     """fn(*item) for every item, the items shared out over the workers (this thread takes
-    the first); for work whose items write to places of their own, so the order they finish
-    in does not matter. The first exception is raised once all are done."""
+    its share, each thread the next item when done); for work whose items write to places of
+    their own, so the order they finish in does not matter. The first exception is raised
+    once all are done."""
     if current_jobs() <= 1 or len(items) <= 1:
         for item in items:
             fn(*item)
         return
-    pool = _executor(min(current_jobs(), len(items)) - 1)
-    pending = [pool.submit(fn, *item) for item in items[1:]]
-    try:
-        fn(*items[0])
-    finally:
-        for future in pending:
-            future.exception()  # waits: nothing may still write after we return
-    for future in pending:
-        future.result()
+    _share(lambda k: fn(*items[k]), len(items), current_jobs())
 
 
 def in_background(fn: Callable[..., object], *args) -> Future:
