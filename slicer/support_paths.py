@@ -84,11 +84,18 @@ def _split_paths(area: np.ndarray, columns: np.ndarray, widened: np.ndarray,
 
 
 def _eroded(regions: np.ndarray, depth: float) -> np.ndarray:
-    """`regions` eroded by `depth` (mitred), each polygon on its own; the polygons too small
+    """`regions` eroded by `depth` (mitred), each polygon on its own. The polygons too small
     to hold a disc of that radius are dropped unbuffered (the mitred erosion lies inside the
-    round one, which leaves them nothing)."""
+    round one, which leaves them nothing), and the thin ones (the columns under a gentle
+    slope, long and a fraction of a line wide) only if two short offsets leave nothing of
+    them (_may_hold): one deep offset of such a polygon costs GEOS most of its time, for
+    nothing left."""
     polys, layer = shapely.get_parts(regions, return_index=True)
-    keep = (shapely.get_type_id(polys) == 3) & (shapely.area(polys) >= math.pi * depth ** 2)
+    area = shapely.area(polys)
+    keep = (shapely.get_type_id(polys) == 3) & (area >= math.pi * depth ** 2)
+    thin = keep & (2 * area < depth * shapely.length(polys))  # mean width 2A/L under depth
+    if thin.any():
+        keep[thin] = _may_hold(polys[thin], depth)
     out = empty_regions(len(regions))
     if not keep.any():
         return out
@@ -97,6 +104,22 @@ def _eroded(regions: np.ndarray, depth: float) -> np.ndarray:
     pieces, of = shapely.get_parts(eroded, return_index=True)
     # the pieces of disjoint polygons are disjoint: regrouped as they are, nothing to merge
     return shapely.multipolygons(pieces, indices=layer[keep][of], out=out)
+
+
+def _may_hold(polys: np.ndarray, depth: float) -> np.ndarray:
+    """False where `polys` eroded by depth/4 and then by the rest leave nothing, so the one
+    erosion by `depth` would leave nothing either: mitred offsets compose along edges and
+    obtuse corners, and at the corners sharper than the mitre limit each offset's cut stops
+    at twice its own distance, so the two short ones cut less than the one long one."""
+    first = 0.25 * depth
+    once = elementwise(shapely.buffer, polys, -first, join_style="mitre", mitre_limit=2)
+    pieces, of = shapely.get_parts(once, return_index=True)
+    big = shapely.area(pieces) >= math.pi * (depth - first) ** 2
+    twice = elementwise(shapely.buffer, pieces[big], first - depth, join_style="mitre",
+                        mitre_limit=2)
+    holds = np.zeros(len(polys), dtype=bool)
+    holds[of[big][~shapely.is_empty(twice)]] = True
+    return holds
 
 
 def _dilated(eroded: np.ndarray, r: float, width: float) -> np.ndarray:
