@@ -33,7 +33,7 @@ length that should be a whole number of units may miss it by a fraction of a µm
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -49,8 +49,7 @@ TOL = 1e-9  # relative slack in comparisons, so float noise never flips a verdic
 SLACK = 1e-3 * 1e-3
 
 
-@dataclass(frozen=True, slots=True)
-class Portion:
+class Portion(NamedTuple):  # a NamedTuple, not a frozen dataclass: see tolerance.Criteria
     """A stretch of Z between two boundaries that must be on layer boundaries."""
 
     lo: float
@@ -163,17 +162,19 @@ def paper_layers(portions: list[Portion], probes: Probes) -> list[Layer]:
                   key=lambda layer: layer.bottom)
 
 
-@dataclass
 class _Candidates:
     """The layers of one halving level, as parallel arrays."""
 
-    bottom: np.ndarray
-    top: np.ndarray
-    units: np.ndarray  # whole Th_min units in the layer (the leftover not counted)
-    reason: np.ndarray
-    odd: np.ndarray  # holds its portion's leftover
-    owner: np.ndarray  # index of its portion
-    fixed: np.ndarray  # never split (the first layer)
+    __slots__ = ("bottom", "top", "units", "reason", "odd", "owner", "fixed")
+
+    def __init__(self, bottom: np.ndarray, top: np.ndarray, units: np.ndarray,
+                 reason: np.ndarray, odd: np.ndarray, owner: np.ndarray, fixed: np.ndarray):
+        self.bottom, self.top = bottom, top
+        self.units = units  # whole Th_min units in the layer (the leftover not counted)
+        self.reason = reason
+        self.odd = odd  # holds its portion's leftover
+        self.owner = owner  # index of its portion
+        self.fixed = fixed  # never split (the first layer)
 
     @classmethod
     def of(cls, rows) -> "_Candidates":

@@ -10,8 +10,6 @@ the cusp target if one is set; a fixed first layer is the only edge out of the b
 """
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
 from slicer.layers import Layer
@@ -109,7 +107,7 @@ def allowed(portions: list[Portion], probes: Probes, z: np.ndarray, owner: np.nd
     fixed = np.array([q.fixed is not None for q in portions])[p]
     free = fixed | (top - bottom < 2 * th_min * (1 - TOL))
     in_regions = np.ones(len(i), dtype=bool)
-    regional = [replace(q, limits=replace(q.limits, criteria=tuple(
+    regional = [q._replace(limits=q.limits._replace(criteria=tuple(
         c for c in q.limits.criteria if c.region is not None))) for q in portions]
     if any(q.limits.criteria for q in regional):
         in_regions = failure_cause(regional, probes, bottom, top, p) == ""

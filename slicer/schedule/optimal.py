@@ -26,7 +26,7 @@ brute force; the candidate grid bounds how far that is from the continuous optim
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -42,8 +42,7 @@ SPREAD = 8  # prices per pass of the search (one pass costs about the same for 1
 FIRST = SPREAD - 2  # prices about the first guess (half an octave apart), with 0 and "big"
 
 
-@dataclass(frozen=True)
-class Budget:
+class Budget(NamedTuple):  # not a frozen dataclass: see tolerance.Criteria
     """What the schedule may spend; None everywhere means "as many layers as `reference`"."""
 
     layers: int | None = None

@@ -18,7 +18,7 @@ heights, hold this tighter delta / cusp / thickness range". The rules:
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from slicer.errors import SliceError
 from slicer.settings import SliceSettings, ToleranceRegion
@@ -26,9 +26,11 @@ from slicer.settings import SliceSettings, ToleranceRegion
 Box = tuple[float, float, float, float]
 
 
-@dataclass(frozen=True, slots=True)
-class Criteria:
-    """One set of limits a layer is checked against, on the whole section or inside a box."""
+class Criteria(NamedTuple):
+    """One set of limits a layer is checked against, on the whole section or inside a box.
+
+    (Immutable value types here are NamedTuples: a frozen dataclass costs ~1 ms to create
+    at import, a tenth of a first paper schedule.)"""
 
     delta: float  # paper: max relative area deviation
     cusp_max: float  # paper: C_max, the largest accepted cusp height
@@ -37,8 +39,7 @@ class Criteria:
     region: int | None = None  # index in settings.regions; None for the global criteria
 
 
-@dataclass(frozen=True, slots=True)
-class Limits:
+class Limits(NamedTuple):
     """What holds in one portion: the thickness range and the criteria to pass."""
 
     th_min: float
