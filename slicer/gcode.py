@@ -22,7 +22,8 @@ from slicer.jobstats import JobStats, job_stats
 from slicer.layers import Layer
 from slicer.settings import MachineSpec, SliceSettings
 
-_PAD = 0  # a byte that never appears in G-code; dropped at the end
+_PAD = 0  # a byte that never appears in G-code; dropped at the end (0: a digit is blanked
+# by multiplying it with a bool)
 BATCH_ROWS = 1 << 15  # moves formatted per numpy pass (about 2 MB of text matrix)
 _TYPE_NAMES = {mv.WALL_OUTER: "WALL-OUTER", mv.WALL_INNER: "WALL-INNER", mv.INFILL: "FILL",
                mv.SKIN: "SKIN", mv.SKIRT: "SKIRT", mv.SUPPORT: "SUPPORT",
@@ -210,7 +211,8 @@ def _format_pieces(rows: np.ndarray, state: _FieldState, bounds: np.ndarray) -> 
     matrix = np.concatenate(blocks, axis=1)
     keep = matrix != _PAD
     ends = np.concatenate([[0], np.cumsum(keep.sum(axis=1))])[sent_before]
-    text = matrix[keep].tobytes().decode("ascii")
+    # np.compress on the flat views: ~10x faster than the 2-D boolean index matrix[keep]
+    text = np.compress(keep.ravel(), matrix.ravel()).tobytes().decode("ascii")
     return [text[a:b] for a, b in zip(ends[:-1], ends[1:])]
 
 
@@ -242,24 +244,38 @@ def _number_block(q: np.ndarray, decimals: int, letter: str) -> np.ndarray:
     out[:, 1] = ord(letter)
     out[:, 2] = np.where(q < 0, ord("-"), _PAD)
     digits = out[:, 3:3 + int_digits]
-    rest = whole
-    for k in range(int_digits - 1, -1, -1):
-        rest, d = np.divmod(rest, 10)
-        digits[:, k] = d + ord("0")
-    length = np.ones(n, np.int64)
-    for power in range(1, int_digits):
-        length += whole >= 10 ** power
-    digits[np.arange(int_digits) < (int_digits - length)[:, None]] = _PAD
+    _put_digits(digits, whole)
+    for k in range(int_digits - 1):  # leading zeros: the column's power exceeds the number
+        digits[:, k] *= whole >= 10 ** (int_digits - 1 - k)
     fraction = out[:, 4 + int_digits:]
-    rest = frac
-    zeros = np.zeros(n, np.int64)  # trailing zero digits of the fraction
+    _put_digits(fraction, frac)
+    # trailing zeros (column by column from the end, while all zero) become padding
+    trailing = np.ones(n, bool)
     for k in range(decimals - 1, -1, -1):
-        rest, d = np.divmod(rest, 10)
-        fraction[:, k] = d + ord("0")
-        zeros += frac % 10 ** (decimals - k) == 0
-    fraction[np.arange(decimals) >= (decimals - zeros)[:, None]] = _PAD
-    out[:, 3 + int_digits] = np.where(zeros == decimals, _PAD, ord("."))
+        trailing &= fraction[:, k] == ord("0")
+        fraction[:, k] *= ~trailing
+    out[:, 3 + int_digits] = np.where(trailing, _PAD, ord("."))
     return out
+
+
+# the two ASCII digits of 0..99, for writing numbers two digits per division
+_TENS = (np.arange(100) // 10 + ord("0")).astype(np.uint8)
+_ONES = (np.arange(100) % 10 + ord("0")).astype(np.uint8)
+
+
+def _put_digits(columns: np.ndarray, values: np.ndarray) -> None:
+    """Write the non-negative `values` as ASCII digits into the (n, width) `columns`, least
+    significant in the last column, zero-filled on the left (two digits per divmod: the
+    divisions were most of the G-code text's time)."""
+    rest = values
+    k = columns.shape[1]
+    while k >= 2:
+        rest, pair = np.divmod(rest, 100)
+        columns[:, k - 2] = _TENS[pair]
+        columns[:, k - 1] = _ONES[pair]
+        k -= 2
+    if k == 1:
+        columns[:, 0] = (rest % 10 + ord("0")).astype(np.uint8)
 
 
 _TYPE_WIDTH = max(len(f";TYPE:{name}\n") for name in _TYPE_NAMES.values())
