@@ -130,7 +130,11 @@ class FeedPlanner:
         return MotionPlan(self.length, nominal, accel, entry, exit_, times)
 
     def times(self, feed: np.ndarray) -> np.ndarray:
-        return self.plan(feed).times
+        """Seconds per row with `feed` (the plan's other columns are not gathered)."""
+        times = np.zeros(self.rows)
+        if len(self.idx):
+            times[self.idx] = self.blocks.plan(feed[self.idx])[4]
+        return times
 
 
 class _Blocks:
@@ -213,20 +217,22 @@ def _classic_jerk_sqr(unit, nominal, m: MachineSpec):
     """
     xy_jerk, z_jerk, e_jerk = m.jerk
     vel = unit * nominal
-    safe = np.minimum(nominal, xy_jerk / 2)
-    safe = np.where(np.abs(vel[2]) > z_jerk / 2, np.minimum(safe, z_jerk / 2), safe)
-    safe = np.where(np.abs(vel[3]) > e_jerk / 2, np.minimum(safe, e_jerk / 2), safe)
+    # only the first block starts at the safe speed
+    safe = min(float(nominal[0]), xy_jerk / 2)
+    if abs(vel[2, 0]) > z_jerk / 2:
+        safe = min(safe, z_jerk / 2)
+    if abs(vel[3, 0]) > e_jerk / 2:
+        safe = min(safe, e_jerk / 2)
     jump = vel[:, 1:] - vel[:, :-1]
     xy = np.hypot(jump[0], jump[1])
+    z_jump, e_jump = np.abs(jump[2]), np.abs(jump[3])
     with np.errstate(divide="ignore"):
-        factor = np.minimum.reduce([
-            np.ones(jump.shape[1]),
-            np.where(xy > xy_jerk, xy_jerk / xy, 1.0),
-            np.where(np.abs(jump[2]) > z_jerk, z_jerk / np.abs(jump[2]), 1.0),
-            np.where(np.abs(jump[3]) > e_jerk, e_jerk / np.abs(jump[3]), 1.0),
-        ])
+        factor = np.minimum(np.where(xy > xy_jerk, xy_jerk / xy, 1.0),
+                            np.where(z_jump > z_jerk, z_jerk / z_jump, 1.0))
+        factor = np.minimum(np.minimum(factor, np.where(e_jump > e_jerk, e_jerk / e_jump, 1.0)),
+                            1.0)
     v = np.minimum(nominal[:-1], nominal[1:] * factor)
-    return np.concatenate([safe[:1], v]) ** 2
+    return np.concatenate([[safe], v]) ** 2
 
 
 def _plan_speeds(junction2: np.ndarray, reach2: np.ndarray, final2: float,
