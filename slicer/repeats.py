@@ -62,6 +62,9 @@ def unique_calls(fn: Callable[..., np.ndarray], *arrays: np.ndarray, **kwargs) -
     hold the same region objects. Returns an array, or a list when fn returns one."""
     n = len(arrays[0])
     arrays = tuple(np.asarray(a, dtype=object) if isinstance(a, list) else a for a in arrays)
+    objects = [a for a in arrays if a.dtype == object]
+    if any(len(set(map(id, a))) == n for a in objects):
+        return fn(*arrays, **kwargs)  # one array of distinct objects: every row is distinct
     keys = [a if a.dtype == object else a.tolist() for a in arrays]
     seen: dict[tuple, int] = {}
     first: list[int] = []
