@@ -29,6 +29,11 @@ from slicer.workers import elementwise
 Z_EPS = 1e-6
 # The snap-rounding grid (mm) of the overlay fallback.
 OVERLAY_GRID = 1e-6
+# mm: in the skin bands, a region within this of covering another covers it. Layers of a
+# straight stretch share their outline up to float noise, which defeats `covers` and makes
+# the overlay node two copies of every edge; what this leaves out of the intersection is a
+# sliver that the skin's opening (MIN_SKIN_WIDTHS) removes anyway.
+NEAR_COVER_MM = 1e-4
 
 
 def skin_bands(layers: Sequence[Layer], bottom_thickness: float, top_thickness: float):
@@ -96,9 +101,10 @@ def drop_narrow(regions: np.ndarray, min_width: float, grow: float = 0.0) -> np.
     return opened if grow > 0 else elementwise(shapely.intersection, opened, regions)
 
 
-def intersect_regions(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def intersect_regions(a: np.ndarray, b: np.ndarray, near: float = 0.0) -> np.ndarray:
     """a & b elementwise; where one covers the other (prismatic parts: neighbouring layers
-    alike) the answer is the smaller one, found without an overlay."""
+    alike) the answer is the smaller one, found without an overlay. With `near` > 0, one
+    within `near` mm of covering the other counts as covering it (see _IntersectionTable)."""
     out = np.empty(len(a), dtype=object)
     b_inside = same_objects(a, b)  # a repeated layer's region (slicer/repeats.py)
     shapely.prepare(a[~b_inside])
@@ -110,6 +116,18 @@ def intersect_regions(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     a_inside[rest] = shapely.covers(b[rest], a[rest])
     out[a_inside] = a[a_inside]
     rest &= ~a_inside
+    if near > 0 and rest.any():
+        box_a, box_b = shapely.bounds(a), shapely.bounds(b)
+        for x, y, bx, by in ((a, b, box_a, box_b), (b, a, box_b, box_a)):  # y near inside x
+            # only a box inside the other's grown box can be within `near` of covering
+            at = np.flatnonzero(rest & (by[:, :2] >= bx[:, :2] - near).all(axis=1)
+                                & (by[:, 2:] <= bx[:, 2:] + near).all(axis=1))
+            grown = elementwise(shapely.buffer, x[at], near, join_style="mitre",
+                                mitre_limit=2.0)
+            shapely.prepare(grown)
+            inside = at[shapely.covers(grown, y[at])]
+            out[inside] = y[inside]
+            rest[inside] = False
     out[rest] = _overlay(shapely.intersection, a[rest], b[rest])
     return out
 
@@ -148,7 +166,8 @@ class _IntersectionTable:
         span = 1
         while 2 * span <= max_run:
             prev = self.levels[-1]
-            self.levels.append(intersect_regions(prev[:len(prev) - span], prev[span:]))
+            self.levels.append(intersect_regions(prev[:len(prev) - span], prev[span:],
+                                                 near=NEAR_COVER_MM))
             span *= 2
 
     def query(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -159,5 +178,6 @@ class _IntersectionTable:
             at = level == j
             table = self.levels[j]
             # two overlapping runs of 2**j cover lo .. hi; intersection does not mind the overlap
-            out[at] = intersect_regions(table[lo[at]], table[hi[at] - 2 ** j + 1])
+            out[at] = intersect_regions(table[lo[at]], table[hi[at] - 2 ** j + 1],
+                                        near=NEAR_COVER_MM)
         return out

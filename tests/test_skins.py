@@ -196,3 +196,16 @@ def test_overlay_that_geos_refuses_is_redone_on_a_grid():
     assert [g.area for g in out] == pytest.approx([25.0, 16.0])
     assert skins.OVERLAY_GRID in calls  # the big pair went to the grid, the small one did not
     assert calls.count(skins.OVERLAY_GRID) == 1
+
+
+def test_a_region_within_float_noise_of_covering_another_covers_it_in_the_bands():
+    from slicer.skins import NEAR_COVER_MM, intersect_regions
+
+    a = np.array([shapely.box(0, 0, 10, 10)], dtype=object)
+    noisy = np.array([shapely.box(0, 0, 5, 10 + 1e-9)], dtype=object)  # pokes out by 1e-9
+    far = np.array([shapely.box(0, 0, 5, 10 + 10 * NEAR_COVER_MM)], dtype=object)
+    assert intersect_regions(a, noisy, near=NEAR_COVER_MM)[0] is noisy[0]  # no overlay
+    exact = intersect_regions(a, noisy)[0]
+    assert exact is not noisy[0] and exact.bounds[3] == 10  # the overlay clips the noise
+    clipped = intersect_regions(a, far, near=NEAR_COVER_MM)[0]
+    assert clipped is not far[0] and clipped.bounds[3] == 10  # beyond `near`: overlaid
