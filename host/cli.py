@@ -145,5 +145,37 @@ def main() -> None:
         raise SystemExit(code) from None
 
 
+# commands whose process ends without the interpreter's teardown once they are done: nothing
+# of theirs is left open (the G-code file is closed and renamed before `slice` returns), and
+# the finalisation (every module, array and GEOS geometry freed one by one) took ~0.2 s of a
+# 3DBenchy slice's wall time after the work was done
+QUICK_EXIT = frozenset({"slice"})
+
+
+def run() -> None:
+    """The console script and `python -m host.cli`: main(); for a QUICK_EXIT command the
+    process then ends at once (stdout and stderr flushed) with main()'s exit code."""
+    args = sys.argv[1:]
+    if not (args and args[0] in QUICK_EXIT):
+        main()
+        return
+    try:
+        main()
+        code = 0
+    except SystemExit as exc:
+        code = exc.code
+    if code is None:
+        code = 0
+    elif not isinstance(code, int):
+        print(code, file=sys.stderr)
+        code = 1
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe: nothing more can be said on it
+            pass
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    main()
+    run()

@@ -153,3 +153,23 @@ def test_resolve_settings_precedence():
     profile, s = resolve_settings(profile="ultimaker2plus", regions=["z=1:2,delta=0.01"])
     assert profile.machine.filament_diameter == 2.85
     assert s.regions[0].z_min == 1 and s.regions[0].delta == 0.01
+
+
+def test_slice_run_as_a_program_ends_quickly_with_its_output_whole(tmp_path, bracket):
+    """`python -m host.cli slice` skips the interpreter's teardown (host.cli.run): the
+    summary on stdout, the G-code file and the exit codes must all be there as before."""
+    out = tmp_path / "part.gcode"
+    done = subprocess.run([sys.executable, "-m", "host.cli", "slice", bracket, "--uniform",
+                           "-o", out, "--json"], capture_output=True, text=True, cwd=ROOT,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout)
+    text = out.read_text()
+    assert text.count("\n") == summary["gcode_lines"] and text.endswith("\n")
+    assert ";LAYER:0" in text and "M73 P100 R0" in text
+    bad = ROOT / "tests" / "data" / "broken" / "not_an_stl.stl"
+    done = subprocess.run([sys.executable, "-m", "host.cli", "slice", bad, "-o",
+                           tmp_path / "x.gcode"], capture_output=True, text=True, cwd=ROOT,
+                          timeout=120)
+    assert done.returncode == exitcodes.BAD_INPUT and len(done.stderr.splitlines()) == 1
+    assert "not_an_stl.stl" in done.stderr and not (tmp_path / "x.gcode").exists()
