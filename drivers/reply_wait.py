@@ -20,9 +20,10 @@ the session is acted on as before.
 
 The newest line gives the host about one line's time on the wire to answer; a host that wakes
 later than that (a loaded machine) finds every line in flight answered, the link having stood
-idle meanwhile. `ReplyGathering` then looks at every ok for the next BACKOFF_WAKES wake-ups, so
-under load the rate is that of a host that never gathers, and the wake-ups merge when it keeps
-up.
+idle meanwhile. `ReplyGathering` then looks at every ok for the next BACKOFF_WAKES wake-ups,
+twice as many after each late one again (up to MAX_BACKOFF_WAKES), one fewer after each
+gathered wake-up on time: on a loaded machine the host rarely gathers, and keeps the rate of a
+host that never does; on a quiet one the wake-ups merge.
 
 The session carries this out with the tty's VMIN (drivers.serial_link.SerialLink.wake_after):
 Linux reports a tty in non-canonical mode readable to poll only once VMIN bytes wait (when
@@ -40,6 +41,7 @@ if TYPE_CHECKING:
 OK_BYTES = 3  # b"ok\n", the shortest answer a line gets
 MIN_GATHER = 2  # fewer oks than this to wait for merges nothing
 BACKOFF_WAKES = 64  # wake-ups at every ok after one that came too late
+MAX_BACKOFF_WAKES = 4096  # (about 6 s of a job at 700 lines/s)
 
 
 def reply_bytes_certain(proto: MarlinProtocol) -> int:
@@ -61,6 +63,7 @@ class ReplyGathering:
 
     def __init__(self) -> None:
         self.backoff = 0  # wake-ups still to look at every byte
+        self.backoff_wakes = BACKOFF_WAKES  # how long the next back-off lasts
         self.late = 0  # wake-ups that found every line in flight answered (for benches)
 
     def bytes_to_wait(self, proto: MarlinProtocol) -> int:
@@ -71,6 +74,11 @@ class ReplyGathering:
 
     def woke(self, proto: MarlinProtocol, waited: int) -> None:
         """After the replies that gathered were read; `waited`: what bytes_to_wait said."""
-        if waited and not len(proto.window) and proto.job_active:
+        if not waited:
+            return
+        if not len(proto.window) and proto.job_active:
             self.late += 1
-            self.backoff = BACKOFF_WAKES
+            self.backoff = self.backoff_wakes
+            self.backoff_wakes = min(2 * self.backoff_wakes, MAX_BACKOFF_WAKES)
+        elif self.backoff_wakes > BACKOFF_WAKES:
+            self.backoff_wakes -= 1

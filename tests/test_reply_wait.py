@@ -155,7 +155,7 @@ def test_lines_lost_on_the_wire_are_sent_again_while_the_host_gathers(lose):
     assert runs[True]["looks"] < runs[False]["looks"]
 
 
-def test_a_wake_up_that_finds_every_line_answered_turns_gathering_off_for_a_while():
+def test_each_wake_up_that_finds_every_line_answered_turns_gathering_off_longer():
     proto = connected()
     proto.start_job(plain_job(400))
     gathering = ReplyGathering()
@@ -175,7 +175,19 @@ def test_a_wake_up_that_finds_every_line_answered_turns_gathering_off_for_a_whil
     assert gathering.late == 1
     proto.bytes_to_send(1.0)
     assert [gathering.bytes_to_wait(proto) for _ in range(BACKOFF_WAKES)] == [0] * BACKOFF_WAKES
-    assert gathering.bytes_to_wait(proto) == waited
+    waited = gathering.bytes_to_wait(proto)
+    assert waited == (len(proto.window) - 1) * OK_BYTES
+    for _ in range(len(proto.window)):  # late again: twice as long
+        proto.receive_line("ok", 1.0)
+    gathering.woke(proto, waited)
+    proto.bytes_to_send(1.0)
+    assert [gathering.bytes_to_wait(proto) for _ in range(2 * BACKOFF_WAKES)] == \
+        [0] * (2 * BACKOFF_WAKES)
+    waited = gathering.bytes_to_wait(proto)
+    for _ in range(len(proto.window) - 1):  # on time: the next back-off one wake-up shorter
+        proto.receive_line("ok", 1.0)
+    gathering.woke(proto, waited)
+    assert (gathering.late, gathering.backoff_wakes) == (2, 4 * BACKOFF_WAKES - 1)
 
 
 def _wait_for_input(fd: int, count: int) -> None:
