@@ -98,7 +98,9 @@ def drop_narrow(regions: np.ndarray, min_width: float, grow: float = 0.0) -> np.
                          elementwise(shapely.buffer, regions, -r, join_style="mitre",
                                      mitre_limit=2.0),
                          r + grow, join_style="mitre", mitre_limit=2.0)
-    return opened if grow > 0 else elementwise(shapely.intersection, opened, regions)
+    if grow > 0:
+        return opened
+    return intersect_regions(opened, regions, near=NEAR_COVER_MM)
 
 
 def intersect_regions(a: np.ndarray, b: np.ndarray, near: float = 0.0) -> np.ndarray:
