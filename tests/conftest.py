@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import signal
 from pathlib import Path
 
 import pytest
@@ -13,6 +14,14 @@ from hypothesis import settings as hypothesis_settings
 hypothesis_settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True)
 if os.environ.get("CI"):
     hypothesis_settings.load_profile("ci")
+
+# A suite started as a background job (`pytest ... &` from a script, as CI runners and nohup
+# do) inherits SIGINT ignored, and so would every adahost process it starts: an ignored signal
+# stays ignored across exec, and Python then never raises KeyboardInterrupt. The Ctrl-C tests
+# send a real SIGINT, so the suite puts Python's own handler back (a handled signal is reset to
+# the default across exec, which the children's Python turns into its handler again).
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE_STL = ROOT / "examples" / "bracket.stl"
