@@ -185,7 +185,12 @@ def test_cli_simulate_prints_a_device_any_serial_program_can_open(tmp_path):
         port.close()
     finally:
         proc.send_signal(signal.SIGINT)
-        proc.wait(timeout=10)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()  # a simulator that ignored Ctrl-C must not outlive the failed test
+            proc.wait()
+            raise
     assert proc.returncode == 0
 
 
