@@ -136,10 +136,10 @@ class SerialLink:
         except BlockingIOError:
             return
         except OSError as exc:
-            raise ConnectionLost(f"{self.port}: {_read_failure(exc)}") from None
+            raise ConnectionLost(f"{self.port}: {_port_failure(exc)}") from None
         if not data:
             raise ConnectionLost(self._feed_error
-                                 or f"{self.port}: {_read_failure(EOFError(_EOF_TEXT))}")
+                                 or f"{self.port}: {_port_failure(EOFError(_EOF_TEXT))}")
         self.bytes_read += len(data)
         if b"\n" not in data and b"\r" not in data:
             self._pending += data
@@ -166,7 +166,7 @@ class SerialLink:
                 if written < len(data):  # the tty's buffer is full: pyserial waits for room
                     port.write(data[written:])
         except Exception as exc:  # pyserial raises SerialException, OSError or its timeouts
-            raise ConnectionLost(f"{self.port}: write failed: {_reason(exc)}") from None
+            raise ConnectionLost(f"{self.port}: write failed: {_port_failure(exc)}") from None
         self.bytes_written += len(data)
 
     def close(self) -> None:
@@ -194,19 +194,19 @@ class SerialLink:
                     os.write(write_end, data)
         except Exception as exc:  # the port went away under us (USB unplugged)
             if not self._closing.is_set():
-                self._feed_error = f"{self.port}: {_read_failure(exc)}"
+                self._feed_error = f"{self.port}: {_port_failure(exc)}"
         finally:
             os.close(write_end)
 
 
 # What a vanished tty reads as: EOF (pyserial: "device reports readiness to read but returned
-# no data (device disconnected or multiple access on port?)") or, when an ioctl notices first,
-# EIO, ENXIO or ENODEV; the user is told one thing for all of them.
+# no data (device disconnected or multiple access on port?)") or, when an ioctl or a write
+# notices first, EIO, ENXIO or ENODEV; the user is told one thing for all of them.
 _GONE = ("disconnected", "[Errno 5]", "[Errno 6]", "[Errno 19]", "Input/output error",
          "No such device")
 
 
-def _read_failure(exc: BaseException) -> str:
+def _port_failure(exc: BaseException) -> str:
     text = _reason(exc)
     if any(sign in text for sign in _GONE):
         return f"disconnected (the port went away: unplugged or switched off?) [{text}]"

@@ -105,12 +105,13 @@ def assert_stopped_safely(run, gcode, fault: str, words: str | None = None) -> N
     "device reports readiness to read but returned no data (device disconnected or multiple "
     "access on port?)",
     "read failed: [Errno 5] Input/output error",
+    "[Errno 5] Input/output error",  # os.write on a pty whose firmware end is gone
 ])
 def test_a_vanished_port_is_told_as_disconnected_however_it_fails(message):
     import serial
 
-    from drivers.serial_link import _read_failure
+    from drivers.serial_link import _port_failure
 
-    told = _read_failure(serial.SerialException(message))
+    told = _port_failure(serial.SerialException(message))
     assert told.startswith("disconnected (the port went away") and message in told
-    assert _read_failure(serial.SerialException("read failed: parity")) == "read failed: parity"
+    assert _port_failure(serial.SerialException("read failed: parity")) == "read failed: parity"
