@@ -11,7 +11,7 @@ import pytest
 import serial
 
 from drivers.sim.lineproto import numbered
-from sim_helpers import pty_printer, readline, send, send_numbered, until_ok
+from sim_helpers import pty_printer, read_until, readline, send, send_numbered, until_ok
 
 LINE_ERRORS = re.compile(r"Error:(checksum mismatch|Line Number is not Last Line Number\+1|"
                          r"No Checksum with line number), Last Line: 0")
@@ -30,6 +30,9 @@ def test_noise_replays_with_the_same_seed():
     def replies(seed):
         port = serial.serial_for_url(f"sim://marlin2?speedup=500&noise=0.03&seed={seed}",
                                      timeout=5)
+        # lines written while the board boots are eaten by the bootloader, and how many that
+        # is depends on real timing: the replay starts once the banner is over
+        read_until(port, lambda line: line == port.simulator.spec.firmware.banner[-1])
         out = []
         for n in range(1, 30):
             port.write((numbered(n, f"G92 X{n}") + "\n").encode())

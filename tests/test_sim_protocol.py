@@ -6,7 +6,9 @@ import re
 import pytest
 
 from drivers.sim.lineproto import checksum, numbered
+from drivers.sim.options import SimOptions
 from drivers.sim.profiles import MARLIN2, UM2
+from drivers.sim.pty_server import PtyServer
 from sim_helpers import pty_printer, read_until, readline, send, send_numbered, until_ok
 
 TEMP_2DP = r"T:\d+\.\d\d /\d+\.\d\d B:\d+\.\d\d /\d+\.\d\d @:\d+ B@:\d+"
@@ -19,6 +21,20 @@ def test_banner_on_open(profile, fw):
         lines = [readline(port) for _ in fw.banner]
         assert lines[0] == "start"
         assert lines == list(fw.banner)
+
+
+def test_a_client_opening_mid_banner_hears_one_banner():
+    """The server's first look at the port can come late, when the board's power-on banner is
+    half-way down the wire: the client must hear only the banner of the reset its open causes."""
+    server = PtyServer(SimOptions.parse("marlin2", {"speedup": "200"}))  # not started: no thread
+    sim = server.simulator
+    sim.run_until(sim.next_event_time())  # the power-on boot
+    arrivals = [t for t, _ in sim.outbound.lines]
+    assert len(arrivals) == len(MARLIN2.banner) and arrivals[0] < arrivals[-1]
+    server._client_opened(arrivals[0])
+    heard = sim.host_read(arrivals[0] + 3 * sim.boot_time).decode().splitlines()
+    assert heard[:len(MARLIN2.banner)] == list(MARLIN2.banner)
+    assert heard.count(MARLIN2.banner[-1]) == 1 and heard.count("start") == 1
 
 
 def test_m115_marlin2_lists_capabilities():

@@ -138,3 +138,7 @@ class OutboundLink:
 
     def next_arrival(self) -> float:
         return self.lines[0][0] if self.lines else math.inf
+
+    def clear(self) -> None:
+        """Nothing in flight reaches the host (nobody had the port open to hear it)."""
+        self.lines.clear()

@@ -107,17 +107,13 @@ class PtyServer:
                         continue
                     self.connected = False
                     self._pending.clear()
-                    sim.run_until(now)
-                    sim.host_read(now)  # nobody listens: the board's output goes nowhere
+                    sim.discard_output(now)  # nobody listens: the board's output goes nowhere
                     timeout = _IDLE_POLL
                     self._stop.wait(_IDLE_POLL)
                     continue
                 self._hangups = 0
                 if not self.connected:
-                    self.connected = True
-                    sim.host_read(now)  # what the board said before anyone listened is gone
-                    if self.options.reset_on_open:
-                        sim.reset()
+                    self._client_opened(now)
                 if any(ev & select.POLLIN for _, ev in events):
                     data = self._read_master()
                     if data:
@@ -128,6 +124,15 @@ class PtyServer:
                 timeout = min(_MAX_WAIT, self.clock.real_delay(nxt - self.clock.now()))
                 if self._pending:
                     timeout = min(timeout, 0.005)
+
+    def _client_opened(self, now: float) -> None:
+        """A client opened the port: what the board said before is gone, even the end of a
+        banner still in flight (a late first look at a booted board met half its banner, and
+        the client took its last line for the banner of the reset that followed)."""
+        self.connected = True
+        self.simulator.discard_output(now)
+        if self.options.reset_on_open:
+            self.simulator.reset()
 
     def _read_master(self) -> bytes:
         try:

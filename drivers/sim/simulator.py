@@ -105,6 +105,12 @@ class Simulator:
         self.run_until(max(at, self.now))
         return self.outbound.arrived(self.now)
 
+    def discard_output(self, at: float) -> None:
+        """No host listens up to `at`: what the board has said by then is lost, the bytes
+        still in flight included (they would otherwise reach the next client)."""
+        self.run_until(max(at, self.now))
+        self.outbound.clear()
+
     def next_event_time(self) -> float:
         """The next sim time at which anything happens, output reaching the host included."""
         return min(self._next_internal(), self.outbound.next_arrival())
