@@ -10,11 +10,15 @@ from __future__ import annotations
 import os
 import sys
 
-import click
 import typer
 import typer.core
 
 from host import exitcodes
+
+try:  # typer >= 0.29 carries its own copy of click: its usage errors are typer's
+    from typer import TyperException as _UsageError
+except ImportError:  # older typer raises the click package's
+    from click import ClickException as _UsageError
 
 
 class _Commands(typer.core.TyperGroup):
@@ -24,7 +28,7 @@ class _Commands(typer.core.TyperGroup):
     def invoke(self, ctx):
         try:
             return super().invoke(ctx)
-        except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
+        except (typer.Exit, typer.Abort, _UsageError):
             raise
         except Exception as exc:
             if os.environ.get("ADAHOST_DEBUG"):
