@@ -156,9 +156,25 @@ def main() -> None:
 QUICK_EXIT = frozenset({"slice"})
 
 
+def _process_defaults() -> None:
+    """Environment defaults for an adahost process, set before numpy or pydantic is imported
+    (a value the user set is kept).
+
+    OPENBLAS_NUM_THREADS=1: numpy's OpenBLAS starts a pool of one thread per core at import,
+    whose threads spin before they sleep; the slicer never multiplies matrices big enough to
+    share out (its parallel work is per layer, on its own --jobs threads). The pool cost
+    ~35 ms of CPU and more of wall time per `adahost slice` on the 2-core test machine.
+    PYDANTIC_DISABLE_PLUGINS: pydantic scans every installed distribution's entry points
+    for plugins when the first model is built (~10 ms); adahost uses none. Set it to an
+    empty value to have pydantic load its plugins."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
+
+
 def run() -> None:
     """The console script and `python -m host.cli`: main(); for a QUICK_EXIT command the
     process then ends at once (stdout and stderr flushed) with main()'s exit code."""
+    _process_defaults()
     args = sys.argv[1:]
     if not (args and args[0] in QUICK_EXIT):
         main()

@@ -66,3 +66,22 @@ def test_a_command_run_alone_registers_only_its_module():
                           cwd=ROOT, timeout=60, check=True)
     assert "Slice an STL" in done.stdout
     assert done.stdout.split("MODULES")[-1].split() == ["host.cli_slice"]
+
+
+def test_process_defaults_keep_what_the_user_set(monkeypatch):
+    """run() sets one BLAS thread and no pydantic plugin scan, unless the user said otherwise
+    (an empty PYDANTIC_DISABLE_PLUGINS loads the plugins)."""
+    import os
+
+    from host import cli
+
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    monkeypatch.setenv("PYDANTIC_DISABLE_PLUGINS", "")
+    cli._process_defaults()
+    assert os.environ["OPENBLAS_NUM_THREADS"] == "1"
+    assert os.environ["PYDANTIC_DISABLE_PLUGINS"] == ""
+    monkeypatch.delenv("PYDANTIC_DISABLE_PLUGINS")
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "4")
+    cli._process_defaults()
+    assert os.environ["OPENBLAS_NUM_THREADS"] == "4"
+    assert os.environ["PYDANTIC_DISABLE_PLUGINS"] == "__all__"
