@@ -336,14 +336,17 @@ def test_time_budget_is_met_by_the_full_estimate_and_beats_the_paper():
     assert error(result.mesh, result.layers) <= error(paper.mesh, paper.layers) * (1 + TOL)
 
 
-def test_every_price_of_one_pass_is_the_shortest_path_that_price_alone_gives():
-    """slicer.schedule.layer_dag solves many prices at once; each column is the plain
-    Bellman-Ford shortest path at that price, on random resources."""
-    graph = graph_of(part("cone"))
+@pytest.mark.parametrize("name", ["cone", "steps"])
+def test_every_price_of_one_pass_is_the_shortest_path_that_price_alone_gives(name):
+    """slicer.schedule.layer_dag solves many prices at once, segment by segment (the steps'
+    flat faces cut its graph in ten); each column is the plain Bellman-Ford shortest path at
+    that price, on random resources."""
+    graph = graph_of(part(name))
     rng = np.random.default_rng(3)
     resource = rng.uniform(0.5, 2.0, len(graph.cost))
     prices = np.r_[0.0, np.geomspace(1e-3, 10.0, 6)]
     found = graph.solve_many(prices, resource)
+    assert len(graph._dag.bounds) >= (3 if name == "cone" else 11)
     n = len(graph.z)
     for price, solution in zip(prices, found):
         weight = graph.cost + price * resource + graph._tie
@@ -362,28 +365,54 @@ def test_every_price_of_one_pass_is_the_shortest_path_that_price_alone_gives():
         assert np.all(graph.i[solution.edges] == solution.nodes[:-1])
 
 
+def test_the_dag_is_cut_only_where_no_layer_spans_the_node():
+    """layer_dag._cuts: a cut is a node inside no edge (i < c < j), so every path goes through
+    it; the steps' graph has one at each flat face's height."""
+    from slicer.schedule.layer_dag import _cuts
+
+    graph = graph_of(part("steps"))
+    n = len(graph.z)
+    bounds = _cuts(n, graph.i, graph.j)
+    spanned = np.zeros(n, dtype=bool)
+    for a, b in zip(graph.i.tolist(), graph.j.tolist()):
+        spanned[a + 1: b] = True
+    assert bounds[0] == 0 and bounds[-1] == n - 1
+    assert np.array_equal(bounds[1:-1], np.flatnonzero(~spanned[1: n - 1]) + 1)
+    faces = [p.hi for p in graph.portions[:-1]]
+    assert np.allclose(graph.z[bounds[1:-1]], faces)
+
+
 def test_dp_blocks_are_maximal_runs_with_every_predecessor_before_them():
-    """layer_dag._blocks: each run's nodes have their predecessors below its first node (so a
-    run is one vectorised step), and the node after a run has one inside it (runs are as long
-    as can be), on random DAGs and on a part's graph."""
-    from slicer.schedule.layer_dag import _blocks
+    """layer_dag._block_starts: each run's nodes have their predecessors below its first node
+    (so a run is one vectorised step), runs do not cross a segment's end, and the node after a
+    run in its segment has a predecessor inside it (runs are as long as can be), on random
+    DAGs cut at random nodes and on a part's graph."""
+    from slicer.schedule.layer_dag import _block_starts, _cuts
 
     rng = np.random.default_rng(11)
     sizes = rng.integers(2, 40, 300)
-    cases = [np.array([-1] + [int(rng.integers(-1, v)) for v in range(1, size)])
-             for size in sizes]
-    graph = graph_of(part("cone"))
-    graph.solve(0.1, np.ones(len(graph.cost)))
-    dag = graph._dag
-    cases.append(np.where(dag.in_node < dag.n, dag.in_node, -1).max(axis=1))
-    for latest in cases:
-        blocks = _blocks(latest)
-        assert [b.start for b in blocks[1:]] == [b.stop for b in blocks[:-1]]
-        assert blocks[0].start == 1 and blocks[-1].stop == len(latest)
-        for b in blocks:
-            assert latest[b].max() < b.start
-            if b.stop < len(latest):
-                assert latest[b.start: b.stop + 1].max() >= b.start
+    cases = []
+    for size in sizes:
+        latest = np.array([-1] + [int(rng.integers(-1, v)) for v in range(1, size)])
+        inner = np.flatnonzero(rng.random(size) < 0.15)
+        inner = inner[(inner > 0) & (inner < size - 1)]
+        cases.append((latest, np.concatenate(([0], inner, [size - 1]))))
+    graph = graph_of(part("steps"))
+    n = len(graph.z)
+    latest = np.full(n, -1)
+    np.maximum.at(latest, graph.j, graph.i)
+    cases.append((latest, _cuts(n, graph.i, graph.j)))
+    for latest, bounds in cases:
+        starts = _block_starts(latest, bounds).tolist()
+        stops = starts[1:] + [len(latest)]
+        assert starts[0] == 1
+        assert set(bounds[:-1] + 1) <= set(starts)  # every segment starts a run
+        for start, stop in zip(starts, stops):
+            end = bounds[np.searchsorted(bounds, start)]  # the segment's last node
+            assert stop <= end + 1
+            assert latest[start:stop].max() < start
+            if stop <= end:
+                assert latest[start: stop + 1].max() >= start
 
 
 def test_passes_reusing_the_buffers_of_a_wider_pass_give_what_a_fresh_graph_gives():
@@ -429,3 +458,4 @@ def test_the_hull_bound_is_below_every_path_within_a_time_budget():
         found = graph.at_budget(seconds, budget)
         assert found.resource <= budget * (1 + 1e-9)
         assert found.error >= best - 1e-12
+
