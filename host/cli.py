@@ -150,10 +150,11 @@ def main() -> None:
 
 
 # commands whose process ends without the interpreter's teardown once they are done: nothing
-# of theirs is left open (the G-code file is closed and renamed before `slice` returns), and
-# the finalisation (every module, array and GEOS geometry freed one by one) took ~0.2 s of a
-# 3DBenchy slice's wall time after the work was done
-QUICK_EXIT = frozenset({"slice"})
+# of theirs is left open (`slice` closes and renames the G-code file before it returns; `print`
+# has closed the port, the serial log and its temporary G-code, and its threads are daemons),
+# and the finalisation (every module, array and GEOS geometry freed one by one) took ~0.2 s of
+# a 3DBenchy slice's wall time after the work was done, and ~65 ms of CPU after a print
+QUICK_EXIT = frozenset({"slice", "print"})
 
 
 def _process_defaults() -> None:
