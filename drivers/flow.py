@@ -137,6 +137,13 @@ class FlowWindow:
             self._count(line, -1)
         return line
 
+    def retire_run(self, count: int) -> list[SentLine]:
+        """Retire the `count` oldest lines, none of them slow or a query (drivers.ok_runs)."""
+        lines = self._lines
+        run = [lines.popleft() for _ in range(count)]
+        self.bytes -= sum(len(line.wire) for line in run)
+        return run
+
     def retire_through(self, number: int) -> list[SentLine]:
         """Retire every line up to and including `number` (a reply proved they were done)."""
         done = []

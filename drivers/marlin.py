@@ -39,6 +39,7 @@ from drivers.marlin_parse import (clean_command, command_code, escape_for_um2, i
 from drivers.marlin_deadlines import Deadlines, Stall
 from drivers.marlin_sending import Sender
 from drivers.move_time import MoveClock
+from drivers.ok_runs import PlainOkRuns
 from drivers.outbox import Outbox
 from drivers.resend import Decision, ResendPolicy
 from drivers.sent_lines import LineNumbers, Origin, SentLine, Wait
@@ -56,7 +57,7 @@ SILENT_FIRMWARE = frozenset({"um2"})
 _AFTER_FENCE = frozenset({Origin.SAFETY, Origin.FENCE})
 
 
-class MarlinProtocol:
+class MarlinProtocol(PlainOkRuns):
     """Commands from the host and what the printer said are handled here; what goes out next
     is the Sender's (drivers.marlin_sending), when silence matters is Liveness's."""
 

@@ -257,10 +257,13 @@ class PrinterSession:
                 if port_fd in ready or (not ready and link.gathering):
                     # (at a deadline, what gathered is read before silence is acted on)
                     # (the serial log may be switched on at any time: asked per read)
-                    on_line = proto.receive_line if self.serial_log is None and \
-                        not self.log_traffic else self._received
+                    plain = self.serial_log is None and not self.log_traffic
                     try:
-                        link.receive(on_line, time.monotonic())
+                        if plain:
+                            link.receive(proto.receive_line, time.monotonic(),
+                                         proto.receive_oks)
+                        else:
+                            link.receive(self._received, time.monotonic())
                     except ConnectionLost as exc:
                         waiter.forget(port_fd)
                         self._lose(str(exc))

@@ -126,9 +126,10 @@ class SerialLink:
             return
         self._vmin = count
 
-    def receive(self, on_line: Callable[[str, float], None], now: float) -> None:
+    def receive(self, on_line: Callable[[str, float], None], now: float,
+                on_oks: Callable[[int, float], None] | None = None) -> None:
         """Read what has arrived (by `now`) and call `on_line(text, now)` for each complete
-        line.
+        line; a read of nothing but `ok` lines goes to `on_oks(count, now)` instead, if given.
 
         Raises ConnectionLost when the port is gone (end of file, or an error reading it)."""
         try:
@@ -141,6 +142,11 @@ class SerialLink:
             raise ConnectionLost(self._feed_error
                                  or f"{self.port}: {_port_failure(EOFError(_EOF_TEXT))}")
         self.bytes_read += len(data)
+        if on_oks is not None and not self._pending and data.endswith(b"ok\n"):
+            count = data.count(b"ok\n")
+            if 3 * count == len(data):  # (occurrences of it cannot overlap)
+                on_oks(count, now)
+                return
         if b"\n" not in data and b"\r" not in data:
             self._pending += data
             return
