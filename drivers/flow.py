@@ -95,8 +95,9 @@ class FlowWindow:
         """
         if not self._lines:
             return True
-        if self.rule == "conservative" and len(self._lines) >= self.command_buffer:
-            return False
+        if self.rule == "conservative":  # (every byte in flight counts: no call to ask)
+            return len(self._lines) < self.command_buffer and (
+                self.bytes + wire_length + self.ghost_bytes + PROBE_RESERVE < self.rx_buffer)
         return self._ring_cost(wire_length) + self.ghost_bytes + PROBE_RESERVE < self.rx_buffer
 
     def can_ever_take(self, wire_length: int) -> bool:

@@ -58,6 +58,17 @@ class Deadlines:
 
     def next_deadline(self, state: State) -> float | None:
         """The earliest of the stall deadline and the next poll: when to call poll()."""
+        window, live = self.window, self.liveness
+        if (state is State.PRINTING and len(window) and not window.has_slow_or_query()
+                and live.ok_gap is not None and not self.outbox and self.sender.moves is None):
+            # plain streaming (once per wake-up): quick lines only, no M105 of ours in flight
+            # or queued, no move clock; what stall_deadline and next_poll give then
+            return min(live.last_progress + min(live.timeout, live.early_probe_after()),
+                       live.next_poll())
+        return self.deadline_by_parts(state)
+
+    def deadline_by_parts(self, state: State) -> float | None:
+        """next_deadline worked out in full, in any state (its shortcut must agree)."""
         stall = self.stall_deadline(state)
         poll = self.next_poll() if state in POLLING_STATES else None
         if stall is None or poll is None:

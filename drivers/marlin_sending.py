@@ -40,9 +40,9 @@ class Sender:
         numbers = self.numbers
         if numbers.cursor < numbers.next:
             return numbers.ring.get(numbers.cursor)
-        first = self.outbox.first()
-        if first is not None:
-            return numbers.build(first[0], first[1])
+        if self.outbox:
+            command, origin = self.outbox.first()
+            return numbers.build(command, origin)
         if job is None or job.paused or job.cancelling:
             return None
         if job.pending is None:

@@ -91,11 +91,19 @@ class PrintJob:
     def lines_confirmed(self) -> int:
         return self.tracker.lines_confirmed if self.tracker is not None else 0
 
-    def confirmed(self, line: SentLine, now: float) -> None:
-        new_layer = self.tracker.confirmed(line)
-        if new_layer or now - self._progress_at >= PROGRESS_INTERVAL_S:
+    def confirmed(self, lines: list[SentLine], now: float) -> None:
+        """Job lines the firmware confirmed, oldest first (those of one wake-up together)."""
+        tracker = self.tracker
+        for line in lines:
+            # a plain move carries no marker and no M73: only its number counts, taken below
+            if (line.markers or line.command[:1] in "Mm") and tracker.confirmed(line):
+                self._progress_at = now  # a new layer, reported at its own line
+                self._report(tracker.snapshot(now))
+        if lines[-1].source_index is not None:
+            tracker.lines_confirmed = lines[-1].source_index
+        if now - self._progress_at >= PROGRESS_INTERVAL_S:
             self._progress_at = now
-            self._report(self.tracker.snapshot(now))
+            self._report(tracker.snapshot(now))
 
     def ended(self, event: JobEnded, now: float) -> JobOutcome:
         """The outcome of the protocol's end of the job (the last progress reported first)."""

@@ -248,13 +248,19 @@ class PrinterSession:
                 gather = gathering.bytes_to_wait(proto)
                 link.wake_after(gather)
                 ready = waiter.wait(wait if wait > 0 else 0)
+                port_ready = wake_ready = False
+                for fd, _ in ready:
+                    if fd == port_fd:
+                        port_ready = True
+                    else:
+                        wake_ready = True
                 # calls first: one handed over before this read (an M112 put on the wire by
                 # the caller) must reach the protocol before the firmware's answer to it does
-                if (wake_fd in ready or (ready and self._calls)) and self._take_calls():
+                if (wake_ready or (port_ready and self._calls)) and self._take_calls():
                     proto.connection_lost("the session was closed")
                     self._dispatch(proto.events(), time.monotonic())
                     return
-                if port_fd in ready or (not ready and link.gathering):
+                if port_ready or (not ready and link.gathering):
                     # (at a deadline, what gathered is read before silence is acted on)
                     # (the serial log may be switched on at any time: asked per read)
                     plain = self.serial_log is None and not self.log_traffic
@@ -323,11 +329,17 @@ class PrinterSession:
 
     def _dispatch(self, events: list, now: float) -> None:
         job = self._job
+        tracked = job is not None and job.tracker is not None
+        confirmed = []  # the job's lines, handed over together (in order, before what follows)
         for event in events:
+            if type(event) is Confirmed:  # nearly every event: one per line
+                if tracked and event.line.origin is Origin.JOB:
+                    confirmed.append(event.line)
+                continue
+            if confirmed:
+                job.confirmed(confirmed, now)
+                confirmed = []
             match event:
-                case Confirmed(line=line):
-                    if job is not None and job.tracker is not None and line.origin is Origin.JOB:
-                        job.confirmed(line, now)
                 case Temperatures():
                     self._temperatures(event)
                 case Message(text=text, level=level):
@@ -340,6 +352,8 @@ class PrinterSession:
                     self._on_ready(event)
                 case JobEnded() if job is not None:
                     self._end(job, job.ended(event, now))
+        if confirmed:
+            job.confirmed(confirmed, now)
 
     def _on_ready(self, ready: Ready) -> None:
         if "ultimaker2" in ready.firmware_name.lower():
@@ -407,11 +421,12 @@ class _Waiter:
             for fd in fds:
                 self._selector.register(fd, selectors.EVENT_READ)
 
-    def wait(self, timeout: float) -> list[int]:
-        """The descriptors readable within `timeout` seconds (waiting that long at most)."""
+    def wait(self, timeout: float) -> list[tuple[int, int]]:
+        """(descriptor, events) of those readable within `timeout` seconds (waiting that long
+        at most); epoll's own list, as it comes."""
         if self._epoll is not None:
-            return [fd for fd, _ in self._epoll.poll(timeout)]
-        return [key.fd for key, _ in self._selector.select(timeout)]
+            return self._epoll.poll(timeout)
+        return [(key.fd, events) for key, events in self._selector.select(timeout)]
 
     def forget(self, fd: int) -> None:
         if self._epoll is not None:

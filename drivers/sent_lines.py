@@ -76,17 +76,18 @@ class SentRing:
 
     def __init__(self, size: int = 1024) -> None:
         self.size = size
-        self._lines: dict[int, SentLine] = {}
+        # slot number % size: a new line overwrites the one `size` lines older, no dict churn
+        self._lines: list[SentLine | None] = [None] * size
 
     def add(self, line: SentLine) -> None:
-        self._lines[line.number] = line
-        self._lines.pop(line.number - self.size, None)
+        self._lines[line.number % self.size] = line
 
     def get(self, number: int) -> SentLine | None:
-        return self._lines.get(number)
+        line = self._lines[number % self.size]
+        return line if line is not None and line.number == number else None
 
     def clear(self) -> None:
-        self._lines.clear()
+        self._lines = [None] * self.size
 
 
 class LineNumbers:

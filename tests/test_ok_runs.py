@@ -1,8 +1,10 @@
 """A run of plain oks taken at once (drivers/ok_runs.py) is the same as the oks fed to
 receive_line one by one: the same bytes go out at the same moments, the same events come out,
 and the protocol ends in the same state, through plain streaming, lost lines and resends,
-slow commands, temperature polls, commands of the user's and a cancel. Scripted firmware
-(tests/marlin_model.py), no threads, no sleeps."""
+slow commands, temperature polls, commands of the user's and a cancel. On the way, the
+deadline's shortcut for plain streaming (Deadlines.next_deadline) agrees with the deadline
+worked out in full at every step. Scripted firmware (tests/marlin_model.py), no threads, no
+sleeps."""
 from __future__ import annotations
 
 import pytest
@@ -42,6 +44,8 @@ def run(lines: list[str], runs: bool, lose=frozenset(), steer=None, **options) -
         if not proto.job_active:
             return {"trace": trace, "state": state(proto), "firmware": firmware}
         deadline = proto.next_deadline() or float("inf")
+        # the shortcut for plain streaming gives what the parts give
+        assert proto.next_deadline() == proto.deadlines.deadline_by_parts(proto.state)
         wanted = max(1, reply_bytes_certain(proto))
         while len(tty) < wanted and now < deadline:
             step += 1
