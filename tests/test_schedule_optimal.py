@@ -459,3 +459,20 @@ def test_the_hull_bound_is_below_every_path_within_a_time_budget():
         assert found.resource <= budget * (1 + 1e-9)
         assert found.error >= best - 1e-12
 
+
+@pytest.mark.parametrize("name", ["sphere", "cone", "torus", "steps"])
+def test_the_count_price_estimate_puts_the_first_pass_about_the_count(name):
+    """slicer.schedule.count_price: the first pass's prices, 0.91-1.03 of the estimate, hold
+    the paper's layer count between them (a price there gives at least as many layers, the
+    other end at most as many), so the search usually ends after that pass."""
+    from slicer.schedule.adaptive import paper_layers
+    from slicer.schedule.count_price import count_price
+
+    mesh = part(name)
+    portions, probes, *_ = schedule_portions(mesh, SliceSettings(strategy="optimal"))
+    reference = paper_layers(portions, probes)
+    graph = LayerGraph(mesh, portions, probes, reference)
+    near = count_price(graph.z, graph._g, graph._node_owner, portions, len(reference))
+    assert near is not None and near > 0
+    low, high = graph.solve_many([0.91 * near, 1.03 * near], np.ones(len(graph.cost)))
+    assert low.count >= len(reference) >= high.count

@@ -34,12 +34,14 @@ from slicer.errors import SliceError
 from slicer.layers import Layer
 from slicer.schedule.adaptive import TOL, Portion
 from slicer.schedule.candidates import allowed, candidates, edges, with_reference
+from slicer.schedule.count_price import count_price
 from slicer.schedule.probe import Probes
 from slicer.schedule.staircase_cost import layer_costs, slope_area
 
 _MAX_STEPS = 60  # price search passes; each finds a new hull vertex, so far fewer are used
 SPREAD = 8  # prices per pass of the search (one pass costs about the same for 1 or 16)
 FIRST = SPREAD - 2  # prices about the first guess (half an octave apart), with 0 and "big"
+NEAR = 10  # prices about a layer count's estimated price (see LayerGraph._ends)
 
 
 class Budget(NamedTuple):  # not a frozen dataclass: see tolerance.Criteria
@@ -85,6 +87,7 @@ class LayerGraph:
         self.i, self.j = i[keep], j[keep]
         self.owner = owner[self.i]
         g = slope_area(mesh).at(z)
+        self._g, self._node_owner = g, owner  # for count_price's first guess
         self.cost = layer_costs(g, z, self.i, self.j, merged)
         self.thick = z[self.j] - z[self.i]
         self.keys = self.i * len(z) + self.j  # sorted: by i, then j
@@ -184,7 +187,9 @@ class LayerGraph:
             return s.resource <= budget * (1 + TOL)
 
         guess = self._guess(resource, budget=budget)
-        lo, hi, others = self._ends(resource, guess)  # least error / least resource
+        near = count_price(self.z, self._g, self._node_owner, self.portions,
+                           budget) if counting else None
+        lo, hi, others = self._ends(resource, guess, near)  # least error / least resource
         if fits(lo):
             return lo
         if not fits(hi):
@@ -300,12 +305,17 @@ class LayerGraph:
             return error ** 2 / (ref_error * ref_resource) if error > 0 else None
         return ref_error * ref_resource / budget ** 2 if budget and budget > 0 else None
 
-    def _ends(self, resource: np.ndarray, guess: float | None
+    def _ends(self, resource: np.ndarray, guess: float | None, near: float | None = None
               ) -> tuple[Solution, Solution, list[Solution]]:
         """The solutions at price 0 (least error) and at a price beyond any error (least
-        resource), and, in the same pass, at prices about the guess (or spread over all)."""
+        resource), and, in the same pass, at prices about the guess (or spread over all), or
+        closely about `near`, a layer count's estimated price (slicer.schedule.count_price:
+        its windows lie at 0.93-1.02 of it, so a pass of NEAR prices 1.3 % apart over
+        0.91-1.03 of it usually holds the count and ends the search)."""
         big = self._big_price(resource)
-        if guess is not None and 0 < guess < big:
+        if near is not None and 0 < near < big:
+            spread = near * np.geomspace(0.91, 1.03, NEAR)
+        elif guess is not None and 0 < guess < big:
             spread = guess * 2.0 ** ((np.arange(FIRST) - (FIRST - 1) / 2) / 2)
         else:
             spread = np.geomspace(big * 1e-12, big, SPREAD)[1:-1]
