@@ -90,11 +90,13 @@ class LayerDag:
         """A per-edge array laid out as the padded incoming lists (rows, width)."""
         return np.append(values, missing)[self.in_edge]
 
-    def shortest(self, cost: np.ndarray, resource: np.ndarray, prices: np.ndarray
+    def shortest(self, cost: np.ndarray, resource: np.ndarray | None, prices: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:
         """(distance from node 0, last edge of a shortest path) per node and price, for edge
         weights cost + price x resource given padded (`padded`: cost with inf for the missing
-        edges, resource with 0); unreachable nodes have distance inf."""
+        edges, resource with 0; None: 1 for every edge, the layer count, whose weights are
+        cost + price, the very floats of cost + price x 1); unreachable nodes have distance
+        inf."""
         # one (rows, width, prices) buffer holds the weights, then in each step's rows the
         # sums with the predecessors' distances: the predecessors are recovered from the very
         # sums the loop took its minimum of, without gathering them again
@@ -102,8 +104,11 @@ class LayerDag:
         sums, dist, steps = self._buffers(count)
         if dist.shape[1] > count:  # spare columns of a wider earlier pass: the last price again
             prices = np.concatenate((prices, np.repeat(prices[-1:], dist.shape[1] - count)))
-        np.multiply(resource[:, :, None], prices[None, None, :], out=sums)
-        sums += cost[:, :, None]
+        if resource is None:
+            np.add(cost[:, :, None], prices[None, None, :], out=sums)
+        else:
+            np.multiply(resource[:, :, None], prices[None, None, :], out=sums)
+            sums += cost[:, :, None]
         take, add, least = dist.take, np.add, np.minimum.reduce
         for rows, preds, out in steps:
             add(rows, take(preds, 0), rows)

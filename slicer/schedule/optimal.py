@@ -113,7 +113,9 @@ class LayerGraph:
             self._dag = LayerDag(len(self.z), self.i, self.j)
             self._padded_cost = self._dag.padded(self.cost + self._tie, np.inf)
         if self._padded_for is not resource:  # the search asks one resource many times
-            self._padded_for, self._padded_resource = resource, self._dag.padded(resource, 0.0)
+            unit = bool(np.all(resource == 1.0))  # the layer count: weights cost + price
+            self._padded_for = resource
+            self._padded_resource = None if unit else self._dag.padded(resource, 0.0)
         prices = np.asarray(prices, dtype=float)
         dist, last = self._dag.shortest(self._padded_cost, self._padded_resource, prices)
         if not np.isfinite(dist[-1, 0]):
