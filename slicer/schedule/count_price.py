@@ -25,6 +25,7 @@ from slicer.schedule.adaptive import TOL, Portion
 
 GRID = 16  # prices per round (log-spaced), ROUNDS rounds: a bracket of 1e8 ends 0.5 % wide
 ROUNDS = 3
+_STEPS = np.linspace(0.0, 1.0, GRID)
 
 
 def count_price(z: np.ndarray, g: np.ndarray, owner: np.ndarray, portions: list[Portion],
@@ -66,7 +67,7 @@ def count_price(z: np.ndarray, g: np.ndarray, owner: np.ndarray, portions: list[
     if not ends[1] <= budget < ends[0]:
         return None
     for _ in range(ROUNDS):
-        prices = np.geomspace(low, high, GRID)
+        prices = low * (high / low) ** _STEPS  # log-spaced (np.geomspace: ~10x the calls)
         over = counts(prices) > budget  # True up to the budget's price, then False
         k = int(np.count_nonzero(over))  # prices[k - 1] gives more layers, prices[k] not
         low, high = prices[max(k - 1, 0)], prices[min(k, GRID - 1)]

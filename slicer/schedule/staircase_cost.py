@@ -97,11 +97,14 @@ class SlopeArea:
     def at(self, zs) -> np.ndarray:
         """G at each height of `zs` (any order)."""
         zs = np.asarray(zs, dtype=float)
-        order = np.argsort(zs)
-        q = zs[order]
+        ordered = bool(np.all(zs[1:] >= zs[:-1]))  # the candidates come sorted
+        order = None if ordered else np.argsort(zs)
+        q = zs if ordered else zs[order]
         u = q - self._origin
         c0, c1, c2 = self._sums[:, np.searchsorted(self._heights, q, side="left")]
         out = c0 + u * (c1 + u * c2) + self._short_part(q)
+        if ordered:
+            return out
         result = np.empty_like(out)
         result[order] = out
         return result
