@@ -35,13 +35,14 @@ from slicer.layers import Layer
 from slicer.schedule.adaptive import TOL, Portion
 from slicer.schedule.candidates import allowed, candidates, edges, with_reference
 from slicer.schedule.count_price import count_price
+from slicer.schedule.price_search import SPREAD, Solution, aimed_prices, narrowed
 from slicer.schedule.probe import Probes
 from slicer.schedule.staircase_cost import layer_costs, slope_area
 
 _MAX_STEPS = 60  # price search passes; each finds a new hull vertex, so far fewer are used
-SPREAD = 8  # prices per pass of the search (one pass costs about the same for 1 or 16)
 FIRST = SPREAD - 2  # prices about the first guess (half an octave apart), with 0 and "big"
 NEAR = 10  # prices about a layer count's estimated price (see LayerGraph._ends)
+_NEAR = np.geomspace(0.91, 1.03, NEAR)
 
 
 class Budget(NamedTuple):  # not a frozen dataclass: see tolerance.Criteria
@@ -51,24 +52,6 @@ class Budget(NamedTuple):  # not a frozen dataclass: see tolerance.Criteria
     time_s: float | None = None  # with a layer_time model: seconds the layers may take
     max_cusp: float | None = None  # mm: every layer's cusp (t x steepest |n_z|) under this
     max_error: float | None = None  # mm³: the fewest layers whose staircase error is below
-
-
-class Solution:
-    """A path bottom to top: its edges, error (mm³), resource (layer count or seconds), layer
-    count and the Lagrangian price it is optimal at (error per unit of resource); its nodes
-    are listed when first asked (the search weighs most solutions by their totals alone)."""
-
-    def __init__(self, error: float, resource: float, count: int, price: float,
-                 nodes_of: Callable[[np.ndarray], np.ndarray], edges: np.ndarray):
-        self.error, self.resource, self.count, self.price = error, resource, count, price
-        self.edges, self._nodes_of = edges, nodes_of
-        self._nodes = None
-
-    @property
-    def nodes(self) -> np.ndarray:  # node indices bottom to top
-        if self._nodes is None:
-            self._nodes = self._nodes_of(self.edges)
-        return self._nodes
 
 
 class LayerGraph:
@@ -121,17 +104,10 @@ class LayerGraph:
         if not np.isfinite(dist[-1, 0]):
             raise SliceError("no schedule meets the limits: the thickness range, tolerance "
                              "regions or cusp target leave a stretch of the part unlayered")
-        out = []
-        for k, price in enumerate(prices.tolist()):
-            edges = self._dag.path(last[:, k])
-            out.append(self._solution(float(self.cost[edges].sum()),
-                                      float(resource[edges].sum()), len(edges), price,
-                                      edges=edges))
-        return out
-
-    def _solution(self, error: float, resource: float, count: int, price: float = 0.0,
-                  edges: np.ndarray | None = None) -> Solution:
-        return Solution(error, resource, count, price, self._nodes_of, edges)
+        path = self._dag.path
+        return [Solution(price, self.cost, resource, self._nodes_of,
+                         trace=lambda k=k: path(last[:, k]))
+                for k, price in enumerate(prices.tolist())]
 
     def _nodes_of(self, edges: np.ndarray) -> np.ndarray:
         return np.concatenate((self.i[edges[:1]], self.j[edges]))
@@ -140,8 +116,7 @@ class LayerGraph:
         edge = self._edge_of(nodes[:-1], nodes[1:])
         if edge is None:
             return None
-        solution = self._solution(float(self.cost[edge].sum()), float(resource[edge].sum()),
-                                  len(edge), edges=edge)
+        solution = Solution(0.0, self.cost, resource, self._nodes_of, edges=edge)
         solution._nodes = nodes
         return solution
 
@@ -196,7 +171,7 @@ class LayerGraph:
             return lo
         if not fits(hi):
             return hi
-        lo, hi = _narrowed(lo, hi, others, fits)
+        lo, hi = narrowed(lo, hi, others, fits)
         exact = (lambda s: abs(s.resource - budget) < 0.5) if counting else None
         lo, hi = self._search(resource, lo, hi, fits, exact, aim=("resource", budget))
         if counting and hi.resource < budget - 0.5:  # a count inside a hull segment
@@ -218,7 +193,7 @@ class LayerGraph:
             return lo.error
         if not fits(hi):
             return float("inf")
-        lo, hi = self._search(resource, *_narrowed(lo, hi, others, fits), fits,
+        lo, hi = self._search(resource, *narrowed(lo, hi, others, fits), fits,
                               aim=("resource", budget))
         if lo.resource - hi.resource <= 0:
             return hi.error
@@ -285,7 +260,7 @@ class LayerGraph:
         lo, hi, others = self._ends(resource, self._guess(resource, error=max_error))
         if too_coarse(lo) or not too_coarse(hi):
             return lo if too_coarse(lo) else hi
-        lo, hi = _narrowed(lo, hi, others, too_coarse)
+        lo, hi = narrowed(lo, hi, others, too_coarse)
         return self._search(resource, lo, hi, too_coarse, aim=("error", max_error))[0]
 
     def _big_price(self, resource: np.ndarray) -> float:
@@ -316,7 +291,7 @@ class LayerGraph:
         0.91-1.03 of it usually holds the count and ends the search)."""
         big = self._big_price(resource)
         if near is not None and 0 < near < big:
-            spread = near * np.geomspace(0.91, 1.03, NEAR)
+            spread = near * _NEAR
         elif guess is not None and 0 < guess < big:
             spread = guess * 2.0 ** ((np.arange(FIRST) - (FIRST - 1) / 2) / 2)
         else:
@@ -339,70 +314,14 @@ class LayerGraph:
             if done is not None and done(hi):
                 break
             price = (hi.error - lo.error) / (lo.resource - hi.resource)
-            sols = self.solve_many(np.concatenate(([price], _aimed(lo, hi, price, aim))), resource)
+            sols = self.solve_many(np.concatenate(([price], aimed_prices(lo, hi, price, aim))), resource)
             mid = sols[0]
             bound = hi.error + price * hi.resource
             value = mid.error + price * mid.resource
             if value >= bound - 1e-9 * max(abs(bound), 1e-9) - self._tie * (mid.count + 1):
                 break  # lo and hi are neighbours on the hull
-            lo, hi = _narrowed(lo, hi, sols, goes_high)
+            lo, hi = narrowed(lo, hi, sols, goes_high)
         return lo, hi
-
-
-def _aimed(lo: Solution, hi: Solution, tie: float, aim: tuple[str, float] | None
-           ) -> np.ndarray:
-    """SPREAD - 1 prices strictly between lo's and hi's, clustered where the aimed value
-    is expected (log price linear in its log between the two), else spread evenly."""
-    low = lo.price if lo.price > 0 else tie * 1e-3
-    high = min(hi.price, tie * 1e3)
-    if not high > low:
-        return np.zeros(0)
-    centre = np.sqrt(low * high)
-    if aim is not None:
-        centre = _interpolated(lo, hi, aim, centre, tie)
-        centre = min(max(centre, low), high)
-    # about the centre, over a tenth of the bracket (at most +-5 %): the search's later
-    # passes have the tie price to make progress with, these are to land on the budget
-    width = min(0.1 * np.log(high / low), 0.05)
-    prices = centre * np.exp(width * np.linspace(-1, 1, SPREAD - 1))
-    return prices[(prices > low) & (prices < high)]
-
-
-def _interpolated(lo: Solution, hi: Solution, aim: tuple[str, float], default: float,
-                  tie: float) -> float:
-    """The price where the aimed value is expected: price ~ value^-k through lo and hi when
-    both prices make a plausible k (staircase error ~ 1 / layers: k = 2 for the resource,
-    k = 2 for the error too), else k = 2 from the one nearer the target (the other may be
-    the price beyond any error, or 0)."""
-    name, target = aim
-    a, b = getattr(lo, name), getattr(hi, name)
-    if not min(a, b, target) > 0 or a == b:
-        return default
-    if lo.price > 0 and hi.price > 0:
-        k = np.log(hi.price / lo.price) / abs(np.log(a / b))
-        if 0.5 <= k <= 8:
-            t = np.log(target / a) / np.log(b / a)
-            return lo.price * (hi.price / lo.price) ** t
-    usable = [s for s in (lo, hi) if tie * 1e-3 < s.price < tie * 1e3]
-    if not usable:
-        return default
-    near = min(usable, key=lambda s: abs(np.log(target / getattr(s, name))))
-    value = getattr(near, name)
-    sign = 1.0 if name == "resource" else -1.0  # more resource, lower price; more error, higher
-    return near.price * (value / target) ** (2.0 * sign)
-
-
-def _narrowed(lo: Solution, hi: Solution, sols: list[Solution],
-              goes_high: Callable[[Solution], bool]) -> tuple[Solution, Solution]:
-    """The bracket (lo, hi) tightened by other hull solutions: the high side's one with the
-    most resource, the low side's with the least."""
-    for s in sols:
-        if goes_high(s):
-            if s.resource > hi.resource:
-                hi = s
-        elif s.resource < lo.resource:
-            lo = s
-    return lo, hi
 
 
 def optimal_layers(mesh, portions: list[Portion], probes: Probes, budget: Budget,
