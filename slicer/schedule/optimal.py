@@ -149,12 +149,11 @@ class LayerGraph:
         return None
 
     def layers(self, solution: Solution) -> list[Layer]:
-        out = []
-        for e in solution.edges:
-            p = self.portions[self.owner[e]]
-            out.append(Layer(float(self.z[self.i[e]]), float(self.z[self.j[e]]),
-                             p.fixed or "optimal"))
-        return out
+        edges = solution.edges
+        reasons = [p.fixed or "optimal" for p in self.portions]
+        return [Layer(bottom, top, reasons[k]) for bottom, top, k in
+                zip(self.z[self.i[edges]].tolist(), self.z[self.j[edges]].tolist(),
+                    self.owner[edges].tolist())]
 
     def at_budget(self, resource: np.ndarray, budget: float, counting: bool = False
                   ) -> Solution:
