@@ -23,6 +23,7 @@ import numpy as np
 import shapely
 
 from slicer import moves as mv
+from slicer.distinct import sorted_distinct
 from slicer.infill import raster
 from slicer.paths import LayerPaths
 from slicer.supports import empty_regions, robust_overlay
@@ -87,7 +88,7 @@ def plan_bridges(overhang: np.ndarray, sections: np.ndarray, skin_area: np.ndarr
     skin = elementwise(_intersection, reach, np.asarray(skin_area, dtype=object)[layer])
     lines = raster(skin, angles, w, 0.5 * w)
     air_out, skin_out = empty_regions(n), empty_regions(n)
-    for i in np.unique(layer):
+    for i in sorted_distinct(layer):
         at = layer == i
         air_out[i] = shapely.union_all(pieces[at])
         skin_out[i] = shapely.union_all(skin[at])

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 import shapely
 
+from slicer.distinct import sorted_distinct
 from slicer.settings import SliceSettings
 from slicer.workers import elementwise
 
@@ -68,7 +69,7 @@ def raster(regions: Sequence, angles: Sequence[float], spacing: float,
     seg, layer = seg[keep], layer[keep]
     seg, layer = _zigzag(seg, layer, along, normal, spacing)
     bounds = np.searchsorted(layer, np.arange(n + 1))
-    for i in np.unique(layer):
+    for i in sorted_distinct(layer):
         out[i] = seg[bounds[i]:bounds[i + 1]]
     return out
 
@@ -113,7 +114,7 @@ def _crossing_spans(geoms, filled, along, normal, spacing):
     point = _segment_crossings(p1, p2, q1, q2)
     outside |= ~(_in_box(point, p1, p2) & _in_box(point, q1, q2))
     if outside.any():
-        rest[np.unique(layer[outside])] = True
+        rest[sorted_distinct(layer[outside])] = True
         keep = ~rest[layer]
         point, layer, k = point[keep], layer[keep], k[keep]
     u = np.einsum("pj,pj->p", point, along[layer])
@@ -153,7 +154,7 @@ def _clipped_lines(geoms, which, along, normal, spacing):
     lines, line_layer = _scan_lines(geoms, which, along, normal, spacing)
     if len(lines) == 0:
         return np.zeros((0, 2, 2)), np.zeros(0, dtype=np.int64)
-    present = np.unique(line_layer)
+    present = sorted_distinct(line_layer)
     grids = shapely.multilinestrings(lines, indices=np.searchsorted(present, line_layer))
     clipped = elementwise(shapely.intersection, grids, geoms[present])
     parts, part_grid = shapely.get_parts(clipped, return_index=True)

@@ -20,6 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from slicer.distinct import sorted_distinct
 from slicer.errors import MeshError
 
 
@@ -212,7 +213,7 @@ def fill_small_holes(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, in
     n = np.int64(n_vertices)
     forward, backward = u * n + v, v * n + u
     # boundary: a directed edge whose reverse is not used (counts, for repeated edges)
-    fwd_keys = np.unique(forward)
+    fwd_keys = sorted_distinct(forward)
     rev_pos = np.searchsorted(fwd_keys, backward)
     rev_pos = np.minimum(rev_pos, len(fwd_keys) - 1)
     has_reverse = fwd_keys[rev_pos] == backward
@@ -220,7 +221,7 @@ def fill_small_holes(faces: np.ndarray, n_vertices: int) -> tuple[np.ndarray, in
     if not boundary.any():
         return faces, 0
     start, end = u[boundary], v[boundary]
-    if len(np.unique(start)) != len(start):
+    if len(sorted_distinct(start)) != len(start):
         return faces, 0  # boundary loops that touch: not a simple missing facet
     step = dict(zip(start.tolist(), end.tolist()))
     added: list[list[int]] = []

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
+from slicer.distinct import sorted_distinct
 from slicer.moves import WALL_INNER, WALL_OUTER
 from slicer.paths import Loop
 from slicer.repeats import repeated_layers
@@ -215,7 +216,7 @@ def _group_multipolygons(parts: np.ndarray, group: np.ndarray, n: int) -> list:
     polys, poly_group = polys[order], poly_group[order]
     out = [shapely.MultiPolygon()] * n
     if len(polys):
-        present = np.unique(poly_group)
+        present = sorted_distinct(poly_group)
         multis = shapely.multipolygons(polys, indices=np.searchsorted(present, poly_group))
         for g, multi in zip(present, multis):
             out[g] = multi

@@ -20,6 +20,7 @@ from collections.abc import Sequence
 import numpy as np
 import shapely
 
+from slicer.distinct import sorted_distinct
 from slicer.layers import Layer
 from slicer.repeats import same_objects
 from slicer.workers import elementwise
@@ -176,7 +177,7 @@ class _IntersectionTable:
         """Intersection of regions lo .. hi (inclusive, hi >= lo) for each pair, vectorised."""
         out = np.empty(len(lo), dtype=object)
         level = np.floor(np.log2(hi - lo + 1)).astype(np.int64)
-        for j in np.unique(level):
+        for j in sorted_distinct(level):
             at = level == j
             table = self.levels[j]
             # two overlapping runs of 2**j cover lo .. hi; intersection does not mind the overlap

@@ -23,6 +23,7 @@ from collections.abc import Sequence
 import numpy as np
 import shapely
 
+from slicer.distinct import sorted_distinct
 from slicer.workers import elementwise
 
 THIN_OPENING = 0.25  # line widths: the outer centre region loses what is narrower than twice it
@@ -212,7 +213,7 @@ def plan_thin_walls(thin_per_layer: Sequence, narrowest: float, line_width: floa
         lines[ok_layer[k]].append(xy)
         widths[ok_layer[k]].append(float(width[k]))
     too_thin = [shapely.MultiPolygon()] * n
-    for k in np.unique(bad_layer):
+    for k in sorted_distinct(bad_layer):
         too_thin[k] = shapely.MultiPolygon(list(bad[bad_layer == k]))
     return lines, [np.asarray(w, float) for w in widths], too_thin
 

@@ -37,6 +37,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from slicer.distinct import sorted_distinct
 from slicer.schedule.probe import Probes
 from slicer.layers import Layer
 from slicer.schedule.tolerance import Limits
@@ -131,7 +132,7 @@ def paper_layers(portions: list[Portion], probes: Probes) -> list[Layer]:
         cause = failure_cause(work, probes, c.bottom, c.top, c.owner)
         fails = cause != ""
         rows = []
-        for i in np.unique(c.owner[initial & c.odd & fails]):
+        for i in sorted_distinct(c.owner[initial & c.odd & fails]):
             mine = initial & (c.owner == i)
             n_full = int(np.sum(c.reason[mine] != "feature"))
             passed = np.flatnonzero(~fails[mine])

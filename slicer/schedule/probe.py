@@ -25,6 +25,7 @@ from collections.abc import Callable
 import numpy as np
 
 from slicer.area_probe import distinct
+from slicer.distinct import sorted_distinct
 from slicer.intersect import facet_table
 from slicer.mesh import per_mesh
 from slicer.schedule.features import FLAT_TOL, facet_z_range
@@ -142,7 +143,7 @@ class SlopeProfile:
         k = np.floor(np.log2(length)).astype(int)
         self._grow(int(k.max()))
         res = np.zeros(len(a))
-        for level in np.unique(k):
+        for level in sorted_distinct(k):
             sel = k == level
             row = self._table[level]
             res[sel] = np.maximum(row[a[sel]], row[b[sel] - (1 << level) + 1])
