@@ -4,6 +4,8 @@
                                             [--only help,cube,sphere,print]
 
 Cases, each a fresh `python -m host.cli` process as a user runs it:
+- floor: no adahost code, only the imports of typer (with its pydantic adapters), pydantic,
+  numpy and shapely: what the libraries cost before adahost does anything;
 - help: `adahost --help`;
 - cube: `adahost slice` of a 12-facet 2 mm cube (ten layers: almost nothing but start-up);
 - sphere: `adahost slice` of the r 15 mm icosphere bench_vs_cura.py slices (uniform 0.2 mm,
@@ -35,7 +37,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_stream import server  # noqa: E402
 from bench_supports import CURA_DEFINITIONS, cura_cmd  # noqa: E402
 
-CASES = ("help", "cube", "sphere", "print")
+CASES = ("floor", "help", "cube", "sphere", "print")
+# what any typer + pydantic + numpy + shapely program pays before its own first line: the
+# libraries `adahost slice` cannot do without, imported with the CLI's environment defaults
+FLOOR = ("import os; os.environ.setdefault('OPENBLAS_NUM_THREADS', '1'); "
+         "os.environ.setdefault('PYDANTIC_DISABLE_PLUGINS', '__all__'); "
+         "import typer, typer._adapters, pydantic.main, numpy, shapely")
 
 
 def timed(cmd: list[str], env: dict | None = None, cwd: Path | None = None
@@ -56,6 +63,8 @@ def timed(cmd: list[str], env: dict | None = None, cwd: Path | None = None
 def adahost(tree: Path, case: str, files: dict[str, Path]) -> tuple[float, float]:
     env = dict(os.environ, PYTHONPATH=str(tree))
     cli = [sys.executable, "-m", "host.cli"]
+    if case == "floor":
+        return timed([sys.executable, "-c", FLOOR], env, tree)
     if case == "help":
         return timed(cli + ["--help"], env, tree)
     if case in ("cube", "sphere"):
