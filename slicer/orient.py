@@ -15,7 +15,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import shapely
 
 from slicer.contours import slice_sections
 from slicer.errors import SliceError
@@ -68,7 +67,7 @@ def support_volume(mesh: Mesh, settings: SliceSettings, machine: MachineSpec,
     _, plan = plan_overhangs_and_supports(sections, layers, settings.model_copy(
         update={"support": mode}))
     thickness = np.array([layer.thickness for layer in layers])
-    return float((shapely.area(plan.area) * thickness).sum()), height
+    return float((plan.area_mm2 * thickness).sum()), height
 
 
 def choose_orientation(mesh: Mesh, settings: SliceSettings, machine: MachineSpec) -> OrientChoice:

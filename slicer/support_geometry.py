@@ -1,5 +1,5 @@
 """Geometry helpers of the support and bridge stages: overlays that survive GEOS's nearly
-coincident inputs, specks dropped, arrays of empty regions."""
+coincident inputs, arrays of empty regions."""
 from __future__ import annotations
 
 import numpy as np
@@ -12,16 +12,6 @@ MIN_AREA_WIDTHS2 = 1.0
 # Support outlines are simplified coarser (mm); the paths are eroded by as much more, so the
 # simplification never eats into the clearance.
 AREA_SIMPLIFY_MM = 0.05
-
-
-def drop_specks(geom, width: float = 0.4):
-    """The polygons of `geom` of at least MIN_AREA_WIDTHS2 * width^2, as a MultiPolygon."""
-    if geom is None or geom.is_empty:
-        return shapely.MultiPolygon()
-    polys = shapely.get_parts(geom)
-    polys = polys[(shapely.get_type_id(polys) == 3)]
-    polys = polys[shapely.area(polys) >= MIN_AREA_WIDTHS2 * width ** 2]
-    return shapely.multipolygons(polys) if len(polys) else shapely.MultiPolygon()
 
 
 def robust_overlay(op, a, b):
@@ -55,6 +45,4 @@ def empty_regions(n: int) -> np.ndarray:
     """n empty geometries, each its own object: the region stages prepare arrays of
     geometries from two threads (slicer.workers), and one object at many places would be
     prepared by both at once."""
-    out = np.empty(n, dtype=object)
-    out[:] = [shapely.MultiPolygon() for _ in range(n)]
-    return out
+    return shapely.from_wkt(np.full(n, "MULTIPOLYGON EMPTY", dtype=object))

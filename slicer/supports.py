@@ -4,10 +4,7 @@ Per layer i the overhang is the part of the section hanging more than t_i * tan(
 the section below (the angle from vertical, t_i the layer's own thickness, so adaptive layers
 get the same slope limit as uniform ones). It is carried down the layers as columns of air,
 each column stopping where it meets the part: C_j = (C_{j+1} | O_{j+1}) - S_j. That recursion is
-the one sequential step (a column cannot know where it ends before the layer below is known);
-it runs on the support areas alone, which are small, and skips the layers with none. Everything
-else (the overhangs, the gaps, the xy clearance, the raster lines) is one vectorised shapely
-call over all layers.
+the one sequential step (a column cannot know where it ends before the layer below is known).
 
 Modes: `buildplate` keeps the columns that reach the bed (R_j = C_j & R_{j-1}, bottom up), plus,
 with `support_in_holes`, the columns inside the section's convex hull, which stand on the part
@@ -21,6 +18,11 @@ The top `support_interface_thickness` mm under the part are dense interface line
 body lines) with a loop round each island, the rest is the sparse body (`lines`, stacking
 layer on layer like walls, or `grid`) with one loop around each island so narrow columns
 still stand (slicer/support_paths.py).
+
+The overhangs are polygons (the bridges and the walls read them); from the columns on,
+everything is planned on a raster of all the layers (slicer/support_masks.py): support is a
+means, and its columns under a gentle slope, nearly the same outline layer after layer, were
+GEOS's worst case.
 """
 from __future__ import annotations
 
@@ -34,9 +36,9 @@ import shapely
 from slicer import moves as mv
 from slicer.layers import Layer
 from slicer.settings import MachineSpec, SliceSettings
-from slicer.support_geometry import (AREA_SIMPLIFY_MM, difference, drop_specks, empty_regions,
-                                     intersection, robust_overlay, union)
-from slicer.support_paths import support_paths
+from slicer.support_geometry import difference, empty_regions, intersection, robust_overlay
+from slicer.support_masks import support_areas
+from slicer.support_paths import interface_reach, support_paths
 from slicer.workers import current_jobs, elementwise, in_background
 
 __all__ = ["SupportPlan", "SupportUsage", "empty_regions", "no_support", "overhang_regions",
@@ -44,9 +46,6 @@ __all__ = ["SupportPlan", "SupportUsage", "empty_regions", "no_support", "overha
 
 # Section simplification (mm) for the support geometry: far below the xy clearance.
 SIMPLIFY_MM = 0.02
-_EMPTY = shapely.MultiPolygon()
-# mm a column may widen from one layer to the next and still count as standing on the one below
-_SLACK = 0.05
 
 
 @dataclass(frozen=True)
@@ -54,7 +53,10 @@ class SupportPlan:
     """Per layer: the support areas and their extrusion paths (bed mm)."""
 
     overhang: np.ndarray  # object array: the part of each section needing support below it
-    area: np.ndarray  # object array: where support material goes (clearances applied)
+    # object array: where support material goes (clearances applied), made only on the layers
+    # the z gap under an overhang (what the bridges read: slicer/regions.py); empty elsewhere
+    area: np.ndarray
+    area_mm2: np.ndarray  # the support's area on every layer
     body: list[np.ndarray]  # (M, 2, 2) sparse lines per layer
     interface: list[np.ndarray]  # (K, 2, 2) dense lines per layer
     loops: list[list[np.ndarray]]  # closed (N, 2) outlines around the body islands per layer
@@ -95,7 +97,7 @@ def support_usage(moves: np.ndarray, move_times: np.ndarray, machine: MachineSpe
 
 def no_support(n: int) -> SupportPlan:
     empty = empty_regions(n)
-    return SupportPlan(overhang=empty, area=empty.copy(),
+    return SupportPlan(overhang=empty, area=empty.copy(), area_mm2=np.zeros(n),
                        body=[np.zeros((0, 2, 2)) for _ in range(n)],
                        interface=[np.zeros((0, 2, 2)) for _ in range(n)],
                        loops=[[] for _ in range(n)], interface_loops=[[] for _ in range(n)])
@@ -155,13 +157,15 @@ def plan_supports(sections: Sequence, layers: Sequence[Layer], settings: SliceSe
 
 def _plan(overhang: np.ndarray, footprints: np.ndarray, parts: np.ndarray,
           layers: Sequence[Layer], s: SliceSettings) -> SupportPlan:
-    columns = _columns(parts, footprints)
-    if s.support == "buildplate":
-        columns = _standing_on_bed(columns, parts if s.support_in_holes else None)
-    area, widened = _clearances(columns, parts, layers, s)
-    body, interface, loops, interface_loops = support_paths(area, columns, widened, layers, s)
-    return SupportPlan(overhang=overhang, area=area, body=body, interface=interface,
-                       loops=loops, interface_loops=interface_loops)
+    # the bridges read the area under each overhang, the z gap below it (regions.py)
+    outlined = np.zeros(len(layers), dtype=bool)
+    above = np.flatnonzero(~shapely.is_empty(overhang)) - (s.support_z_gap_layers + 1)
+    outlined[above[above >= 0]] = True
+    areas = support_areas(footprints, parts, layers, interface_reach(layers, s), s, outlined)
+    body, interface, loops, interface_loops = support_paths(areas.body, areas.interface,
+                                                            layers, s)
+    return SupportPlan(overhang=overhang, area=areas.area, area_mm2=areas.area_mm2, body=body,
+                       interface=interface, loops=loops, interface_loops=interface_loops)
 
 
 class _PlanInProgress:
@@ -197,86 +201,6 @@ def _footprints(overhang: np.ndarray, parts: np.ndarray, layers: Sequence[Layer]
         out[at] = elementwise(intersection, elementwise(shapely.buffer, overhang[at],
                                                          reach + 0.02, quad_segs=4), parts[at])
     return out
-
-
-def _columns(parts: np.ndarray, overhang: np.ndarray) -> np.ndarray:
-    """C_j: air under an overhang with no part between, top down (see the module docstring)."""
-    n = len(parts)
-    out = empty_regions(n)
-    carried = _EMPTY
-    has_overhang = ~shapely.is_empty(overhang)
-    for j in range(n - 2, -1, -1):
-        if has_overhang[j + 1]:
-            carried = overhang[j + 1] if carried.is_empty else union(carried,
-                                                                             overhang[j + 1])
-        if carried.is_empty:
-            continue
-        if shapely.intersects(carried, parts[j]):
-            carried = difference(carried, parts[j])
-        carried = drop_specks(shapely.simplify(carried, SIMPLIFY_MM))
-        out[j] = carried
-    return out
-
-
-def _standing_on_bed(columns: np.ndarray, parts: np.ndarray | None) -> np.ndarray:
-    """The columns that reach the bed (and, given `parts`, those inside each section's convex
-    hull: the part's horizontal holes)."""
-    n = len(columns)
-    out = empty_regions(n)
-    hulls = shapely.convex_hull(parts) if parts is not None else None
-    reaching = _EMPTY
-    for j in range(n):
-        c = columns[j]
-        if c.is_empty:
-            reaching = _EMPTY
-            continue
-        keep = c
-        if j > 0 and not shapely.covers(reaching, c):
-            # against the layer below grown a little, so the boundary kept is this layer's
-            # own: intersecting nearly equal outlines layer after layer breeds slivers
-            standing = shapely.buffer(reaching, _SLACK, quad_segs=1, join_style="mitre",
-                                      mitre_limit=2)
-            if hulls is not None:
-                # (c & below) | (c & hull) as c & (below | hull): one overlay with the column,
-                # not three (the hull is convex: its union with the small area is cheap)
-                standing = union(standing, hulls[j])
-            keep = drop_specks(shapely.simplify(intersection(c, standing), SIMPLIFY_MM))
-        out[j] = keep
-        reaching = keep
-    return out
-
-
-def _clearances(columns: np.ndarray, parts: np.ndarray, layers: Sequence[Layer],
-                s: SliceSettings) -> tuple[np.ndarray, np.ndarray]:
-    """The columns kept `support_z_gap_layers` off the part above and below and
-    `support_xy_distance` beside it; and the columns grown a line width, before the
-    clearances."""
-    n = len(columns)
-    area = columns.copy()
-    has = np.flatnonzero(~shapely.is_empty(columns))
-    if len(has) == 0:
-        return area, area.copy()
-    # grown a line width (away from the part: the clearances below cut it back there), so a
-    # thin ring of overhang on a gentle slope still holds a line of support
-    area[has] = elementwise(shapely.buffer, columns[has], s.extrusion_width, quad_segs=4)
-    widened = area.copy()
-    gap = s.support_z_gap_layers
-    for k in range(1, gap + 1):
-        for sign in (1, -1):  # the part above (top gap) and the part below (bottom gap)
-            at = has[(has + sign * k >= 0) & (has + sign * k < n)]
-            area[at] = elementwise(difference, area[at], parts[at + sign * k])
-    # only the part near the support matters: clipped to the support's box first, the
-    # section's offset costs a fraction of the whole outline's
-    x0, y0, x1, y1 = (shapely.bounds(area[has]) + np.array([-1, -1, 1, 1])
-                      * (s.support_xy_distance + 1.0)).T
-    with np.errstate(invalid="ignore"):  # an empty section clips to an empty one
-        near = np.array([shapely.clip_by_rect(p, a, b, c, d) for p, a, b, c, d
-                         in zip(parts[has], x0, y0, x1, y1)] + [None], dtype=object)[:-1]
-    grown = elementwise(shapely.buffer, near, s.support_xy_distance, quad_segs=2)
-    area[has] = elementwise(shapely.simplify, elementwise(difference, area[has], grown),
-                            AREA_SIMPLIFY_MM)
-    area[has] = [drop_specks(g, s.extrusion_width) for g in area[has]]
-    return area, widened
 
 
 def _segment_length(segments: np.ndarray) -> float:
