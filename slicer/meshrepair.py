@@ -150,9 +150,14 @@ def _canonical_rotation(faces: np.ndarray) -> np.ndarray:
 def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
     """Volume by the divergence theorem, about the bounding-box centre for precision."""
     lo, hi = column_bounds(vertices)
-    centred = vertices - 0.5 * (lo + hi)
-    a, b, c = (centred[faces[:, k]] for k in range(3))
-    return float(np.einsum("ij,ij->", a, np.cross(b, c)) / 6.0)
+    mid = 0.5 * (lo + hi)
+    # one coordinate at a time, gathered for every corner (row k: corner k): a 1-D take is
+    # ~4x faster than gathering rows of three, and the triple product a . (b x c) is then
+    # plain elementwise arithmetic
+    x, y, z = (np.take(vertices[:, j] - mid[j], faces.T) for j in range(3))
+    triple = (x[0] * (y[1] * z[2] - z[1] * y[2]) + y[0] * (z[1] * x[2] - x[1] * z[2])
+              + z[0] * (x[1] * y[2] - y[1] * x[2]))
+    return float(triple.sum() / 6.0)
 
 
 # a boundary loop this short is a missing facet or two; anything longer is a real hole
