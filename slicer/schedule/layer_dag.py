@@ -28,7 +28,7 @@ several times the whole schedule of 3DBenchy.
 """
 from __future__ import annotations
 
-from bisect import bisect_left
+from collections.abc import Callable
 
 import numpy as np
 
@@ -84,6 +84,7 @@ class LayerDag:
         self._segment_of = segment_of  # of nodes 1..n-1
         self._tops = computed[self.bounds[1:]]
         self._src_list = i.tolist()
+        self._rows = np.arange(n - 1)
         self._work = None
 
     def padded(self, values: np.ndarray, missing: float) -> np.ndarray:
@@ -91,8 +92,9 @@ class LayerDag:
         return np.append(values, missing)[self.in_edge]
 
     def shortest(self, cost: np.ndarray, resource: np.ndarray | None, prices: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
-        """(distance from node 0, last edge of a shortest path) per node and price, for edge
+                 ) -> tuple[np.ndarray, Callable[[int], np.ndarray]]:
+        """(distance from node 0 per node and price, k -> each node's last edge on a shortest
+        path at price k: valid until the next pass reuses the buffers), for edge
         weights cost + price x resource given padded (`padded`: cost with inf for the missing
         edges, resource with 0; None: 1 for every edge, the layer count, whose weights are
         cost + price, the very floats of cost + price x 1); unreachable nodes have distance
@@ -113,18 +115,24 @@ class LayerDag:
         for rows, preds, out in steps:
             add(rows, take(preds, 0), rows)
             least(rows, 1, None, out)
-        slot = sums.argmin(axis=1)
-        last_rows = np.take_along_axis(self.in_edge, slot, axis=1)
         local = dist[self._sources + self._computed[1:], :count]  # nodes 1..n-1
         below = np.cumsum(dist[self._sources + self._tops, :count], axis=0)  # to each top
         offset = np.concatenate((np.zeros((1, count)), below[:-1]))
         total = np.empty((self.n, count))
         total[0] = 0.0
         total[1:] = local + offset[self._segment_of]
-        last = np.empty((self.n, count), dtype=np.intp)
+        return total, lambda k: self._last_of(sums, k)
+
+    def _last_of(self, sums: np.ndarray, k: int) -> np.ndarray:
+        """Each node's last edge on a shortest path at price k, from the sums the pass took
+        its minima of: the first slot that reached the minimum. Per price, as asked: a search
+        traces few of a pass's prices (one price's argmin is ~1/30 of all of them: the
+        middle-axis argmin over every price copies the whole buffer)."""
+        rows = self.in_edge[self._rows, sums[:, :, k].argmin(axis=1)]
+        last = np.empty(self.n, dtype=np.intp)
         last[0] = len(self.src)
-        last[1:] = last_rows[self._computed[1:], :count]
-        return total, last
+        last[1:] = rows[self._computed[1:]]
+        return last
 
     def _buffers(self, columns: int) -> tuple[np.ndarray, np.ndarray, list]:
         """The DP's work buffers for at least `columns` prices and each step's views into them

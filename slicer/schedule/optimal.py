@@ -79,6 +79,7 @@ class LayerGraph:
         # "fewest layers among equal errors", and no zero weight (csgraph drops those)
         self._tie = 1e-9 * max(float(self.cost.max(initial=0.0)), 1e-9)
         self._dag = None  # built on the first solve
+        self._pending: list[Solution] = []  # the last pass's solutions (traced when asked)
         self._padded_for = self._padded_resource = self._padded_cost = None
         kept_reference = is_reference[keep]
         # the reference's error and edges: the price search's first guess
@@ -100,14 +101,17 @@ class LayerGraph:
             self._padded_for = resource
             self._padded_resource = None if unit else self._dag.padded(resource, 0.0)
         prices = np.asarray(prices, dtype=float)
-        dist, last = self._dag.shortest(self._padded_cost, self._padded_resource, prices)
+        for earlier in self._pending:  # the pass reuses the buffers they would be traced from
+            earlier.edges
+        dist, last_of = self._dag.shortest(self._padded_cost, self._padded_resource, prices)
         if not np.isfinite(dist[-1, 0]):
             raise SliceError("no schedule meets the limits: the thickness range, tolerance "
                              "regions or cusp target leave a stretch of the part unlayered")
         path = self._dag.path
-        return [Solution(price, self.cost, resource, self._nodes_of,
-                         trace=lambda k=k: path(last[:, k]))
-                for k, price in enumerate(prices.tolist())]
+        self._pending = [Solution(price, self.cost, resource, self._nodes_of,
+                                  trace=lambda k=k: path(last_of(k)))
+                         for k, price in enumerate(prices.tolist())]
+        return self._pending
 
     def _nodes_of(self, edges: np.ndarray) -> np.ndarray:
         return np.concatenate((self.i[edges[:1]], self.j[edges]))
