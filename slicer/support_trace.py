@@ -13,6 +13,10 @@ from slicer.support_raster import Grid
 
 # directions of a boundary edge: +x, +y, -x, -y (the region on the left)
 _STEP = np.array([[1, 0], [0, 1], [-1, 0], [0, -1]])
+# per byte value: how many bits are set, and where its run of their positions starts in _BITS
+_BIT_COUNT = np.array([bin(v).count("1") for v in range(256)])
+_BITS = np.array([b for v in range(256) for b in range(8) if v >> b & 1], dtype=np.int64)
+_FIRST_BIT = np.r_[0, np.cumsum(_BIT_COUNT)[:-1]]
 
 
 def traced(stack: np.ndarray, grid: Grid, simplify_px: float = 0.75) -> np.ndarray:
@@ -89,11 +93,17 @@ def _runs(stack: np.ndarray):
 def _edges(pad: np.ndarray, diff: np.ndarray, axis: int):
     """The set bits of a packed difference along `axis`: (layer, row, col, whether the pixel
     after the edge is inside)."""
-    kb, r, c = np.nonzero(diff)
-    value = diff[kb, r, c]
-    which, bit = np.nonzero(np.unpackbits(value[:, None], axis=1, bitorder="little"))
-    kb, r, c = kb[which], r[which], c[which]
-    after = pad[kb, r + (axis == 1), c + (axis == 2)]
+    at = np.flatnonzero(diff)
+    value = diff.ravel()[at]
+    count = _BIT_COUNT[value]
+    byte = np.repeat(np.arange(len(at)), count)
+    within = np.arange(len(byte)) - np.repeat(np.cumsum(count) - count, count)
+    bit = _BITS[_FIRST_BIT[value[byte]] + within]
+    at = at[byte]
+    _, rows, cols = diff.shape
+    kb, rest = np.divmod(at, rows * cols)
+    r, c = np.divmod(rest, cols)
+    after = pad.ravel()[(kb * pad.shape[1] + r + (axis == 1)) * pad.shape[2] + c + (axis == 2)]
     return kb * 8 + bit, r, c, ((after >> bit) & 1).astype(bool)
 
 
