@@ -22,7 +22,7 @@ import numpy as np
 import shapely
 from shapely.geometry import MultiPolygon, Polygon
 
-from slicer import workers
+from slicer import forks, workers
 from slicer.area_probe import area_probe
 from slicer.errors import SliceError
 from slicer.intersect import (PlaneSpans, Segments, horizontal_face_heights,
@@ -32,6 +32,8 @@ from slicer.mesh import Mesh
 __all__ = ["slice_sections", "section_areas", "horizontal_face_heights", "section_loops"]
 
 
+# below this many facet crossings (~1 us of work each) the sections are not worth a fork
+FORK_MIN_CROSSINGS = 100_000
 # points of a loop closer than this (mm) to the one before are the same point: the plane went
 # through a vertex, and several edges met it there
 DUPLICATE_POINT = 1e-9
@@ -158,7 +160,21 @@ def slice_sections(mesh: Mesh, zs: np.ndarray) -> list[MultiPolygon]:
 
     jobs = workers.current_jobs()
     # a few runs per worker, taken in turn: the planes through a part's widest layers cost most
-    workers.each(run, spans.chunks(jobs * workers.CHUNKS_PER_WORKER if jobs > 1 else 1))
+    runs = spans.chunks(jobs * workers.CHUNKS_PER_WORKER if jobs > 1 else 1)
+    if jobs > 1 and len(runs) > 1 and forks.can_fork() and \
+            spans.plane_counts().sum() >= FORK_MIN_CROSSINGS:
+        # the chaining is many numpy calls with the GIL held between them: processes
+        groups = np.array_split(np.arange(len(runs)), min(len(runs), forks.MAX_TASKS))
+
+        def task(k: int) -> list:
+            return [(runs[i], polygons_by_plane(chain(segments(mesh, spans, *runs[i]), n_edges),
+                                                *runs[i])) for i in groups[k]]
+
+        for done in forks.run_tasks(task, len(groups)):
+            for (p0, p1), polygons in done:
+                by_height[p0:p1] = polygons
+    else:
+        workers.each(run, runs)
     out = np.empty_like(by_height)
     out[order] = by_height
     return list(out)

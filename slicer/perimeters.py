@@ -83,25 +83,35 @@ def simplify_regions(geoms: np.ndarray, tolerance: float) -> np.ndarray:
 
 
 def plan_walls(sections: Sequence, settings: SliceSettings,
-               tolerance: float = SIMPLIFY_TOLERANCE) -> list[LayerWalls]:
+               tolerance: float = SIMPLIFY_TOLERANCE,
+               wanted: np.ndarray | None = None) -> list[LayerWalls]:
     """Wall loops and inner region of each layer's section (a (Multi)Polygon per layer).
 
     A layer whose simplified islands repeat those of a layer below (slicer/repeats.py) gets
-    that layer's walls: the same loops and regions, computed once."""
+    that layer's walls: the same loops and regions, computed once. Layers not `wanted` (a
+    mask; None: all) get their inner region only (no loops, thin walls or gaps)."""
     n_layers = len(sections)
     islands, island_layer = _islands(sections)
     region = simplify_regions(islands, tolerance)
     source = repeated_layers(region, island_layer, n_layers)
     own = source[island_layer] == island_layer
-    walls = _walls_of(region[own], island_layer[own], n_layers, settings, tolerance)
+    full = None
+    if wanted is not None:  # a layer not wanted may still be the source of one that is
+        needed = np.zeros(n_layers, dtype=bool)
+        needed[source[wanted]] = True
+        full = needed[island_layer[own]]
+    walls = _walls_of(region[own], island_layer[own], n_layers, settings, tolerance, full)
     return [walls[i] if s == i else LayerWalls(loops=list(walls[s].loops), inner=walls[s].inner,
                                                gaps=walls[s].gaps, thin=walls[s].thin)
             for i, s in enumerate(source)]
 
 
 def _walls_of(region: np.ndarray, island_layer: np.ndarray, n_layers: int,
-              settings: SliceSettings, tolerance: float) -> list[LayerWalls]:
-    """plan_walls for the simplified islands `region` (layer index ascending)."""
+              settings: SliceSettings, tolerance: float,
+              full: np.ndarray | None = None) -> list[LayerWalls]:
+    """plan_walls for the simplified islands `region` (layer index ascending); islands not
+    `full` (a mask; None: all) get their inner region only."""
+    full_ids = np.arange(len(region)) if full is None else np.flatnonzero(full)
     w = settings.extrusion_width
     count = wall_count(settings)
     island_no = _index_within_group(island_layer)
@@ -131,13 +141,20 @@ def _walls_of(region: np.ndarray, island_layer: np.ndarray, n_layers: int,
         pieces, piece_island = pieces[keep], piece_island[keep]
         # what this loop and everything inside it leaves of the room inside the loop before:
         # thin walls (depth 0) or the gaps between loops, each printed as a centre line
-        left = thin_regions(edge, pieces, piece_island, w)
+        if full is None:
+            shown, shown_island = pieces, piece_island
+            left = thin_regions(edge, pieces, piece_island, w)
+        else:
+            on = full[piece_island]
+            shown, shown_island = pieces[on], piece_island[on]
+            left = thin_regions(edge[full_ids], shown,
+                                np.searchsorted(full_ids, shown_island), w)
         if depth == 0:
             thin = left
         else:
-            gap_parts.append((left, np.arange(len(left))))
+            gap_parts.append((left, full_ids))
         kind = WALL_OUTER if depth == 0 else WALL_INNER
-        for points, island in _ring_points(pieces, piece_island):
+        for points, island in _ring_points(shown, shown_island):
             loops[island_layer[island]].append(
                 Loop(points=points, kind=kind, island=int(island_no[island]), depth=depth))
 
@@ -154,7 +171,7 @@ def _walls_of(region: np.ndarray, island_layer: np.ndarray, n_layers: int,
         real = shapely.area(parts) > GAP_MIN_AREA  # not the overlay's zero-area slivers
         parts, owner = parts[real], owner[real]
         gaps = _group_multipolygons(parts, island_layer[owner], n_layers)
-    thin_by_layer = _group_multipolygons(thin, island_layer, n_layers) if len(thin) else \
+    thin_by_layer = _group_multipolygons(thin, island_layer[full_ids], n_layers) if len(thin) else \
         [shapely.MultiPolygon()] * n_layers
     return [LayerWalls(loops=lp, inner=inr, gaps=gap, thin=th)
             for lp, inr, gap, th in zip(loops, inner, gaps, thin_by_layer)]

@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from slicer import workers
+from slicer.chunks import join_runs, plan_runs, too_thin_pairs
 from slicer.contours import slice_sections
 from slicer.cooling import lift_waits, slow_short_layers
 from slicer.errors import SliceError
@@ -49,7 +50,7 @@ class SliceResult:
     machine: MachineSpec
     layers: list[Layer]
     sections: list  # a shapely MultiPolygon per layer
-    layer_paths: list[LayerPaths]
+    layer_paths: Sequence[LayerPaths]  # read lazily (slicer/chunks.py)
     moves: np.ndarray  # slicer.moves.MOVE_DTYPE rows
     layer_starts: np.ndarray  # layer i is moves[layer_starts[i]:layer_starts[i + 1]]
     move_times: np.ndarray  # seconds per move (slicer.estimate)
@@ -131,13 +132,13 @@ def _slice(mesh: Mesh, settings: SliceSettings, machine: MachineSpec, stages: _S
             placed, layers, settings, machine, stages.run)
     times, waits = lift_waits(times, starts, settings, machine)
     stats = job_stats(moves, layers, settings, machine, times)
-    warnings = thin_wall_warnings([p.too_thin for p in layer_paths if p.too_thin is not None],
-                                  [p.layer for p in layer_paths if p.too_thin is not None],
+    too_thin = too_thin_pairs(layer_paths)
+    warnings = thin_wall_warnings([g for g, _ in too_thin], [layer for _, layer in too_thin],
                                   settings.narrowest_wall)
     if stages.progress:
         stages.progress("sliced", 1.0)
     return SliceResult(mesh=placed, settings=settings, machine=machine, layers=list(layers),
-                       sections=list(sections), layer_paths=list(layer_paths), moves=moves,
+                       sections=list(sections), layer_paths=layer_paths, moves=moves,
                        layer_starts=starts, move_times=times, stats=stats,
                        timings=stages.timings, source=source, time_fit=time_fit,
                        supports=support if settings.support != "off" else None,
@@ -153,10 +154,18 @@ def _toolpaths(placed: Mesh, layers: list[Layer], settings: SliceSettings,
     sections = run("sections", slice_sections, placed,
                    np.array([layer.slice_z for layer in layers]))
     overhang, support = run("supports", plan_overhangs_and_supports, sections, layers, settings)
-    layer_paths = run("regions", plan_regions, sections, layers, settings, overhang=overhang,
-                      supports=support)
-    moves, starts = run("toolpath", plan_moves, layer_paths, settings, machine,
-                        sections=sections)
+    if settings.support == "off":
+        # the region stages and the toolpath run by runs of layers on every core
+        layer_paths, runs = run("regions", plan_runs, sections, layers, settings, machine,
+                                overhang, support)
+        moves, starts = run("toolpath", join_runs, runs, layers, sections, settings, machine)
+    else:
+        # the support plan is still being made on a thread of this process (slicer/supports.py)
+        # and the region stages run beside it, until the bridges need it
+        layer_paths = run("regions", plan_regions, sections, layers, settings,
+                          overhang=overhang, supports=support)
+        moves, starts = run("toolpath", plan_moves, layer_paths, settings, machine,
+                            sections=sections)
     check_inside_build_volume(moves, machine, placed.name)
     planner, times = run("estimate", _planned, moves, machine)
     for _ in range(COOLING_PASSES if settings.min_layer_time > 0 else 0):

@@ -13,6 +13,7 @@ own lines, at its own thickness (the toolpath stage extrudes for each layer's th
 """
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -55,9 +56,12 @@ class RegionStages:
     supports: SupportPlan | None = None
     bridges: Bridges | None = None
     thin: tuple | None = None  # (lines, widths, too thin) per layer (slicer/thinwalls.py)
+    first: int = 0  # the job's index of layers[0] (a run of a job's layers: slicer/chunks.py)
+    solid: np.ndarray | None = None  # per layer, the skin before it grows into the infill
+    supported: np.ndarray | None = None  # per layer, the support area under it (or None)
 
-    def plan_walls(self) -> None:
-        self.walls = plan_walls(self.sections, self.settings)
+    def plan_walls(self, wanted: np.ndarray | None = None) -> None:
+        self.walls = plan_walls(self.sections, self.settings, wanted=wanted)
 
     def plan_thin_walls(self) -> None:
         w = self.settings.extrusion_width
@@ -68,13 +72,35 @@ class RegionStages:
         self.thin = ([a + b for a, b in zip(lines, gap_lines)],
                      [np.r_[a, b] for a, b in zip(widths, gap_widths)], too_thin)
 
+    def plan_solid(self, wanted: np.ndarray | None = None) -> None:
+        """The skin of each (`wanted`) layer: it needs the inner regions of the layers near it."""
+        s = self.settings
+        inner = np.empty(len(self.walls), dtype=object)
+        inner[:] = [lw.inner for lw in self.walls]
+        self.solid = solid_regions(inner, self.layers, s.bottom_thickness, s.top_thickness,
+                                   min_width=MIN_SKIN_WIDTHS * s.extrusion_width,
+                                   wanted=wanted)
+
+    def keep(self, lo: int, hi: int) -> None:
+        """Keep layers lo .. hi - 1 only (the others were there for the skin bands)."""
+        self.sections, self.layers = self.sections[lo:hi], self.layers[lo:hi]
+        self.walls, self.solid = self.walls[lo:hi], self.solid[lo:hi]
+        if self.overhang is not None:
+            self.overhang = self.overhang[lo:hi]
+        if self.supports is not None:
+            if self.settings.support != "off":
+                self.supported = _support_under(self.supports, self.settings)[lo:hi]
+            self.supports = support_run(self.supports, lo, hi)
+        self.first += lo
+
     def plan_skin_areas(self) -> None:
         s = self.settings
         w = s.extrusion_width
         inner = np.empty(len(self.walls), dtype=object)
         inner[:] = [lw.inner for lw in self.walls]
-        solid = solid_regions(inner, self.layers, s.bottom_thickness, s.top_thickness,
-                              min_width=MIN_SKIN_WIDTHS * w)
+        if self.solid is None:
+            self.plan_solid()
+        solid = self.solid
         overlap = s.infill_overlap * w
         grown = unique_calls(offset_regions, inner, distance=overlap)
         has_skin = ~shapely.is_empty(solid)
@@ -96,8 +122,8 @@ class RegionStages:
             return
         sections = np.empty(n, dtype=object)
         sections[:] = list(self.sections)
-        supported = None
-        if self.supports is not None and self.settings.support != "off":
+        supported = self.supported
+        if supported is None and self.supports is not None and self.settings.support != "off":
             supported = _support_under(self.supports, self.settings)
         self.bridges = plan_bridges(self.overhang, sections, self.skin_area,
                                     self.settings.extrusion_width, supported)
@@ -109,7 +135,7 @@ class RegionStages:
     def plan_lines(self) -> None:
         s = self.settings
         w = s.extrusion_width
-        angles = [layer_angle(i, s) for i in range(len(self.layers))]
+        angles = [layer_angle(self.first + i, s) for i in range(len(self.layers))]
         min_length = MIN_SEGMENT_WIDTHS * w
         self.skin = unique_calls(raster, self.skin_area, np.asarray(angles), spacing=w,
                                  min_length=min_length)
@@ -127,11 +153,11 @@ class RegionStages:
         over = self.overhang
         lines, widths, too_thin = self.thin or ([[]] * n, [np.zeros(0)] * n,
                                                 [shapely.MultiPolygon()] * n)
-        return [LayerPaths(index=i, layer=layer, walls=self.walls[i].loops,
+        return [LayerPaths(index=self.first + i, layer=layer, walls=self.walls[i].loops,
                            thin_walls=lines[i], thin_widths=widths[i],
                            too_thin=None if too_thin[i].is_empty else too_thin[i],
                            infill=self.infill[i], skin=self.skin[i],
-                           infill_angle=layer_angle(i, self.settings),
+                           infill_angle=layer_angle(self.first + i, self.settings),
                            bridges=br.lines[i],
                            bridge_area=None if br.air[i].is_empty else br.air[i],
                            overhang=None if over is None or over[i].is_empty else over[i],
@@ -139,6 +165,12 @@ class RegionStages:
                            support_interface=sup.interface[i],
                            support_interface_loops=sup.interface_loops[i])
                 for i, layer in enumerate(self.layers)]
+
+
+def support_run(plan: SupportPlan, lo: int, hi: int) -> SupportPlan:
+    """The plan of layers lo .. hi - 1 (every field of a plan holds one entry per layer)."""
+    return SupportPlan(**{f.name: getattr(plan, f.name)[lo:hi]
+                          for f in dataclasses.fields(SupportPlan)})
 
 
 def _support_under(plan: SupportPlan, settings: SliceSettings) -> np.ndarray:
@@ -156,13 +188,26 @@ def _support_under(plan: SupportPlan, settings: SliceSettings) -> np.ndarray:
 
 def plan_regions(sections: Sequence, layers: Sequence[Layer], settings: SliceSettings,
                  overhang: np.ndarray | None = None,
-                 supports: SupportPlan | None = None) -> list[LayerPaths]:
+                 supports: SupportPlan | None = None, keep: tuple[int, int] | None = None,
+                 first: int = 0) -> list[LayerPaths]:
     """Walls, skin and infill of every layer from its section ((Multi)Polygon, bed mm), with
-    bridges over the `overhang` air and the `supports` lines handed on to the toolpath."""
+    bridges over the `overhang` air and the `supports` lines handed on to the toolpath.
+
+    `keep` (lo, hi): only layers lo .. hi - 1 are wanted, the others are there for their skin
+    bands; `first` is the job's index of layers[0]."""
     if len(sections) != len(layers):
         raise SliceError(f"region stages got {len(sections)} sections for {len(layers)} layers")
-    stages = RegionStages(sections, layers, settings, overhang=overhang, supports=supports)
-    stages.plan_walls()
+    stages = RegionStages(sections, layers, settings, overhang=overhang, supports=supports,
+                          first=first)
+    if keep is None:
+        stages.plan_walls()
+    else:
+        # the layers outside `keep` need only their inner regions, for the kept ones' skins
+        wanted = np.zeros(len(layers), dtype=bool)
+        wanted[keep[0]:keep[1]] = True
+        stages.plan_walls(wanted)
+        stages.plan_solid(wanted)
+        stages.keep(*keep)
     stages.plan_thin_walls()
     stages.plan_skin_areas()
     stages.plan_bridges()

@@ -64,11 +64,13 @@ def skin_bands(layers: Sequence[Layer], bottom_thickness: float, top_thickness: 
 
 
 def solid_regions(inner: Sequence, layers: Sequence[Layer], bottom_thickness: float,
-                  top_thickness: float, min_width: float = 0.0) -> np.ndarray:
+                  top_thickness: float, min_width: float = 0.0,
+                  wanted: np.ndarray | None = None) -> np.ndarray:
     """The solid (skin) part of each layer's inner region, as an object array of geometries.
 
     Skin narrower than `min_width` is dropped (a morphological opening): a hairline of skin
-    along a nearly vertical wall is noise of the sections, not a surface to close.
+    along a nearly vertical wall is noise of the sections, not a surface to close. Only the
+    `wanted` layers (a mask) get theirs when it is given; the others are there for the bands.
     """
     n = len(layers)
     if len(inner) != n:
@@ -78,10 +80,12 @@ def solid_regions(inner: Sequence, layers: Sequence[Layer], bottom_thickness: fl
     lo, hi, solid = skin_bands(layers, bottom_thickness, top_thickness)
     skin = np.empty(n, dtype=object)
     skin[:] = shapely.MultiPolygon()
+    if wanted is not None:
+        solid &= wanted
     skin[solid] = regions[solid]
     # the band below, the layer itself and the band above are one run of layers: what has
     # material all through them is the intersection over the run
-    banded = ~solid & (hi > lo)
+    banded = ~solid & (hi > lo) & (True if wanted is None else wanted)
     if banded.any():
         table = _IntersectionTable(regions, int((hi - lo + 1)[banded].max()))
         covered = table.query(lo[banded], hi[banded])

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 import shapely
@@ -37,6 +38,15 @@ SKIRT_GAP = SliceSettings.model_fields["skirt_distance"].default  # mm, the defa
 _RETRACT, _LIFT, _MAIN, _LOWER, _UNRETRACT = range(5)
 
 
+class Strokes(NamedTuple):
+    """Layers' points in printing order (slicer.toolpath.layer_strokes), before the rows."""
+
+    points: np.ndarray  # (N, 2)
+    kinds: np.ndarray  # (N,) uint8: TRAVEL where a stroke begins, hanging walls marked
+    widths: np.ndarray  # (N,) line width of each point's move, in line widths
+    counts: np.ndarray  # (L,) points per layer
+
+
 def plan_moves(layer_paths: Sequence[LayerPaths], settings: SliceSettings, machine: MachineSpec,
                sections: Sequence | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The move array of the whole job and where each layer starts in it.
@@ -47,13 +57,25 @@ def plan_moves(layer_paths: Sequence[LayerPaths], settings: SliceSettings, machi
     """
     if sections is not None and len(sections) != len(layer_paths):
         raise ValueError(f"{len(sections)} sections for {len(layer_paths)} layers")
-    pos = None
     seam = seam_rule(settings.seam, job_anchor([p.walls for p in layer_paths])
                      if settings.seam == "aligned" else None)
+    strokes = layer_strokes(layer_paths, settings, machine, seam, bottom=True)
+    return moves_of(strokes, [p.layer for p in layer_paths], [p.index for p in layer_paths],
+                    sections, settings, machine)
+
+
+def layer_strokes(layer_paths: Sequence[LayerPaths], settings: SliceSettings,
+                  machine: MachineSpec, seam: SeamRule | None, bottom: bool,
+                  start: np.ndarray | None = None) -> Strokes:
+    """The points of a run of consecutive layers in printing order, each layer starting where
+    the one before ended (the first at `start`); `bottom`: the run starts with the job's first
+    layer (the skirt goes there)."""
+    pos = start
     points, kinds, counts, widths = [], [], [], []
     chains = raster_chains([s for p in layer_paths for s in _raster_sets(p)])
     for n, paths in enumerate(layer_paths):
-        pts, k, wf = _ordered_strokes(paths, settings, machine, pos, skirt=(n == 0), seam=seam,
+        pts, k, wf = _ordered_strokes(paths, settings, machine, pos, skirt=bottom and n == 0,
+                                      seam=seam,
                                       chains=chains[n * _RASTER_SETS:(n + 1) * _RASTER_SETS])
         points.append(pts)
         kinds.append(k)
@@ -61,12 +83,43 @@ def plan_moves(layer_paths: Sequence[LayerPaths], settings: SliceSettings, machi
         counts.append(len(pts))
         if len(pts):
             pos = pts[-1]
-    if not layer_paths or not sum(counts):
-        return mv.empty(), np.zeros(len(layer_paths) + 1, dtype=np.int64)
-    order = np.repeat(np.arange(len(layer_paths)), counts)  # layer position of each point
-    moves, row_layer = _rows(np.concatenate(points), np.concatenate(kinds), order, layer_paths,
-                             sections, settings, machine, np.concatenate(widths))
-    starts = np.searchsorted(row_layer, np.arange(len(layer_paths) + 1))
+    counts = np.array(counts, dtype=np.int64)
+    if not counts.sum():
+        return Strokes(np.zeros((0, 2)), np.zeros(0, np.uint8), np.zeros(0), counts)
+    pts = np.concatenate(points)
+    layer_of = np.repeat(np.arange(len(layer_paths)), counts)
+    return Strokes(pts, mark_hanging(pts, np.concatenate(kinds), layer_of, layer_paths),
+                   np.concatenate(widths), counts)
+
+
+def stroke_rows(strokes: Strokes, layers: Sequence, indices: Sequence[int],
+                sections: Sequence | None, settings: SliceSettings, machine: MachineSpec,
+                cumulative: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """The rows of `strokes` (see _rows) and each row's position in `layers`."""
+    order = np.repeat(np.arange(len(layers)), strokes.counts)  # layer position of each point
+    return _rows(strokes.points, strokes.kinds, order, layers, indices, sections, settings,
+                 machine, strokes.widths, cumulative=cumulative)
+
+
+def travel_rows(points: np.ndarray, kinds: np.ndarray, layers: Sequence, indices: Sequence[int],
+                sections: Sequence | None, settings: SliceSettings,
+                machine: MachineSpec) -> tuple[np.ndarray, np.ndarray]:
+    """The rows of a few points, one per layer of `layers` (e: each row's own extrusion), and
+    each row's position in `layers`: the travel between two runs of layers."""
+    return _rows(points, kinds, np.arange(len(points)), layers, indices, sections, settings,
+                 machine, cumulative=False)
+
+
+def moves_of(strokes: Strokes, layers: Sequence, indices: Sequence[int],
+             sections: Sequence | None, settings: SliceSettings,
+             machine: MachineSpec) -> tuple[np.ndarray, np.ndarray]:
+    """The move array and layer starts (see plan_moves) of the job's strokes; `layers` and
+    their job `indices` are aligned with `strokes.counts`."""
+    n_layers = len(layers)
+    if not n_layers or not strokes.counts.sum():
+        return mv.empty(), np.zeros(n_layers + 1, dtype=np.int64)
+    moves, row_layer = stroke_rows(strokes, layers, indices, sections, settings, machine)
+    starts = np.searchsorted(row_layer, np.arange(n_layers + 1))
     return moves, starts.astype(np.int64)
 
 
@@ -285,19 +338,19 @@ def extrusion_per_mm(settings: SliceSettings, machine: MachineSpec, thickness: f
 
 
 def _rows(pts: np.ndarray, kinds: np.ndarray, layer_of: np.ndarray,
-          layer_paths: Sequence[LayerPaths], sections: Sequence | None,
+          layers: Sequence, indices: Sequence[int], sections: Sequence | None,
           settings: SliceSettings, machine: MachineSpec,
-          line_widths: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+          line_widths: np.ndarray | None = None,
+          cumulative: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """The move rows of the whole job from its points in order, and each row's layer position.
 
     A row per point, travels expanded with the layer change's Z move and, where the rule says,
-    retraction and lift; all layers at once.
+    retraction and lift; all layers at once. `cumulative=False`: the e column holds each
+    row's own extrusion, not the running total (runs of layers joined later: slicer/chunks.py).
     """
     n = len(pts)
-    kinds = mark_hanging(pts, kinds, layer_of, layer_paths)
-    tops = np.array([p.layer.top for p in layer_paths])
-    per_mm = np.array([extrusion_per_mm(settings, machine, p.layer.thickness)
-                       for p in layer_paths])
+    tops = np.array([layer.top for layer in layers])
+    per_mm = np.array([extrusion_per_mm(settings, machine, layer.thickness) for layer in layers])
     z = tops[layer_of]
     prev_xy = np.concatenate([pts[:1], pts[:-1]])
     prev_z = np.concatenate([z[:1], z[:-1]])
@@ -314,7 +367,8 @@ def _rows(pts: np.ndarray, kinds: np.ndarray, layer_of: np.ndarray,
     lift, retract = machine.retract_lift, machine.retract_length
     lifted = event & (lift > 0)
     z_speed = min(settings.travel_speed, machine.max_feedrate[2])
-    speed = np.where(layer_of == 0, settings.first_layer_speed, settings.print_speed)
+    speed = np.where(np.asarray(indices)[layer_of] == 0, settings.first_layer_speed,
+                     settings.print_speed)  # the job's first layer
     speed = np.where(kinds == mv.BRIDGE, settings.bridge_speed, speed)
     speed = np.where(kinds == mv.OVERHANG, np.minimum(speed, settings.overhang_speed), speed)
     flow = np.where(kinds == mv.BRIDGE, settings.bridge_flow, 1.0)
@@ -345,9 +399,10 @@ def _rows(pts: np.ndarray, kinds: np.ndarray, layer_of: np.ndarray,
     rows["x"] = np.concatenate([c[0][:, 0] for c in cols])[order]
     rows["y"] = np.concatenate([c[0][:, 1] for c in cols])[order]
     rows["z"] = np.concatenate([c[1] for c in cols])[order]
-    rows["e"] = np.cumsum(np.concatenate([c[2] for c in cols])[order])
+    de = np.concatenate([c[2] for c in cols])[order]
+    rows["e"] = np.cumsum(de) if cumulative else de
     rows["f"] = np.concatenate([c[3] for c in cols])[order]
     rows["kind"] = np.concatenate([c[4] for c in cols])[order]
     row_layer = layer_of[key[order] // 5]
-    rows["layer"] = np.array([p.index for p in layer_paths])[row_layer]
+    rows["layer"] = np.asarray(indices)[row_layer]
     return rows, row_layer

@@ -77,6 +77,21 @@ def _executor(workers: int) -> ThreadPoolExecutor:
         return _pool
 
 
+def stop_threads() -> None:
+    """End the pool's threads (before a fork: slicer/forks.py); the next call makes new ones."""
+    global _pool, _pool_size
+    with _pool_lock:
+        if _pool is not None:
+            _pool.shutdown(wait=True)
+        _pool, _pool_size = None, 0
+
+
+def forget_threads() -> None:
+    """In a forked child: the parent's pool threads are not here, so its pool is not ours."""
+    global _pool, _pool_size, _pool_lock
+    _pool, _pool_size, _pool_lock = None, 0, threading.Lock()
+
+
 def elementwise(fn: Callable[..., np.ndarray], *args, **kwargs) -> np.ndarray:
     """fn(*args, **kwargs) for an elementwise function of the first argument's length; array
     arguments of that length are cut into chunks, everything else is passed whole."""
