@@ -476,3 +476,23 @@ def test_the_count_price_estimate_puts_the_first_pass_about_the_count(name):
     assert near is not None and near > 0
     low, high = graph.solve_many([0.91 * near, 1.03 * near], np.ones(len(graph.cost)))
     assert low.count >= len(reference) >= high.count
+
+
+def test_candidates_of_many_portions_at_once_are_the_portion_by_portion_floats():
+    """slicer.schedule.candidates builds every portion's candidates in one go when there are
+    many (the steps: 10 portions, one a fixed first layer); the heights, owners and ends are
+    bit for bit those of the portion-by-portion loop, with and without extra heights."""
+    from slicer.schedule.adaptive import paper_layers
+    from slicer.schedule.candidates import FEW, _candidates_each, candidates
+
+    mesh = part("steps")
+    portions, probes, *_ = schedule_portions(mesh, SliceSettings(strategy="optimal"))
+    assert len(portions) > FEW and any(p.fixed for p in portions)
+    rng = np.random.default_rng(2)
+    top = portions[-1].hi
+    for extra in ([layer.top for layer in paper_layers(portions, probes)], [],
+                  list(rng.uniform(0.0, top, 40)) + [p.lo for p in portions]):
+        whole = candidates(portions, extra)
+        each = _candidates_each(portions, np.sort(np.asarray(extra, dtype=float)))
+        for a, b in zip(whole, each):
+            assert a.dtype == b.dtype and a.tobytes() == b.tobytes()

@@ -10,6 +10,8 @@ the cusp target if one is set; a fixed first layer is the only edge out of the b
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from slicer.layers import Layer
@@ -18,13 +20,65 @@ from slicer.schedule.probe import Probes
 
 GRID = 2  # candidate boundaries every th_min / GRID
 SAME = 1e-7  # mm: candidates closer than this are one
+FEW = 4  # portions up to which the candidates are made portion by portion
 
 
 def candidates(portions: list[Portion], extra: list[float]
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Sorted candidate heights, each one's portion (the top node: -1), and per portion the
-    index of its top node."""
+    index of its top node.
+
+    Every portion's candidates at once (the same floats as portion by portion: per portion
+    its grid step x k, its length x k / n for the two splits, the extra heights minus its
+    bottom; sorted, trimmed, put on its bottom, de-duplicated): a loop of ~15 numpy calls per
+    portion was most of this on parts with many flat faces (3DBenchy: 36 portions)."""
     extra = np.sort(np.asarray(extra, dtype=float))
+    if len(portions) <= FEW:
+        return _candidates_each(portions, extra)
+    count = len(portions)
+    lo = np.array([p.lo for p in portions])
+    free = np.array([not p.fixed for p in portions])
+    length = [p.hi - p.lo for p in portions]
+    step = [p.limits.th_min / GRID for p in portions]
+    grid = [int(math.floor(w / h + TOL)) if f else 0 for w, h, f in zip(length, step, free)]
+    n0 = [max(1, int(math.ceil(w / p.limits.th_max - TOL))) if f else 1
+          for w, p, f in zip(length, portions, free)]
+    length, step = np.array(length), np.array(step)
+    n0 = np.array(n0)
+    grid = np.array(grid)
+    # the extra heights strictly inside each free portion
+    first = np.searchsorted(extra, lo, side="right")
+    last = np.searchsorted(extra, np.array([p.hi for p in portions]), side="left")
+    inside = np.where(free, np.maximum(last - first, 0), 0)
+    owner_g, k_g = _ragged(grid, 1)
+    owner_a, k_a = _ragged(np.where(free, n0 - 1, 0), 1)  # n0 layers' splits: k / n0
+    owner_b, k_b = _ragged(np.where(free, n0, 0), 1)  # n0 + 1 layers' splits
+    owner_x, k_x = _ragged(inside, 0)
+    values = np.concatenate((step[owner_g] * k_g, length[owner_a] * k_a / n0[owner_a],
+                             length[owner_b] * k_b / (n0[owner_b] + 1),
+                             extra[first[owner_x] + k_x] - lo[owner_x]))
+    owner = np.concatenate((owner_g, owner_a, owner_b, owner_x))
+    keep = (values > SAME) & (values < length[owner] - SAME)
+    owner = owner[keep]
+    values = values[keep] + lo[owner]  # inside (lo, hi) of its portion: sorted by portion too
+    order = np.argsort(values, kind="stable")
+    values, owner = values[order], owner[order]
+    if len(values):
+        distinct = np.concatenate(([True], (np.diff(values) > SAME) | (np.diff(owner) != 0)))
+        values, owner = values[distinct], owner[distinct]
+    inner = np.bincount(owner, minlength=count)
+    ends = np.cumsum(inner + 1)  # the next portion's first node is this one's top
+    z = np.empty(ends[-1] + 1)
+    z[ends - inner - 1] = lo
+    z[(ends - inner)[owner] + np.arange(len(owner)) - (np.cumsum(inner) - inner)[owner]] = values
+    z[-1] = portions[-1].hi
+    owners = np.append(np.repeat(np.arange(count), inner + 1), -1)
+    return z, owners, ends
+
+
+def _candidates_each(portions: list[Portion], extra: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`candidates` portion by portion (~15 numpy calls each: the cheaper way for few)."""
     zs, owners, ends = [], [], []
     count = 0
     for k, p in enumerate(portions):
@@ -49,6 +103,13 @@ def candidates(portions: list[Portion], extra: list[float]
     zs.append([portions[-1].hi])
     owners.append([-1])
     return np.concatenate(zs), np.concatenate(owners).astype(int), np.array(ends)
+
+
+def _ragged(counts: np.ndarray, start: int) -> tuple[np.ndarray, np.ndarray]:
+    """For runs of `counts[k]` items: each item's run k and its index in it, from `start`."""
+    total = int(counts.sum())
+    owner = np.repeat(np.arange(len(counts)), counts)
+    return owner, np.arange(total) - (np.cumsum(counts) - counts)[owner] + start
 
 
 def edges(portions: list[Portion], z: np.ndarray, owner: np.ndarray, ends: np.ndarray
