@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-# mm per pixel: a quarter of a line width, a third of the xy gap
+# mm per pixel: under a third of a line width and half the xy gap
 PIXEL_MM = 0.125
 # pixels of one stack at most (memory on a Raspberry Pi): coarser pixels beyond it
 MAX_PIXELS = 60_000_000
