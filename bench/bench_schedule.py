@@ -10,7 +10,8 @@ below) as a share of the first uniform slicing in a fresh process; the whole pip
 (more layers cost more walls and infill, not only the schedule) and the estimated print time;
 the staircase error (slicer.report.staircase: volume between the part and its layer prisms) by the
 "facets" method and the "exact" reference, their ratio, and each against uniform.
-Times are CPU seconds of this process (the machine is shared; wall time would count others).
+Times are CPU seconds of this process and of the workers it forks (slicer.forks; the machine
+is shared, wall time would count others).
 
 "cold" is what the schedule adds to a first slicing: a fresh process that has imported what
 every slicing imports anyway (slicer.pipeline's modules, and numpy.ma, which numpy's first
@@ -51,10 +52,18 @@ def settings_for(strategy: str) -> SliceSettings:
                          strategy=strategy if strategy != "uniform" else "paper")
 
 
+def cpu_seconds() -> float:
+    """CPU seconds of this process and of its children that have ended (the slicing forks
+    workers, slicer.forks: process_time alone would leave their share out; os.times counts
+    in clock ticks, so this process's own share comes from process_time)."""
+    t = os.times()
+    return time.process_time() + t.children_user + t.children_system
+
+
 def cpu(fn):
-    start = time.process_time()
+    start = cpu_seconds()
     value = fn()
-    return time.process_time() - start, value
+    return cpu_seconds() - start, value
 
 
 def schedule_cost(raw, machine, settings):
@@ -90,16 +99,19 @@ print(time.process_time() - start)
 """
 
 COLD_SLICE = """
-import sys, time
+import os, sys, time
 from host.config import load_printer
 from slicer.mesh import load_stl
 from slicer.settings import SliceSettings
 machine = load_printer("generic_marlin").machine
 raw = load_stl(sys.argv[1])
-start = time.process_time()
+def cpu():
+    t = os.times()  # with the forked workers' CPU (slicer.forks)
+    return time.process_time() + t.children_user + t.children_system
+start = cpu()
 from slicer.pipeline import slice_mesh
 slice_mesh(raw, SliceSettings(adaptive=False), machine)
-print(time.process_time() - start)
+print(cpu() - start)
 """
 
 
