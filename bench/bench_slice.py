@@ -27,6 +27,14 @@ STAGES = ("load", "orient", "schedule", "sections", "regions", "toolpath", "esti
 CURA_BENCHY_S = 2.0  # CuraEngine slicing 3DBenchy to G-code on this 2-core machine
 
 
+def _cpu() -> float:
+    """CPU seconds of this process and of the workers it forked and waited for (slicer/forks.py):
+    process_time alone leaves the workers' share of a slicing out."""
+    own, workers = resource.getrusage(resource.RUSAGE_SELF), \
+        resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + workers.ru_utime + workers.ru_stime
+
+
 def one(path: str, schedule: str, memory: bool) -> dict:
     """Slice one model in this process and return its figures."""
     from host.config import load_preset, load_printer
@@ -39,14 +47,14 @@ def one(path: str, schedule: str, memory: bool) -> dict:
         cpu_marks: list[tuple[str, float]] = []
 
         def mark(stage: str, _fraction: float) -> None:
-            cpu_marks.append((stage, time.process_time()))
+            cpu_marks.append((stage, _cpu()))
 
-        t0, c0 = time.perf_counter(), time.process_time()
+        t0, c0 = time.perf_counter(), _cpu()
         result = slice_file(path, settings, machine, progress=mark)
         mark("gcode", 1.0)
         lines = write_gcode(result, out)
         mark("end", 1.0)
-        total, cpu_total = time.perf_counter() - t0, time.process_time() - c0
+        total, cpu_total = time.perf_counter() - t0, _cpu() - c0
         cpu = {a: tb - ta for (a, ta), (_, tb) in zip(cpu_marks, cpu_marks[1:])
                if a in STAGES}
         size = out.stat().st_size
