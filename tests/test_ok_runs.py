@@ -14,7 +14,7 @@ from drivers.marlin_events import Confirmed
 from drivers.reply_wait import reply_bytes_certain
 from marlin_model import FirmwareModel
 from test_marlin_protocol import connected
-from test_reply_wait import BYTES_PER_STEP, STEP_S, first_whole_line, plain_job
+from test_reply_wait import plain_job, run_firmware
 
 
 def state(proto: MarlinProtocol) -> tuple:
@@ -33,6 +33,7 @@ def run(lines: list[str], runs: bool, lose=frozenset(), steer=None, **options) -
     firmware.last_n = 1
     proto.start_job(lines)
     trace, tty, now, step, deadline = [], bytearray(), 1.0, 0, float("-inf")
+    lose = set(lose)
     while True:
         if now >= deadline:
             proto.poll(now)
@@ -47,22 +48,8 @@ def run(lines: list[str], runs: bool, lose=frozenset(), steer=None, **options) -
         # the shortcut for plain streaming gives what the parts give
         assert proto.next_deadline() == proto.deadlines.deadline_by_parts(proto.state)
         wanted = max(1, reply_bytes_certain(proto))
-        while len(tty) < wanted and now < deadline:
-            step += 1
-            assert step < 500_000, "the exchange did not settle"
-            now += STEP_S
-            if steer is not None:
-                steer(proto, step)
-            number = first_whole_line(firmware)
-            if number in lose:
-                lose -= {number}
-                firmware.lose_line()
-            firmware.deliver(BYTES_PER_STEP)
-            while firmware.parse():
-                pass
-            firmware.execute()
-            while firmware.replies:
-                tty += firmware.replies.popleft().encode() + b"\n"
+        now, step = run_firmware(firmware, tty, wanted, now, deadline, lose, step,
+                                 None if steer is None else lambda n: steer(proto, n))
         data, tty = bytes(tty), bytearray()
         if runs and data and data.count(b"ok\n") * 3 == len(data):
             proto.receive_oks(data.count(b"ok\n"), now)

@@ -39,12 +39,36 @@ def first_whole_line(firmware: FirmwareModel) -> int | None:
     return int(digits) if digits.isdigit() else None
 
 
+def run_firmware(firmware: FirmwareModel, tty: bytearray, wanted: int, now: float,
+                 deadline: float, lose: set, step: int, each_step=None) -> tuple[float, int]:
+    """Move the link and the firmware on, STEP_S at a time, until `wanted` reply bytes wait in
+    `tty` or the deadline comes; lines numbered in `lose` vanish on the wire once (taken out
+    of the set). (now, step) after it."""
+    while len(tty) < wanted and now < deadline:
+        step += 1
+        assert step < 500_000, "the exchange did not settle"
+        now += STEP_S
+        if each_step is not None:
+            each_step(step)
+        number = first_whole_line(firmware)
+        if number in lose:
+            lose.discard(number)
+            firmware.lose_line()
+        firmware.deliver(BYTES_PER_STEP)
+        while firmware.parse():
+            pass
+        firmware.execute()
+        while firmware.replies:
+            tty += firmware.replies.popleft().encode() + b"\n"
+    return now, step
+
+
 def stream(proto: MarlinProtocol, firmware: FirmwareModel, gather: bool, now: float = 1.0,
            lose: frozenset[int] = frozenset()) -> dict:
     """Run the job as the session does: poll once the deadline passed, send, then wait until
     the rule's bytes of replies gathered (1 without `gather`) or the deadline came, and read
     everything there. `lose`: numbers of lines lost on the wire the first time they are sent."""
-    tty = bytearray()
+    tty, lose = bytearray(), set(lose)
     looks = step = 0
     deadline = float("-inf")
     while True:
@@ -58,20 +82,7 @@ def stream(proto: MarlinProtocol, firmware: FirmwareModel, gather: bool, now: fl
             return {"looks": looks, "time": now, "stats": proto.stats}
         deadline = proto.next_deadline() or float("inf")
         wanted = max(1, reply_bytes_certain(proto)) if gather else 1
-        while len(tty) < wanted and now < deadline:
-            step += 1
-            assert step < 500_000, "the exchange did not settle"
-            now += STEP_S
-            number = first_whole_line(firmware)
-            if number in lose:
-                lose -= {number}
-                firmware.lose_line()
-            firmware.deliver(BYTES_PER_STEP)
-            while firmware.parse():
-                pass
-            firmware.execute()
-            while firmware.replies:
-                tty += firmware.replies.popleft().encode() + b"\n"
+        now, step = run_firmware(firmware, tty, wanted, now, deadline, lose, step)
         looks += 1
         *lines, rest = bytes(tty).split(b"\n")
         tty = bytearray(rest)
