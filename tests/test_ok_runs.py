@@ -14,7 +14,7 @@ from drivers.marlin_events import Confirmed
 from drivers.reply_wait import reply_bytes_certain
 from marlin_model import FirmwareModel
 from test_marlin_protocol import connected
-from test_reply_wait import plain_job, run_firmware
+from test_reply_wait import plain_job, run_firmware, session_turn
 
 
 def state(proto: MarlinProtocol) -> tuple:
@@ -35,13 +35,10 @@ def run(lines: list[str], runs: bool, lose=frozenset(), steer=None, **options) -
     trace, tty, now, step, deadline = [], bytearray(), 1.0, 0, float("-inf")
     lose = set(lose)
     while True:
-        if now >= deadline:
-            proto.poll(now)
-        data = proto.bytes_to_send(now)
+        data, events = session_turn(proto, firmware, now, deadline)
         if data:
-            firmware.write(data)
             trace.append((now, data))
-        trace += [(now, repr(event)) for event in proto.events()]
+        trace += [(now, repr(event)) for event in events]
         if not proto.job_active:
             return {"trace": trace, "state": state(proto), "firmware": firmware}
         deadline = proto.next_deadline() or float("inf")

@@ -39,6 +39,18 @@ def first_whole_line(firmware: FirmwareModel) -> int | None:
     return int(digits) if digits.isdigit() else None
 
 
+def session_turn(proto: MarlinProtocol, firmware: FirmwareModel, now: float,
+                 deadline: float) -> tuple[bytes, list]:
+    """One turn of the session's loop: poll once the deadline passed, write what is due to the
+    firmware, take the events. (bytes written, events)"""
+    if now >= deadline:
+        proto.poll(now)
+    data = proto.bytes_to_send(now)
+    if data:
+        firmware.write(data)
+    return data, list(proto.events())
+
+
 def run_firmware(firmware: FirmwareModel, tty: bytearray, wanted: int, now: float,
                  deadline: float, lose: set, step: int, each_step=None) -> tuple[float, int]:
     """Move the link and the firmware on, STEP_S at a time, until `wanted` reply bytes wait in
@@ -72,12 +84,7 @@ def stream(proto: MarlinProtocol, firmware: FirmwareModel, gather: bool, now: fl
     looks = step = 0
     deadline = float("-inf")
     while True:
-        if now >= deadline:
-            proto.poll(now)
-        data = proto.bytes_to_send(now)
-        if data:
-            firmware.write(data)
-        proto.events()
+        session_turn(proto, firmware, now, deadline)
         if not proto.job_active:
             return {"looks": looks, "time": now, "stats": proto.stats}
         deadline = proto.next_deadline() or float("inf")
