@@ -172,19 +172,51 @@ def _process_defaults() -> None:
     os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
 
 
+# `slice` options that take no value (every other option is followed by its value)
+_SLICE_FLAGS = frozenset({"--adaptive", "--uniform", "--json", "--help"})
+
+
+def _slice_part(args: list[str]) -> str | None:
+    """The STL argument of an `adahost slice` command line, found before typer is imported
+    (a wrong guess costs only the preload: slicer.preload.take checks the file)."""
+    rest = iter(args)
+    for token in rest:
+        if token == "--":
+            return next(rest, None)
+        if token.startswith("-") and len(token) > 1:
+            if "=" not in token and token not in _SLICE_FLAGS:
+                next(rest, None)  # the option's value
+            continue
+        return token
+    return None
+
+
 def run() -> None:
     """The console script and `python -m host.cli`: main(); for a QUICK_EXIT command the
-    process then ends at once (stdout and stderr flushed) with main()'s exit code."""
+    process then ends at once (stdout and stderr flushed) with main()'s exit code.
+
+    `slice` first forks the reading of a large STL (slicer.preload), so it runs on the other
+    core while typer, pydantic and the settings load here."""
     _process_defaults()
     args = sys.argv[1:]
     if not (args and args[0] in QUICK_EXIT):
         main()
         return
+    preload = None
+    if args[0] == "slice":
+        from slicer import preload
+
+        part = _slice_part(args[1:])
+        if part is not None:
+            preload.start(part)
     try:
         main()
         code = 0
     except SystemExit as exc:
         code = exc.code
+    finally:
+        if preload is not None:
+            preload.discard()
     if code is None:
         code = 0
     elif not isinstance(code, int):

@@ -22,10 +22,11 @@ import numpy as np
 
 from slicer.errors import MeshError, SliceError
 from slicer.meshrepair import column_bounds, edge_ids, repair, signed_volume
-from slicer.settings import MachineSpec
 
 if TYPE_CHECKING:
     import trimesh
+
+    from slicer.settings import MachineSpec  # annotations only: a preload needs no pydantic
 
 HEADER_BYTES = 84
 RECORD = np.dtype([("normal", "<f4", (3,)), ("vertices", "<f4", (3, 3)), ("attr", "<u2")])

@@ -102,8 +102,17 @@ def slice_file(path: str | Path, settings: SliceSettings, machine: MachineSpec,
     timings: dict[str, float] = {}
     stages = _Stages(progress, timings)
     with workers.using(jobs):
-        mesh = stages.run("load", load_stl, path)
+        mesh = stages.run("load", _load, path)
         return _slice(mesh, settings, machine, stages, source=Path(path).name)
+
+
+def _load(path: str | Path) -> Mesh:
+    """The mesh a preload read on the other core while the command line was parsed
+    (slicer/preload.py), else the file read here."""
+    from slicer import preload
+
+    mesh = preload.take(path)
+    return mesh if mesh is not None else load_stl(path)
 
 
 def slice_mesh(mesh: Mesh, settings: SliceSettings, machine: MachineSpec,
