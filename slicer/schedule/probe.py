@@ -232,9 +232,15 @@ class Probe:
         return self._slopes
 
     def areas(self, zs) -> np.ndarray:
-        """Section areas at `zs`; heights asked before are not cut again (a halved layer's
-        outer sections are its parent's, bit for bit)."""
+        """Section areas at `zs`. A box or a given area function: heights asked before are
+        not cut again (a halved layer's outer sections are its parent's, bit for bit)."""
         zs = np.asarray(zs, dtype=float)
+        if self.box is None and self._section_areas is None:
+            # slicer.area_probe answers each height alone (the same float however it is
+            # asked): asking again costs less than the bookkeeping of what was asked
+            from slicer.area_probe import area_probe
+
+            return area_probe(self.mesh).areas(zs)
         known = self._known
         # sorted distinct new heights, as np.unique gives them (without its overhead)
         new = np.array(sorted({z for z in zs.tolist() if z not in known}), dtype=float)
