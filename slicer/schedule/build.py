@@ -149,16 +149,18 @@ def plan_schedule(mesh, settings: SliceSettings, section_areas=None,
     if not settings.adaptive or settings.strategy == "uniform":
         return uniform_plan(mesh, settings)
     from slicer.schedule.adaptive import paper_layers
-    from slicer.schedule.cusp import cusp_layers
 
     portions, probes, boundaries, merges, features = schedule_portions(mesh, settings,
                                                                        section_areas)
     if settings.strategy == "paper":
         layers = paper_layers(portions, probes)
-    elif settings.strategy == "cusp":
-        layers = cusp_layers(portions, probes)
-    elif settings.strategy == "combined":
-        layers = cusp_layers(portions, probes, cap=paper_layers(portions, probes))
+    elif settings.strategy in ("cusp", "combined"):
+        # imported here: paper and optimal schedules (the default and the common choice)
+        # need not load it on their first slicing
+        from slicer.schedule.cusp import cusp_layers
+
+        cap = paper_layers(portions, probes) if settings.strategy == "combined" else None
+        layers = cusp_layers(portions, probes, cap=cap)
     elif settings.strategy == "optimal":
         from slicer.schedule.optimal import optimal_layers
 
