@@ -35,7 +35,8 @@ from slicer.layers import Layer
 from slicer.schedule.adaptive import TOL, Portion
 from slicer.schedule.candidates import allowed, candidates, edges, with_reference
 from slicer.schedule.count_price import count_price
-from slicer.schedule.price_search import SPREAD, Solution, aimed_prices, narrowed
+from slicer.schedule.price_search import (SPREAD, Solution, aimed_prices, narrowed,
+                                          straddled)
 from slicer.schedule.probe import Probes
 from slicer.schedule.staircase_cost import layer_costs, slope_area
 
@@ -170,11 +171,15 @@ class LayerGraph:
         near = count_price(self.z, self._g, self._node_owner, self.portions,
                            budget) if counting else None
         lo, hi, others = self._ends(resource, guess, near)  # least error / least resource
-        if fits(lo):
-            return lo
-        if not fits(hi):
-            return hi
-        lo, hi = narrowed(lo, hi, others, fits)
+        inside = straddled(others, fits)
+        if inside is not None:  # the ends' paths are not needed: not traced
+            lo, hi = inside
+        else:
+            if fits(lo):
+                return lo
+            if not fits(hi):
+                return hi
+            lo, hi = narrowed(lo, hi, others, fits)
         exact = (lambda s: abs(s.resource - budget) < 0.5) if counting else None
         lo, hi = self._search(resource, lo, hi, fits, exact, aim=("resource", budget))
         if counting and hi.resource < budget - 0.5:  # a count inside a hull segment

@@ -128,6 +128,29 @@ def narrowed(lo: Solution, hi: Solution, sols: list[Solution],
     return lo, hi
 
 
+def straddled(sols: list[Solution], goes_high: Callable[[Solution], bool]
+              ) -> tuple[Solution, Solution] | None:
+    """(low side, high side) as `narrowed` picks them from `sols` (in ascending price order)
+    when the budget lies between their prices, else None: a search that starts with the
+    price-0 and "big" ends and a pass about the budget's estimated price need not trace the
+    ends (two of the ~8 paths traced) when the pass already brackets the budget. Where the
+    pass's low (high) side has the very resource of the price-0 ("big") end, `narrowed` would
+    keep that end: another path of the same resource, equal error where it is the count."""
+    a, b = 0, len(sols)
+    while a < b:
+        m = (a + b) // 2
+        if goes_high(sols[m]):
+            b = m
+        else:
+            a = m + 1
+    if a == 0 or a == len(sols):
+        return None
+    low = a - 1  # of equals, the first in `sols` (narrowed's _equals); on the high side sols[a]
+    while low > 0 and sols[low - 1].resource == sols[a - 1].resource:
+        low -= 1
+    return sols[low], sols[a]
+
+
 def _equals(sols: list[Solution], run: list[int]) -> int:
     """The first index (in `sols`) of the solutions at the head of `run` with its first one's
     resource."""
