@@ -9,8 +9,10 @@ worker count, so --jobs 1 and --jobs N print the same bytes.
 What a run needs from outside itself:
 - the skin bands reach `top_thickness` / `bottom_thickness` mm into the layers above and below,
   so a run's walls are also made for those neighbours (its reach) and dropped after the skins;
-- the overhangs (and a support plan, when asked for) are made for the whole job before
-  (slicer/supports.py); the reach goes down a few layers more with support, for the support
+- without support a run finds its own layers' overhangs (each layer against the one below,
+  so from one layer under the run: the same per-layer result as for the whole job); with
+  support the overhangs and the plan are made for the whole job before (slicer/supports.py),
+  and the reach goes down a few layers more, for the support
   under a bridge (the pipeline plans jobs with support in one process for now: their plan is
   made on a thread beside the region stages, which a fork would have to wait for);
 - the aligned seam's anchor is the rear-left corner of the job's sections, half a line in
@@ -38,7 +40,7 @@ from slicer.regions import plan_regions, support_run
 from slicer.seam import seam_rule
 from slicer.settings import MachineSpec, SliceSettings
 from slicer.skins import skin_bands
-from slicer.supports import SupportPlan
+from slicer.supports import SupportPlan, plan_overhangs_and_supports
 from slicer.toolpath import Strokes, layer_strokes, moves_of, stroke_rows, travel_rows
 
 # Runs per job: enough that two or four cores finish together, few enough that the layers
@@ -120,9 +122,12 @@ def seam_anchor(sections: Sequence, settings: SliceSettings) -> np.ndarray | Non
 
 
 def plan_runs(sections: Sequence, layers: Sequence[Layer], settings: SliceSettings,
-                    machine: MachineSpec, overhang: np.ndarray,
+                    machine: MachineSpec, overhang: np.ndarray | None,
                     supports: SupportPlan) -> tuple[RunPaths, list]:
-    """The job's LayerPaths and each run's move rows (for join_runs), on every core."""
+    """The job's LayerPaths and each run's move rows (for join_runs), on every core.
+    `overhang` None (support off only): each run finds its own."""
+    if overhang is None and settings.support != "off":
+        raise ValueError("a job with support needs the overhangs its plan was made from")
     n = len(layers)
     if settings.support != "off":
         supports = support_run(supports, 0, n)  # the whole plan, made before any fork
@@ -133,8 +138,10 @@ def plan_runs(sections: Sequence, layers: Sequence[Layer], settings: SliceSettin
 
     def run(k: int):
         (a, b), (lo, hi) = runs[k], reach[k]
+        over = overhang[lo:hi] if overhang is not None else run_overhangs(
+            sections, layers, settings, lo, hi)
         paths = plan_regions(sections[lo:hi], layers[lo:hi], settings,
-                             overhang=overhang[lo:hi], supports=support_run(supports, lo, hi),
+                             overhang=over, supports=support_run(supports, lo, hi),
                              keep=(a - lo, b - lo), first=lo)
         strokes = layer_strokes(paths, settings, machine, seam, bottom=a == 0)
         rows, row_layer = stroke_rows(strokes, layers[a:b], range(a, b), sections[a:b],
@@ -147,6 +154,15 @@ def plan_runs(sections: Sequence, layers: Sequence[Layer], settings: SliceSettin
     paths = RunPaths([d[0] for d in done], [b - a for a, b in runs],
                      [pair for d in done for pair in d[2]])
     return paths, [d[1] for d in done]
+
+
+def run_overhangs(sections: Sequence, layers: Sequence[Layer], settings: SliceSettings,
+                  lo: int, hi: int) -> np.ndarray:
+    """The overhangs of layers lo..hi-1, each against the layer below (from lo - 1); for a
+    job without support (with support, plan_overhangs_and_supports would start its plan)."""
+    start = max(lo - 1, 0)
+    overhang, _ = plan_overhangs_and_supports(sections[start:hi], layers[start:hi], settings)
+    return overhang[lo - start:]
 
 
 class _RunRows(NamedTuple):

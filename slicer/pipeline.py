@@ -30,7 +30,7 @@ from slicer.paths import LayerPaths
 from slicer.regions import plan_regions
 from slicer.schedule import build_schedule
 from slicer.settings import MachineSpec, SliceSettings
-from slicer.supports import SupportPlan, plan_overhangs_and_supports
+from slicer.supports import SupportPlan, no_support, plan_overhangs_and_supports
 from slicer.thinwalls import thin_wall_warnings
 from slicer.toolpath import plan_moves
 
@@ -162,13 +162,17 @@ def _toolpaths(placed: Mesh, layers: list[Layer], settings: SliceSettings,
         raise SliceError(f"part {placed.name}: the schedule has no layers")
     sections = run("sections", slice_sections, placed,
                    np.array([layer.slice_z for layer in layers]))
-    overhang, support = run("supports", plan_overhangs_and_supports, sections, layers, settings)
     if settings.support == "off":
-        # the region stages and the toolpath run by runs of layers on every core
+        # the region stages and the toolpath run by runs of layers on every core; each run
+        # finds its own layers' overhangs (for the bridges) too, so the supports stage (kept
+        # for the progress) has nothing to plan
+        support = run("supports", no_support, len(layers))
         layer_paths, runs = run("regions", plan_runs, sections, layers, settings, machine,
-                                overhang, support)
+                                None, support)
         moves, starts = run("toolpath", join_runs, runs, layers, sections, settings, machine)
     else:
+        overhang, support = run("supports", plan_overhangs_and_supports, sections, layers,
+                                settings)
         # the support plan is still being made on a thread of this process (slicer/supports.py)
         # and the region stages run beside it, until the bridges need it
         layer_paths = run("regions", plan_regions, sections, layers, settings,
