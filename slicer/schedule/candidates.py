@@ -146,7 +146,15 @@ def with_reference(z: np.ndarray, i: np.ndarray, j: np.ndarray, reference: list[
     t = np.clip(np.searchsorted(z, tops - SAME), 0, n - 1)
     ok = (np.abs(z[b] - bottoms) <= SAME) & (np.abs(z[t] - tops) <= SAME) & (t > b)
     ref_keys = np.sort(b[ok] * n + t[ok])
-    keys = np.concatenate([i * n + j, ref_keys])  # i * n + j: sorted by i, then j
+    generated = i * n + j  # sorted by i, then j: strictly increasing
+    at = np.minimum(np.searchsorted(generated, ref_keys), max(len(generated) - 1, 0))
+    if len(generated) and np.array_equal(generated[at], ref_keys):
+        # every reference layer is a generated one (the usual case: its boundaries are
+        # candidates and its thickness is allowed): flag them, no merge
+        is_ref = np.zeros(len(i), dtype=bool)
+        is_ref[at] = True
+        return i, j, is_ref
+    keys = np.concatenate([generated, ref_keys])
     order = np.argsort(keys, kind="stable")
     keys, is_ref = keys[order], order >= len(i)
     first = np.concatenate(([True], np.diff(keys) > 0))
