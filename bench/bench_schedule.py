@@ -14,10 +14,10 @@ Times are CPU seconds of this process and of the workers it forks (slicer.forks;
 is shared, wall time would count others).
 
 "cold" is what the schedule adds to a first slicing: a fresh process that has imported what
-every slicing imports anyway (slicer.pipeline's modules, and numpy.ma, which numpy's first
-np.unique imports and the slicing's infill and perimeters call) and has loaded the mesh and
-built its facet table (the sections build it); the schedule's own lazy imports, first numpy
-calls and per-mesh tables are counted. The modules' bytecode is cached, as an installed
+every slicing imports anyway (slicer.pipeline's modules) and has loaded the mesh and built its
+facet table (the sections build it); the schedule's own lazy imports, first numpy calls and
+per-mesh tables are counted. (numpy.ma is not imported first any more: since 2bcb125 no
+slicing imports it, nor does any schedule, so one that did would pay its ~15 ms here.) The modules' bytecode is cached, as an installed
 package has it (a private PYTHONPYCACHEPREFIX, filled by one run not counted; this
 environment sets PYTHONDONTWRITEBYTECODE, under which every cold run also compiled them:
 --cold-compile measures that way). Best of 2 fresh processes.
@@ -81,7 +81,6 @@ def schedule_cost(raw, machine, settings):
 
 COLD = """
 import sys, time
-import numpy.ma  # noqa: F401  a slicing's first np.unique imports it (infill, perimeters)
 import slicer.pipeline  # what every slicing imports: the schedule's own imports are the rest
 from host.config import load_printer
 from slicer.intersect import facet_table
