@@ -55,7 +55,10 @@ def test_heat_commands_start_the_bed_first_and_skip_zero_targets():
 
 def test_heating_starts_before_slicing_ends_and_the_print_then_finishes():
     preset = load_preset("paper")
-    server = PtyServer(SimOptions.parse("generic_marlin", {"speedup": "2000"}))
+    # 340x keeps the simulated printer just ahead of the host on the bracket's job (2,263 sim s,
+    # 26,500 lines; print_helpers.speedup_for): at 2000x it idled ahead of the host, reporting
+    # its temperatures every 2 sim s, and the child spent a third of its CPU reading them
+    server = PtyServer(SimOptions.parse("generic_marlin", {"speedup": "340"}))
     server.start()
     try:
         proc, before = start_held_print(server)
