@@ -12,9 +12,7 @@ What a run needs from outside itself:
 - without support a run finds its own layers' overhangs (each layer against the one below,
   so from one layer under the run: the same per-layer result as for the whole job); with
   support the overhangs and the plan are made for the whole job before (slicer/supports.py),
-  and the reach goes down a few layers more, for the support
-  under a bridge (the pipeline plans jobs with support in one process for now: their plan is
-  made on a thread beside the region stages, which a fork would have to wait for);
+  and the reach goes down a few layers more, for the support under a bridge;
 - the aligned seam's anchor is the rear-left corner of the job's sections, half a line in
   (where the outer walls' corner lies), so every run aims at the same point;
 - a run's first layer starts its ordering afresh (from its first wall), not from where the

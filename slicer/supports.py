@@ -39,7 +39,7 @@ from slicer.settings import MachineSpec, SliceSettings
 from slicer.support_geometry import difference, empty_regions, intersection, robust_overlay
 from slicer.support_masks import support_areas
 from slicer.support_paths import interface_reach, support_paths
-from slicer.workers import current_jobs, elementwise, in_background
+from slicer.workers import elementwise
 
 __all__ = ["SupportPlan", "SupportUsage", "empty_regions", "no_support", "overhang_regions",
            "plan_overhangs_and_supports", "plan_supports", "robust_overlay", "support_usage"]
@@ -122,22 +122,13 @@ def overhang_regions(sections: np.ndarray, layers: Sequence[Layer],
 
 def plan_overhangs_and_supports(sections: Sequence, layers: Sequence[Layer],
                                 settings: SliceSettings) -> tuple[np.ndarray, SupportPlan]:
-    """Per layer the section over air, and the support plan (empty when support is off).
-
-    With more than one worker the plan is made on a thread of its own (slicer.workers
-    .in_background) while the caller goes on: the region stages need it only for the bridges
-    and their result, and the columns' recursion, one thread's work, then runs beside theirs.
-    Reading any field of the plan waits for it (so a "supports" stage timing shows only the
-    overhangs). The thread reads only geometries of its own: the footprints are made first."""
+    """Per layer the section over air, and the support plan (empty when support is off)."""
     parts = _simplified(sections)
     overhang = overhang_regions(parts, layers, settings.support_angle)
     if settings.support == "off" or len(layers) < 2:
         return overhang, no_support(len(layers))
     footprints = _footprints(overhang, parts, layers, settings.support_angle)
-    if current_jobs() <= 1:
-        return overhang, _plan(overhang, footprints, parts, layers, settings)
-    return overhang, _PlanInProgress(in_background(_plan, overhang, footprints, parts, layers,
-                                                   settings))
+    return overhang, _plan(overhang, footprints, parts, layers, settings)
 
 
 def plan_supports(sections: Sequence, layers: Sequence[Layer], settings: SliceSettings,
@@ -166,17 +157,6 @@ def _plan(overhang: np.ndarray, footprints: np.ndarray, parts: np.ndarray,
                                                             layers, s)
     return SupportPlan(overhang=overhang, area=areas.area, area_mm2=areas.area_mm2, body=body,
                        interface=interface, loops=loops, interface_loops=interface_loops)
-
-
-class _PlanInProgress:
-    """A SupportPlan still being made on another thread: reading any of its fields (or
-    volume_mm3) waits for it, and raises what its making raised."""
-
-    def __init__(self, future) -> None:
-        self._future = future
-
-    def __getattr__(self, name: str):
-        return getattr(self._future.result(), name)
 
 
 def _simplified(sections: Sequence) -> np.ndarray:

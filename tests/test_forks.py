@@ -126,3 +126,13 @@ def test_one_worker_and_three_slice_the_same_bytes_through_the_runs():
     assert "".join(one.gcode_blocks()) == "".join(three.gcode_blocks())
     assert len(one.layer_paths) == len(one.layers)
     assert [p.index for p in one.layer_paths] == list(range(len(one.layers)))
+
+
+def test_a_supported_job_slices_through_the_runs_to_the_same_bytes_on_one_worker_and_three():
+    mesh, machine, settings = _job(radius=20.0)
+    settings = settings.model_copy(update={"support": "buildplate"})
+    one = slice_mesh(mesh, settings, machine, jobs=1)
+    three = slice_mesh(mesh, settings, machine, jobs=3)
+    assert isinstance(three.layer_paths, chunks.RunPaths)  # the forked runs, not one process
+    assert sum(len(p.support) for p in three.layer_paths) > 0
+    assert "".join(one.gcode_blocks()) == "".join(three.gcode_blocks())
