@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from slicer import workers
+from slicer import forks, workers
 from slicer.chunks import join_runs, plan_runs, too_thin_pairs
 from slicer.contours import slice_sections
 from slicer.cooling import lift_waits, slow_short_layers
@@ -29,7 +29,7 @@ from slicer.mesh import Mesh, load_stl, orient, place_on_bed
 from slicer.paths import LayerPaths
 from slicer.schedule import build_schedule
 from slicer.settings import MachineSpec, SliceSettings
-from slicer.supports import SupportPlan, no_support, plan_overhangs_and_supports
+from slicer.supports import SupportPlan, no_support, overhangs_and_support
 from slicer.thinwalls import thin_wall_warnings
 
 Progress = Callable[[str, float], None]
@@ -168,11 +168,13 @@ def _toolpaths(placed: Mesh, layers: list[Layer], settings: SliceSettings,
         layer_paths, runs = run("regions", plan_runs, sections, layers, settings, machine,
                                 None, support)
     else:
-        # the support plan is made for the whole job before the runs fork (slicer/chunks.py)
-        overhang, support = run("supports", plan_overhangs_and_supports, sections, layers,
-                                settings)
+        # the support plan is made beside the runs (slicer/chunks.py)
+        overhang, make_support = run("supports", overhangs_and_support, sections, layers,
+                                     settings)
+        support = forks.Later(make_support)
         layer_paths, runs = run("regions", plan_runs, sections, layers, settings, machine,
                                 overhang, support)
+        support = support.get()
     moves, starts = run("toolpath", join_runs, runs, layers, sections, settings, machine)
     check_inside_build_volume(moves, machine, placed.name)
     planner, times = run("estimate", _planned, moves, machine)

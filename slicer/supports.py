@@ -27,8 +27,9 @@ GEOS's worst case.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 import shapely
@@ -42,7 +43,8 @@ from slicer.support_paths import interface_reach, support_paths
 from slicer.workers import elementwise
 
 __all__ = ["SupportPlan", "SupportUsage", "empty_regions", "no_support", "overhang_regions",
-           "plan_overhangs_and_supports", "plan_supports", "robust_overlay", "support_usage"]
+           "overhangs_and_support", "plan_overhangs_and_supports", "plan_supports",
+           "robust_overlay", "support_usage"]
 
 # Section simplification (mm) for the support geometry: far below the xy clearance.
 SIMPLIFY_MM = 0.02
@@ -123,12 +125,23 @@ def overhang_regions(sections: np.ndarray, layers: Sequence[Layer],
 def plan_overhangs_and_supports(sections: Sequence, layers: Sequence[Layer],
                                 settings: SliceSettings) -> tuple[np.ndarray, SupportPlan]:
     """Per layer the section over air, and the support plan (empty when support is off)."""
+    overhang, make = overhangs_and_support(sections, layers, settings)
+    return overhang, make()
+
+
+def overhangs_and_support(sections: Sequence, layers: Sequence[Layer], settings: SliceSettings
+                          ) -> tuple[np.ndarray, Callable[[], SupportPlan]]:
+    """Per layer the section over air, and what makes the support plan, to be called when it is
+    wanted: the region stages read it only at their bridges, so slicer/chunks.py has it made
+    beside them. What it reads is its own (the footprints are made here), so another thread
+    may run it while the caller reads the sections and the overhangs."""
     parts = _simplified(sections)
     overhang = overhang_regions(parts, layers, settings.support_angle)
     if settings.support == "off" or len(layers) < 2:
-        return overhang, no_support(len(layers))
+        empty = no_support(len(layers))
+        return overhang, lambda: empty
     footprints = _footprints(overhang, parts, layers, settings.support_angle)
-    return overhang, _plan(overhang, footprints, parts, layers, settings)
+    return overhang, partial(_plan, overhang, footprints, parts, layers, settings)
 
 
 def plan_supports(sections: Sequence, layers: Sequence[Layer], settings: SliceSettings,
