@@ -46,6 +46,10 @@ from slicer.toolpath import Strokes, layer_strokes, moves_of, stroke_rows, trave
 # Runs per job: enough that two or four cores finish together, few enough that the layers
 # done twice for the skin bands (a few per cut) stay a small share.
 RUNS = 4
+# with support: the support's lines lie where its columns are widest (under a sphere, the
+# lowest layers), which the section-based cut does not see; more runs let the processes even
+# that out, and the plan made beside the runs fits between them
+SUPPORT_RUNS = 8
 MIN_RUN_LAYERS = 24  # fewer layers than this per run: fewer runs
 AREA_WEIGHT = 0.7  # a run's work per mm2 of section over the line width, in outline vertices
 
@@ -132,7 +136,8 @@ def plan_runs(sections: Sequence, layers: Sequence[Layer], settings: SliceSettin
     later = supports if isinstance(supports, forks.Later) else forks.Later(lambda: supports)
     if settings.support == "off":
         later.get()  # (empty: nothing to make beside the runs)
-    runs = layer_runs(sections, settings.extrusion_width)
+    runs = layer_runs(sections, settings.extrusion_width,
+                      RUNS if settings.support == "off" else SUPPORT_RUNS)
     reach = run_reach(runs, layers, settings)
     seam = seam_rule(settings.seam, seam_anchor(sections, settings)
                      if settings.seam == "aligned" else None)
