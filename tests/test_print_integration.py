@@ -110,7 +110,8 @@ REFUSED_LINES = ("corrupt", "noise", "drop_line")  # the firmware asks for these
 def test_each_recoverable_fault_alone_still_prints_exactly_once_in_order(fault, printer,
                                                                         sliced):
     gcode = sliced(shared_model("xyz_calibration_cube_20mm.stl"), printer)
-    url = sim_url(printer, speedup=SPEEDUP, seed=7, **{fault: SINGLE[fault]})
+    url = sim_url(printer, speedup=speedup_for(gcode, most=SPEEDUP), seed=7,
+                  **{fault: SINGLE[fault]})
     run = print_file(url, gcode, printer, timeout=0.3)
     assert run.outcome.state == "done", run.outcome
     assert_exactly_once_in_order(run.sim, gcode)
@@ -138,7 +139,7 @@ def puck_stl(tmp_path_factory):
 @pytest.mark.parametrize("printer", ["ultimaker2plus", "raise3d_n2", "generic_marlin"])
 def test_a_part_prints_on_each_printer_profile(printer, puck_stl, sliced):
     gcode = sliced(puck_stl, printer)
-    run = print_file(sim_url(printer, speedup=SPEEDUP), gcode, printer)
+    run = print_file(sim_url(printer, speedup=speedup_for(gcode, most=SPEEDUP)), gcode, printer)
     assert run.outcome.state == "done", run.outcome
     assert_exactly_once_in_order(run.sim, gcode)
     history = run.session.temperature_history
