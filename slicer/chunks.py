@@ -11,10 +11,10 @@ What a run needs from outside itself:
   so a run's walls are also made for those neighbours (its reach) and dropped after the skins;
 - without support a run finds its own layers' overhangs (each layer against the one below,
   so from one layer under the run: the same per-layer result as for the whole job); with
-  support the overhangs are made for the whole job before (slicer/supports.py), and the plan
-  for the whole job beside the runs (on a thread of this process, from where the children get
-  it: forks.Later), since a run reads it only at its bridges; the reach goes down a few layers
-  more with support, for the support under a bridge;
+  support the overhangs and the plan are made for the whole job before (slicer/supports.py),
+  and the reach goes down a few layers more, for the support
+  under a bridge (the pipeline plans jobs with support in one process for now: their plan is
+  made on a thread beside the region stages, which a fork would have to wait for);
 - the aligned seam's anchor is the rear-left corner of the job's sections, half a line in
   (where the outer walls' corner lies), so every run aims at the same point;
 - a run's first layer starts its ordering afresh (from its first wall), not from where the
@@ -46,10 +46,6 @@ from slicer.toolpath import Strokes, layer_strokes, moves_of, stroke_rows, trave
 # Runs per job: enough that two or four cores finish together, few enough that the layers
 # done twice for the skin bands (a few per cut) stay a small share.
 RUNS = 4
-# with support: the support's lines lie where its columns are widest (under a sphere, the
-# lowest layers), which the section-based cut does not see; more runs let the processes even
-# that out, and the plan made beside the runs fits between them
-SUPPORT_RUNS = 8
 MIN_RUN_LAYERS = 24  # fewer layers than this per run: fewer runs
 AREA_WEIGHT = 0.7  # a run's work per mm2 of section over the line width, in outline vertices
 
@@ -127,17 +123,15 @@ def seam_anchor(sections: Sequence, settings: SliceSettings) -> np.ndarray | Non
 
 def plan_runs(sections: Sequence, layers: Sequence[Layer], settings: SliceSettings,
                     machine: MachineSpec, overhang: np.ndarray | None,
-                    supports: SupportPlan | forks.Later) -> tuple[RunPaths, list]:
+                    supports: SupportPlan) -> tuple[RunPaths, list]:
     """The job's LayerPaths and each run's move rows (for join_runs), on every core.
-    `overhang` None (support off only): each run finds its own; the support plan may come as
-    a forks.Later, made beside the runs."""
+    `overhang` None (support off only): each run finds its own."""
     if overhang is None and settings.support != "off":
         raise ValueError("a job with support needs the overhangs its plan was made from")
-    later = supports if isinstance(supports, forks.Later) else forks.Later(lambda: supports)
-    if settings.support == "off":
-        later.get()  # (empty: nothing to make beside the runs)
-    runs = layer_runs(sections, settings.extrusion_width,
-                      RUNS if settings.support == "off" else SUPPORT_RUNS)
+    n = len(layers)
+    if settings.support != "off":
+        supports = support_run(supports, 0, n)  # the whole plan, made before any fork
+    runs = layer_runs(sections, settings.extrusion_width)
     reach = run_reach(runs, layers, settings)
     seam = seam_rule(settings.seam, seam_anchor(sections, settings)
                      if settings.seam == "aligned" else None)
@@ -147,7 +141,7 @@ def plan_runs(sections: Sequence, layers: Sequence[Layer], settings: SliceSettin
         over = overhang[lo:hi] if overhang is not None else run_overhangs(
             sections, layers, settings, lo, hi)
         paths = plan_regions(sections[lo:hi], layers[lo:hi], settings,
-                             overhang=over, supports=_AwaitedRun(later, lo, hi),
+                             overhang=over, supports=support_run(supports, lo, hi),
                              keep=(a - lo, b - lo), first=lo)
         strokes = layer_strokes(paths, settings, machine, seam, bottom=a == 0)
         rows, row_layer = stroke_rows(strokes, layers[a:b], range(a, b), sections[a:b],
@@ -156,7 +150,7 @@ def plan_runs(sections: Sequence, layers: Sequence[Layer], settings: SliceSettin
         return (pickle.dumps(paths, protocol=pickle.HIGHEST_PROTOCOL),
                 _RunRows(rows, row_layer + a, _ends(strokes, a)), thin)
 
-    done = forks.run_tasks(run, len(runs), later=later if settings.support != "off" else None)
+    done = forks.run_tasks(run, len(runs))
     paths = RunPaths([d[0] for d in done], [b - a for a, b in runs],
                      [pair for d in done for pair in d[2]])
     return paths, [d[1] for d in done]
@@ -169,19 +163,6 @@ def run_overhangs(sections: Sequence, layers: Sequence[Layer], settings: SliceSe
     start = max(lo - 1, 0)
     overhang, _ = plan_overhangs_and_supports(sections[start:hi], layers[start:hi], settings)
     return overhang[lo - start:]
-
-
-class _AwaitedRun:
-    """Layers lo .. hi - 1 of the support plan that `later` makes: reading a field waits for
-    it (the region stages read it at their bridges, the plan is made beside the runs)."""
-
-    def __init__(self, later: forks.Later, lo: int, hi: int) -> None:
-        self._later, self._lo, self._hi = later, lo, hi
-
-    def __getattr__(self, name: str):
-        if name.startswith("_"):
-            raise AttributeError(name)
-        return getattr(support_run(self._later.get(), self._lo, self._hi), name)
 
 
 class _RunRows(NamedTuple):

@@ -15,12 +15,6 @@ here; a child that died without a value (killed, out of memory) has its tasks re
 Children run their tasks with one worker (no threads: a forked child has none of its parent's
 threads), and end with os._exit, so they never flush the parent's buffered output or run its
 exit handlers.
-
-`run_tasks(fn, count, later=Later(make))`: a value the tasks need only part-way (the support
-plan, which the region stages read only at their bridges) is made here on a thread of its own
-once the children are forked, beside this process's own tasks, so it costs no core its wait;
-it reaches the children pickled through a file, whose pipe is closed when it is there. A task
-reads it with `later.get()`, which waits for it.
 """
 from __future__ import annotations
 
@@ -28,9 +22,7 @@ import os
 import pickle
 import signal
 import tempfile
-import threading
 from collections.abc import Callable
-from contextvars import copy_context
 
 from slicer import workers
 
@@ -41,78 +33,12 @@ def can_fork() -> bool:
     return hasattr(os, "fork")
 
 
-class Later:
-    """A value made by `make()` beside the tasks (run_tasks' `later`); get() waits for it. Made
-    once: outside run_tasks, get() makes it at once."""
-
-    def __init__(self, make: Callable[[], object]) -> None:
-        self._make = make
-        self._done = False
-        self._value: object = None
-        self._error: BaseException | None = None
-        self._thread: threading.Thread | None = None  # making it, in the parent
-        self._ready = -1  # in a child: the pipe that ends when the file is there
-        self._path = ""
-
-    def get(self) -> object:
-        if not self._done:
-            if self._thread is not None:
-                self._thread.join()
-            elif self._ready >= 0:
-                self._receive()
-            else:
-                self._run()
-        if self._error is not None:
-            raise self._error
-        return self._value
-
-    def _run(self) -> None:
-        try:
-            self._value = self._make()
-        except BaseException as error:  # noqa: BLE001  (raised by get)
-            self._error = error
-        self._done = True
-
-    def _start(self, write_end: int) -> None:
-        """In the parent, once the children are forked: make the value on a thread (with this
-        thread's worker count), then leave it for them in the file and close their pipe."""
-        context = copy_context()
-
-        def run() -> None:
-            try:
-                context.run(self._run)
-                if self._error is None:
-                    with open(self._path + ".part", "wb") as fh:
-                        pickle.dump(self._value, fh, protocol=pickle.HIGHEST_PROTOCOL)
-                    os.replace(self._path + ".part", self._path)
-            except BaseException as error:  # noqa: BLE001  (the children find no file)
-                self._error = self._error or error
-            finally:
-                os.close(write_end)
-
-        self._thread = threading.Thread(target=run, name="slicer-later", daemon=True)
-        self._thread.start()
-
-    def _receive(self) -> None:
-        while os.read(self._ready, 1):
-            pass
-        try:
-            with open(self._path, "rb") as fh:
-                self._value = pickle.load(fh)
-        except OSError:
-            self._error = RuntimeError("the value made beside the tasks did not come")
-        self._done = True
-
-
-def run_tasks(fn: Callable[[int], object], count: int, later: Later | None = None) -> list:
-    """[fn(0), ..., fn(count - 1)], shared out over this process and forked children; `later`
-    is made beside them (see the module's docstring)."""
+def run_tasks(fn: Callable[[int], object], count: int) -> list:
+    """[fn(0), ..., fn(count - 1)], shared out over this process and forked children."""
     if count > MAX_TASKS:
         raise ValueError(f"at most {MAX_TASKS} tasks, not {count}")
     children = min(workers.current_jobs(), count) - 1
     if children <= 0 or not can_fork():
-        if later is not None:
-            later.get()
         with workers.using(1):
             return [fn(k) for k in range(count)]
     workers.stop_threads()  # no pool thread may be mid-task while the memory is copied
@@ -122,22 +48,13 @@ def run_tasks(fn: Callable[[int], object], count: int, later: Later | None = Non
     os.close(write_end)  # the pipe now ends after the last task number
     spool = tempfile.mkdtemp(prefix="adahost-tasks-", dir=_spool_root())
     pids: dict[int, str] = {}
-    ready = os.pipe() if later is not None else None
-    if later is not None:
-        later._ready, later._path = ready[0], os.path.join(spool, "later.pickle")
     try:
         for n in range(children):
             path = os.path.join(spool, f"{n}.pickle")
             pid = os.fork()
             if pid == 0:  # the child: never returns
-                if ready is not None:
-                    os.close(ready[1])
                 _child(fn, read_end, path)
             pids[pid] = path
-        if later is not None:
-            later._ready = -1
-            later._start(ready[1])
-            ready = (ready[0], -1)  # the thread closes the write end
         with workers.using(1):
             for k in _numbers(read_end):
                 values[k] = fn(k)
@@ -148,12 +65,6 @@ def run_tasks(fn: Callable[[int], object], count: int, later: Later | None = Non
         os.close(read_end)
         for pid in pids:  # interrupted or failed here: the children go too
             _kill(pid)
-        if ready is not None:
-            os.close(ready[0])
-            if ready[1] >= 0:  # no thread was started: it is ours to close
-                os.close(ready[1])
-        if later is not None and later._thread is not None:
-            later._thread.join()  # nothing may write to the spool after it is gone
         for name in os.listdir(spool):
             os.unlink(os.path.join(spool, name))
         os.rmdir(spool)
@@ -161,8 +72,6 @@ def run_tasks(fn: Callable[[int], object], count: int, later: Later | None = Non
         for k in range(count):  # a child that died took its tasks with it
             if k not in values:
                 values[k] = fn(k)
-    if later is not None:
-        later.get()  # its own error before a child's "did not come"
     return [_value(values[k]) for k in range(count)]
 
 

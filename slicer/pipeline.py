@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from slicer import forks, workers
+from slicer import workers
 from slicer.chunks import join_runs, plan_runs, too_thin_pairs
 from slicer.contours import slice_sections
 from slicer.cooling import lift_waits, slow_short_layers
@@ -27,10 +27,12 @@ from slicer.layers import Layer
 from slicer.limits import check_inside_build_volume, check_temperatures
 from slicer.mesh import Mesh, load_stl, orient, place_on_bed
 from slicer.paths import LayerPaths
+from slicer.regions import plan_regions
 from slicer.schedule import build_schedule
 from slicer.settings import MachineSpec, SliceSettings
-from slicer.supports import SupportPlan, no_support, overhangs_and_support
+from slicer.supports import SupportPlan, no_support, plan_overhangs_and_supports
 from slicer.thinwalls import thin_wall_warnings
+from slicer.toolpath import plan_moves
 
 Progress = Callable[[str, float], None]
 COOLING_PASSES = 3  # minimum layer time: slow, estimate again, at most this often
@@ -160,22 +162,23 @@ def _toolpaths(placed: Mesh, layers: list[Layer], settings: SliceSettings,
         raise SliceError(f"part {placed.name}: the schedule has no layers")
     sections = run("sections", slice_sections, placed,
                    np.array([layer.slice_z for layer in layers]))
-    # the region stages and the toolpath run by runs of layers on every core
     if settings.support == "off":
-        # each run finds its own layers' overhangs (for the bridges) too, so the supports
-        # stage (kept for the progress) has nothing to plan
+        # the region stages and the toolpath run by runs of layers on every core; each run
+        # finds its own layers' overhangs (for the bridges) too, so the supports stage (kept
+        # for the progress) has nothing to plan
         support = run("supports", no_support, len(layers))
         layer_paths, runs = run("regions", plan_runs, sections, layers, settings, machine,
                                 None, support)
+        moves, starts = run("toolpath", join_runs, runs, layers, sections, settings, machine)
     else:
-        # the support plan is made beside the runs (slicer/chunks.py)
-        overhang, make_support = run("supports", overhangs_and_support, sections, layers,
-                                     settings)
-        support = forks.Later(make_support)
-        layer_paths, runs = run("regions", plan_runs, sections, layers, settings, machine,
-                                overhang, support)
-        support = support.get()
-    moves, starts = run("toolpath", join_runs, runs, layers, sections, settings, machine)
+        overhang, support = run("supports", plan_overhangs_and_supports, sections, layers,
+                                settings)
+        # the support plan is still being made on a thread of this process (slicer/supports.py)
+        # and the region stages run beside it, until the bridges need it
+        layer_paths = run("regions", plan_regions, sections, layers, settings,
+                          overhang=overhang, supports=support)
+        moves, starts = run("toolpath", plan_moves, layer_paths, settings, machine,
+                            sections=sections)
     check_inside_build_volume(moves, machine, placed.name)
     planner, times = run("estimate", _planned, moves, machine)
     for _ in range(COOLING_PASSES if settings.min_layer_time > 0 else 0):

@@ -59,7 +59,6 @@ class RegionStages:
     first: int = 0  # the job's index of layers[0] (a run of a job's layers: slicer/chunks.py)
     solid: np.ndarray | None = None  # per layer, the skin before it grows into the infill
     supported: np.ndarray | None = None  # per layer, the support area under it (or None)
-    support_cut: tuple[int, int] | None = None  # the layers kept, while `supports` is uncut
 
     def plan_walls(self, wanted: np.ndarray | None = None) -> None:
         self.walls = plan_walls(self.sections, self.settings, wanted=wanted)
@@ -88,19 +87,11 @@ class RegionStages:
         self.walls, self.solid = self.walls[lo:hi], self.solid[lo:hi]
         if self.overhang is not None:
             self.overhang = self.overhang[lo:hi]
-        # the support plan is cut when first read: it may still be being made (slicer/chunks.py)
-        self.support_cut = (lo, hi) if self.supports is not None else None
+        if self.supports is not None:
+            if self.settings.support != "off":
+                self.supported = _support_under(self.supports, self.settings)[lo:hi]
+            self.supports = support_run(self.supports, lo, hi)
         self.first += lo
-
-    def cut_supports(self) -> None:
-        """The kept layers' support plan, and the support area under each of them."""
-        if self.support_cut is None:
-            return
-        lo, hi = self.support_cut
-        if self.settings.support != "off":
-            self.supported = _support_under(self.supports, self.settings)[lo:hi]
-        self.supports = support_run(self.supports, lo, hi)
-        self.support_cut = None
 
     def plan_skin_areas(self) -> None:
         s = self.settings
@@ -125,7 +116,6 @@ class RegionStages:
 
     def plan_bridges(self) -> None:
         """Skin over air held on two sides becomes bridge lines (slicer/bridges.py)."""
-        self.cut_supports()
         n = len(self.layers)
         if not self.settings.bridges or self.overhang is None:
             self.bridges = no_bridges(n)
@@ -157,7 +147,6 @@ class RegionStages:
                                        spacing=spacing, min_length=min_length)
 
     def result(self) -> list[LayerPaths]:
-        self.cut_supports()
         n = len(self.layers)
         sup = self.supports or no_support(n)
         br = self.bridges or no_bridges(n)

@@ -27,9 +27,8 @@ GEOS's worst case.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import partial
 
 import numpy as np
 import shapely
@@ -40,11 +39,10 @@ from slicer.settings import MachineSpec, SliceSettings
 from slicer.support_geometry import difference, empty_regions, intersection, robust_overlay
 from slicer.support_masks import support_areas
 from slicer.support_paths import interface_reach, support_paths
-from slicer.workers import elementwise
+from slicer.workers import current_jobs, elementwise, in_background
 
 __all__ = ["SupportPlan", "SupportUsage", "empty_regions", "no_support", "overhang_regions",
-           "overhangs_and_support", "plan_overhangs_and_supports", "plan_supports",
-           "robust_overlay", "support_usage"]
+           "plan_overhangs_and_supports", "plan_supports", "robust_overlay", "support_usage"]
 
 # Section simplification (mm) for the support geometry: far below the xy clearance.
 SIMPLIFY_MM = 0.02
@@ -124,24 +122,22 @@ def overhang_regions(sections: np.ndarray, layers: Sequence[Layer],
 
 def plan_overhangs_and_supports(sections: Sequence, layers: Sequence[Layer],
                                 settings: SliceSettings) -> tuple[np.ndarray, SupportPlan]:
-    """Per layer the section over air, and the support plan (empty when support is off)."""
-    overhang, make = overhangs_and_support(sections, layers, settings)
-    return overhang, make()
+    """Per layer the section over air, and the support plan (empty when support is off).
 
-
-def overhangs_and_support(sections: Sequence, layers: Sequence[Layer], settings: SliceSettings
-                          ) -> tuple[np.ndarray, Callable[[], SupportPlan]]:
-    """Per layer the section over air, and what makes the support plan, to be called when it is
-    wanted: the region stages read it only at their bridges, so slicer/chunks.py has it made
-    beside them. What it reads is its own (the footprints are made here), so another thread
-    may run it while the caller reads the sections and the overhangs."""
+    With more than one worker the plan is made on a thread of its own (slicer.workers
+    .in_background) while the caller goes on: the region stages need it only for the bridges
+    and their result, and the columns' recursion, one thread's work, then runs beside theirs.
+    Reading any field of the plan waits for it (so a "supports" stage timing shows only the
+    overhangs). The thread reads only geometries of its own: the footprints are made first."""
     parts = _simplified(sections)
     overhang = overhang_regions(parts, layers, settings.support_angle)
     if settings.support == "off" or len(layers) < 2:
-        empty = no_support(len(layers))
-        return overhang, lambda: empty
+        return overhang, no_support(len(layers))
     footprints = _footprints(overhang, parts, layers, settings.support_angle)
-    return overhang, partial(_plan, overhang, footprints, parts, layers, settings)
+    if current_jobs() <= 1:
+        return overhang, _plan(overhang, footprints, parts, layers, settings)
+    return overhang, _PlanInProgress(in_background(_plan, overhang, footprints, parts, layers,
+                                                   settings))
 
 
 def plan_supports(sections: Sequence, layers: Sequence[Layer], settings: SliceSettings,
@@ -170,6 +166,17 @@ def _plan(overhang: np.ndarray, footprints: np.ndarray, parts: np.ndarray,
                                                             layers, s)
     return SupportPlan(overhang=overhang, area=areas.area, area_mm2=areas.area_mm2, body=body,
                        interface=interface, loops=loops, interface_loops=interface_loops)
+
+
+class _PlanInProgress:
+    """A SupportPlan still being made on another thread: reading any of its fields (or
+    volume_mm3) waits for it, and raises what its making raised."""
+
+    def __init__(self, future) -> None:
+        self._future = future
+
+    def __getattr__(self, name: str):
+        return getattr(self._future.result(), name)
 
 
 def _simplified(sections: Sequence) -> np.ndarray:

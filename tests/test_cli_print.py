@@ -160,11 +160,11 @@ def test_silence_mid_print_says_the_line_and_layer(monkeypatch, capsys, tmp_path
 
 def test_ctrl_c_while_slicing_stops_before_the_printer_hears_anything(tmp_path):
     """A real SIGINT, raised from inside the regions stage of the subprocess's slicing."""
-    # the regions stage is plan_runs (with or without support)
+    # the regions stage is plan_runs (plan_regions for a job with support): both raise it
     hook = ("import os, signal, sys; import slicer.pipeline as p\n"
             "def raising(real):\n"
             "    return lambda *a, **k: (os.kill(os.getpid(), signal.SIGINT), real(*a, **k))[1]\n"
-            "p.plan_runs = raising(p.plan_runs)\n"
+            "p.plan_regions, p.plan_runs = raising(p.plan_regions), raising(p.plan_runs)\n"
             "from host.cli import main; sys.argv[0] = 'adahost'; main()")
     for args, after in ((["print", "--port", "sim://generic_marlin"], "the heaters are off "
                          "again and no job line was sent"), (["slice", "-o", tmp_path / "x.gcode"],

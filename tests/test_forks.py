@@ -78,42 +78,6 @@ def test_tasks_of_a_child_that_died_are_redone_here():
     assert out == [(k, parent) for k in range(6)]
 
 
-def test_a_value_made_beside_the_tasks_reaches_the_children_once_made():
-    parent = os.getpid()
-    started = os.pipe()
-
-    def make():
-        # made only once a child has started a task (which then waits for it)
-        ready, _, _ = select.select([started[0]], [], [], 30)
-        assert ready, "no child started a task within 30 s"
-        return "made by", os.getpid()
-
-    def task(k: int):
-        if os.getpid() != parent:
-            os.write(started[1], b"x")
-        return later.get(), os.getpid()
-
-    later = forks.Later(make)
-    with workers.using(2):
-        out = forks.run_tasks(task, 8, later=later)
-    for fd in started:
-        os.close(fd)
-    assert {value for value, _ in out} == {("made by", parent)}  # made once, here
-    assert len({pid for _, pid in out}) == 2  # and read in a child too
-    with workers.using(1):
-        alone = forks.Later(lambda: os.getpid())
-        assert forks.run_tasks(lambda k: alone.get(), 3, later=alone) == [parent] * 3
-
-
-def test_an_error_making_the_value_beside_the_tasks_is_raised_here():
-    def make():
-        raise ValueError("no plan")
-
-    later = forks.Later(make)
-    with workers.using(2), pytest.raises(ValueError, match="no plan"):
-        forks.run_tasks(lambda k: later.get(), 6, later=later)
-
-
 def test_runs_are_cut_by_the_job_alone_and_cover_every_layer():
     sections = [shapely.box(0, 0, 1 + (i % 7), 1) for i in range(200)]
     runs = chunks.layer_runs(sections)
@@ -162,13 +126,3 @@ def test_one_worker_and_three_slice_the_same_bytes_through_the_runs():
     assert "".join(one.gcode_blocks()) == "".join(three.gcode_blocks())
     assert len(one.layer_paths) == len(one.layers)
     assert [p.index for p in one.layer_paths] == list(range(len(one.layers)))
-
-
-def test_a_supported_job_slices_through_the_runs_to_the_same_bytes_on_one_worker_and_three():
-    mesh, machine, settings = _job(radius=20.0)
-    settings = settings.model_copy(update={"support": "buildplate"})
-    one = slice_mesh(mesh, settings, machine, jobs=1)
-    three = slice_mesh(mesh, settings, machine, jobs=3)
-    assert isinstance(three.layer_paths, chunks.RunPaths)  # the forked runs, not one process
-    assert sum(len(p.support) for p in three.layer_paths) > 0
-    assert "".join(one.gcode_blocks()) == "".join(three.gcode_blocks())

@@ -16,7 +16,7 @@ from host.preheat import OFF_COMMANDS, heat_commands
 HOUSEKEEPING = ("M105", "M108", "M110", "M115", "M155")
 # the child's slicing says HELD at its regions stage, then waits for a line on stdin (GO) or
 # raises SIGINT on itself (STOP)
-# (the regions stage is plan_runs, with or without support)
+# (the regions stage is plan_runs, or plan_regions for a job with support: both are held)
 HOLD = ("import os, signal, sys; import slicer.pipeline as p\n"
         "def holding(real):\n"
         "    def held(*a, **k):\n"
@@ -24,7 +24,7 @@ HOLD = ("import os, signal, sys; import slicer.pipeline as p\n"
         "        if sys.stdin.readline().strip() == 'STOP': os.kill(os.getpid(), signal.SIGINT)\n"
         "        return real(*a, **k)\n"
         "    return held\n"
-        "p.plan_runs = holding(p.plan_runs)\n"
+        "p.plan_regions, p.plan_runs = holding(p.plan_regions), holding(p.plan_runs)\n"
         "from host.cli import main; sys.argv[0] = 'adahost'; main()\n")
 
 

@@ -152,7 +152,8 @@ def test_in_background_runs_on_another_thread_with_the_callers_worker_count_and_
     assert threading.get_ident() not in {t for t, _ in seen}
 
 
-def test_a_supported_sphere_slices_to_the_same_bytes_on_one_and_two_workers():
+def test_a_supported_sphere_slices_to_the_same_bytes_with_its_supports_planned_beside_the_regions():
+    # two workers plan the support on a thread of their own while the regions are made
     mesh = mesh_from_trimesh(trimesh.creation.icosphere(subdivisions=3, radius=8), "sphere")
     settings = load_preset("paper").model_copy(update={"support": "buildplate"})
     machine = load_printer("raise3d_n2").machine
