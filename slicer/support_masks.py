@@ -13,10 +13,9 @@ import shapely
 from slicer.layers import Layer
 from slicer.settings import SliceSettings
 from slicer.support_geometry import AREA_SIMPLIFY_MM, MIN_AREA_WIDTHS2, empty_regions
-from slicer.support_raster import (Grid, grid_around, grown, layer_bits, layer_counts,
-                                   layers_shifted, rasterize, shares, shrunk, sub_grid)
+from slicer.support_raster import (Grid, grid_around, grown, layer_bits, layer_counts, layers_shifted,
+                                   rasterize, shrunk)
 from slicer.support_trace import traced
-from slicer.workers import each
 
 
 @dataclass(frozen=True)
@@ -51,12 +50,12 @@ def support_areas(footprints: np.ndarray, parts: np.ndarray, layers: Sequence[La
     box = shapely.box(grid.x0 - margin, grid.y0 - margin, grid.x0 + grid.cols * p + margin,
                       grid.y0 + grid.rows * p + margin)
     near = shapely.clip_by_rect(parts, *shapely.bounds(box))
-    part_bits = _rasterized(near, grid)
-    columns = _columns(_rasterized(footprints, grid), part_bits, grid)
+    part_bits = rasterize(near, grid)
+    columns = _columns(rasterize(footprints, grid), part_bits, grid)
     if s.support == "buildplate":
         hulls = None
         if s.support_in_holes:
-            hulls = _rasterized(shapely.convex_hull(near), grid)
+            hulls = rasterize(shapely.convex_hull(near), grid)
         columns = _standing_on_bed(columns, hulls, grid)
     area = grown(columns, w / p)
     for k in range(1, s.support_z_gap_layers + 1):
@@ -84,7 +83,7 @@ def support_areas(footprints: np.ndarray, parts: np.ndarray, layers: Sequence[La
     masks = [grown(area, 1.0) & layer_bits(outlined, grid), body]
     if face is not None:
         masks.append(grown(shrunk(face, depth / p, grid), r / p))
-    polys = [_without_specks(_traced(m, grid), MIN_AREA_WIDTHS2 * w * w) for m in masks]
+    polys = [_without_specks(traced(m, grid), MIN_AREA_WIDTHS2 * w * w) for m in masks]
     return SupportAreas(polys[0], layer_counts(area, grid) * p * p, polys[1],
                         polys[2] if face is not None else empty_regions(n))
 
@@ -100,47 +99,19 @@ def _without_specks(regions: np.ndarray, least: float) -> np.ndarray:
                                  out=empty_regions(len(regions)))
 
 
-def _rasterized(geoms: np.ndarray, grid: Grid) -> np.ndarray:
-    """rasterize(geoms, grid), its byte planes made on the workers (each layer on its own)."""
-    out = grid.empty()
-
-    def planes(a: int, b: int) -> None:
-        out[a:b] = rasterize(geoms[8 * a:8 * b], sub_grid(grid, a, b))
-
-    each(planes, shares(grid.nbytes))
-    return out
-
-
-def _traced(stack: np.ndarray, grid: Grid) -> np.ndarray:
-    """traced(stack, grid), its byte planes traced on the workers (each layer on its own)."""
-    out = empty_regions(grid.layers)
-
-    def planes(a: int, b: int) -> None:
-        out[8 * a:min(8 * b, grid.layers)] = traced(stack[a:b], sub_grid(grid, a, b))
-
-    each(planes, shares(len(stack)))
-    return out
-
-
 def _bit(stack: np.ndarray, j: int) -> np.ndarray:
     """Layer j of a Stack as a 0/1 uint8 image."""
     return (stack[j >> 3] >> (j & 7)) & 1
 
 
 def _columns(footprints: np.ndarray, solid: np.ndarray, grid: Grid) -> np.ndarray:
-    """C_j = (C_(j+1) | O_(j+1)) - S_j, top down (slicer/supports.py), as a Stack: each pixel
-    on its own, so bands of rows go to the workers."""
+    """C_j = (C_(j+1) | O_(j+1)) - S_j, top down (slicer/supports.py), as a Stack."""
     out = grid.empty()
-
-    def band(r0: int, r1: int) -> None:
-        feet, solid_rows, mine = footprints[:, r0:r1], solid[:, r0:r1], out[:, r0:r1]
-        carried = np.zeros((r1 - r0, grid.cols), dtype=np.uint8)
-        for j in range(grid.layers - 2, -1, -1):
-            carried |= _bit(feet, j + 1)
-            carried &= _bit(solid_rows, j) ^ 1
-            mine[j >> 3] |= carried << (j & 7)
-
-    each(band, shares(grid.rows))
+    carried = np.zeros((grid.rows, grid.cols), dtype=np.uint8)
+    for j in range(grid.layers - 2, -1, -1):
+        carried |= _bit(footprints, j + 1)
+        carried &= _bit(solid, j) ^ 1
+        out[j >> 3] |= carried << (j & 7)
     return out
 
 

@@ -11,13 +11,10 @@ bit b of byte k of pixel (r, c) is layer 8k + b (numpy's little bit order).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import shapely
-
-from slicer.workers import current_jobs, each
 
 # mm per pixel: under a third of a line width and half the xy gap
 PIXEL_MM = 0.125
@@ -164,52 +161,11 @@ def _spread(stack: np.ndarray, reach: int, axis: int) -> np.ndarray:
     return run[tuple(keep)]
 
 
-def by_planes(fn: Callable[..., np.ndarray], stack: np.ndarray, *args,
-              grid: Grid | None = None) -> np.ndarray:
-    """fn(planes, *args) -> the Stack of those planes (with `grid`: fn(planes, their grid,
-    *args)), for runs of a Stack's byte planes (8 layers each) shared out over the workers and
-    joined: for steps where no layer reads another (numpy's bitwise loops and GEOS let go of the
-    GIL, so two threads share the work)."""
-    def call(a: int, b: int) -> np.ndarray:
-        planes = stack[a:b]
-        return fn(planes, *args) if grid is None else fn(planes, sub_grid(grid, a, b), *args)
-
-    chunks = shares(len(stack))
-    if len(chunks) == 1:
-        return call(0, len(stack))
-    out = np.empty_like(stack)
-
-    def part(a: int, b: int) -> None:
-        out[a:b] = call(a, b)
-
-    each(part, chunks)
-    return out
-
-
-def shares(items: int) -> list[tuple[int, int]]:
-    """Ranges [a, b) of `items` (byte planes, rows) for the workers: two per worker, so one
-    that finishes first takes another."""
-    jobs = current_jobs()
-    count = 1 if jobs <= 1 else min(items, 2 * jobs)
-    cuts = np.linspace(0, items, count + 1).round().astype(int)
-    return [(int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
-
-
-def sub_grid(grid: Grid, a: int, b: int) -> Grid:
-    """The grid of byte planes a .. b - 1 (layers 8a .. 8b - 1 of `grid`)."""
-    return replace(grid, layers=min(8 * b, grid.layers) - 8 * a)
-
-
 def grown(stack: np.ndarray, radius_px: float) -> np.ndarray:
-    """Every layer dilated by a disc of `radius_px` pixels (shared out by byte planes)."""
-    return by_planes(_grown, stack, radius_px)
-
-
-def _grown(stack: np.ndarray, radius_px: float) -> np.ndarray:
     """Every layer dilated by a disc of `radius_px` pixels: the union of the boxes
     (a, h) with a = floor(sqrt(r^2 - h^2)), which is the digital disc."""
     if radius_px < 1:
-        return stack.copy()
+        return stack
     out = None
     r = int(math.floor(radius_px))
     half = {}
