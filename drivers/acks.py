@@ -11,38 +11,44 @@ for each ok, which lines it confirms; anything odd is said in `note` for the log
 from __future__ import annotations
 
 from drivers.flow import FlowWindow
+from drivers.flush_tails import FlushTails
 from drivers.marlin_parse import command_code
 from drivers.resend import ResendPolicy
-from drivers.sent_lines import Origin, SentLine
+from drivers.sent_lines import QUERIES, Origin, SentLine
 
 _NONE: tuple[SentLine, ...] = ()
 
 
 class Acks:
-    def __init__(self, window: FlowWindow, resends: ResendPolicy) -> None:
+    def __init__(self, window: FlowWindow, resends: ResendPolicy, tails: FlushTails) -> None:
         self.window = window
         self.resends = resends
+        self.tails = tails
         self.note = ""  # why the last ok confirmed nothing, when that is worth a warning
         self.restart()
 
     def restart(self) -> None:
         """A new handshake."""
         self.stray = 0  # oks owed to commands that ran unchecked, not to our lines
+        self.extra = 0  # plain oks that came when only an M105's answer could (see retire)
         self.handshake_doubtful = False  # an ok came that was no handshake line's
 
     def owe(self) -> None:
         """A command of no line of ours reached the firmware's queue: its ok is no line's."""
         self.stray += 1
 
-    def retire(self, temperatures: bool, m115_unanswered: bool = False) -> tuple[SentLine, ...]:
+    def retire(self, temperatures: bool, m115_unanswered: bool = False,
+               plain: bool = True) -> tuple[SentLine, ...]:
         """The lines an ok confirms, oldest first (none when it is owed elsewhere);
-        `m115_unanswered`: the handshake's M115 has not printed its FIRMWARE_NAME yet."""
+        `m115_unanswered`: the handshake's M115 has not printed its FIRMWARE_NAME yet; `plain`:
+        the ok is exactly `ok` (anything after it may be a garbled `ok T:`)."""
         window = self.window
         if temperatures:
             m105 = window.find(lambda sent: command_code(sent.command) == "M105")
             if m105 is None:
                 # the late answer of an M105 settled at a timeout: it is no other line's ok
                 self.note = "a temperature answer came with no M105 in flight"
+                self.tails.doubt()  # the host's count is behind: an extra ok would prove nothing
                 return _NONE
             return tuple(window.retire_through(m105.number))
         if self.resends.take_ok():  # the ok Marlin prints after each `Resend:`
@@ -51,12 +57,19 @@ class Acks:
             self.stray -= 1
             return _NONE
         oldest = window.oldest()
-        if oldest is not None and oldest.origin is Origin.FENCE:
-            # The fence is an M105, answered `ok T:`, and only M105s follow it: this plain ok
-            # is a line's the host already counted done (a recount ran it ahead). Taken for
-            # the fence's, the job would end before its last line ran. (Were it the fence's
-            # answer garbled, the fence is settled at the timeout and sent again.)
-            self.note = "a plain ok came for the closing M105: not its answer"
+        extra = plain and self.tails.suspect()
+        if oldest is not None and oldest.origin in QUERIES and (
+                oldest.origin is Origin.FENCE or extra):
+            # Only M105 answers `ok T:`, so this plain ok is not the M105's: the firmware
+            # acknowledged one command more than the host counted. Either a recount ran the
+            # host ahead, or a command ran that was never sent as a numbered line (the rest of
+            # a line a receive-buffer flush cut: drivers.flush_tails). Taken for the fence's,
+            # a job would end before its last line ran. (Were the answer garbled, the M105 is
+            # settled at the timeout and sent again.) Elsewhere a lost answer of a poll or a
+            # probe is likelier, and this ok is taken for it, as the next `ok T:` corrects.
+            self.extra += extra
+            self.note = f"a plain ok came with the host's M105 (line {oldest.number}) oldest " \
+                        "in flight: not its answer"
             return _NONE
         if (m115_unanswered and oldest is not None and oldest.origin is Origin.HANDSHAKE
                 and oldest.command == "M115"):
@@ -69,8 +82,14 @@ class Acks:
         sent = window.retire_oldest()
         if sent is None:
             self.note = "an ok arrived with nothing in flight"
+            self.tails.doubt()
             return _NONE
         return (sent,)
+
+    def take_extra(self) -> bool:
+        """Whether an ok came that only an M105's answer could have been (then forgotten)."""
+        extra, self.extra = self.extra > 0, 0
+        return extra
 
     def take_note(self) -> str:
         note, self.note = self.note, ""

@@ -26,14 +26,16 @@ from __future__ import annotations
 from typing import Iterable
 
 from drivers.acks import Acks
+from drivers.flush_tails import FlushTails
 from drivers.firmware_warnings import FirmwareWarning, parse_firmware_warning
 from drivers.flow import FIRMWARE_RULES, FlowWindow
+from drivers.handshake_end import HandshakeEnd
 from drivers.job_lines import JobLines
 from drivers.liveness import Liveness
 from drivers.marlin_events import (POLLING_STATES, SILENT_STATES, Confirmed, Event, JobEnded,
                                    Message, Ready, State, Stats, Temperatures)
-from drivers.marlin_parse import (clean_command, command_code, escape_for_um2, is_busy, is_start,
-                                  is_wait, parse_capability, parse_error, parse_firmware_info,
+from drivers.marlin_parse import (PLAIN_OK, clean_command, command_code, escape_for_um2,
+                                  is_busy, is_start, is_wait, parse_capability, parse_error, parse_firmware_info,
                                   parse_ok, parse_resend, parse_temperatures,
                                   parse_unknown_command)
 from drivers.marlin_deadlines import Deadlines, Stall
@@ -57,7 +59,7 @@ SILENT_FIRMWARE = frozenset({"um2"})
 _AFTER_FENCE = frozenset({Origin.SAFETY, Origin.FENCE})
 
 
-class MarlinProtocol(PlainOkRuns):
+class MarlinProtocol(PlainOkRuns, HandshakeEnd):
     """Commands from the host and what the printer said are handled here; what goes out next
     is the Sender's (drivers.marlin_sending), when silence matters is Liveness's."""
 
@@ -74,10 +76,11 @@ class MarlinProtocol(PlainOkRuns):
         self.outbox = Outbox()
         self.liveness = Liveness(timeout, long_timeout, poll_interval, max_probes)
         self.resends = ResendPolicy(resend_sends_ok)
+        self.tails = FlushTails()
         self.stats = Stats()
         self.sender = Sender(self.window, self.numbers, self.outbox, self.liveness, self.stats,
                              self._escaped)
-        self.acks = Acks(self.window, self.resends)
+        self.acks = Acks(self.window, self.resends, self.tails)
         self.deadlines = Deadlines(self.window, self.numbers, self.outbox, self.liveness,
                                    self.resends, self.sender, self.stats)
         self.state = State.NEW
@@ -110,6 +113,7 @@ class MarlinProtocol(PlainOkRuns):
         if self.state is not State.IDLE or self._job is not None:
             raise RuntimeError(f"cannot start a job while the protocol is {self.state}")
         self._job = JobLines(source=iter(lines))
+        self.tails.reset()
         self.state = State.PRINTING
 
     def send_command(self, command: str) -> None:
@@ -265,11 +269,15 @@ class MarlinProtocol(PlainOkRuns):
         if ok.buffer_free is not None and self.learn_buffer:
             self.window.command_buffer = max(self.window.command_buffer, ok.buffer_free + 1)
         confirmed = self.acks.retire(bool(ok.temperatures), self.state is State.CONNECTING
-                                     and not self._m115_answered)
+                                     and not self._m115_answered, ok is PLAIN_OK)
         if not confirmed:
             if self.acks.note:
                 self._emit(Message(self.acks.take_note(), "warning"))
+            if self.acks.take_extra() and self._job and (why := self.tails.stop_reason()):
+                self.cancel(why)
             return
+        if ok.temperatures:
+            self.tails.answered(confirmed)
         if gap is not None and not ok.temperatures:
             live.paced(gap)  # the pace of oks for lines, not of those after requests
         for sent in confirmed:
@@ -303,6 +311,7 @@ class MarlinProtocol(PlainOkRuns):
             if number <= numbers.confirmed:  # an ok was taken for the wrong line: recount
                 self._emit(Message(f"the printer asks for line {number} again: resending",
                                    "warning"))
+                self.tails.doubt()
                 numbers.recount(number)
                 self._rewind(number)
                 self.resends.recounted = True
@@ -317,6 +326,7 @@ class MarlinProtocol(PlainOkRuns):
         self.stats.resends_honoured += 1
         if self._job is not None:
             self._job.resends += 1
+            self.tails.rewound(number, self.numbers, self.outbox, self.firmware)
 
     def _on_start(self, now: float) -> None:
         if self._job is not None:
@@ -337,19 +347,8 @@ class MarlinProtocol(PlainOkRuns):
         if sent.origin is Origin.JOB and job is not None:
             job.last_confirmed = sent.source_index
         elif (sent.origin is Origin.HANDSHAKE and sent.command == "M115"
-              and self.state is State.CONNECTING):
-            if self.acks.handshake_doubtful:
-                self._emit(Message("the printer was still busy with earlier commands when the "
-                                   "handshake began: numbering lines again", "warning"))
-                self.connect(self.liveness.last_progress)
-                return
-            self.state = State.PRINTING if job is not None else State.IDLE
-            self._emit(Ready(self.firmware_info.get("FIRMWARE_NAME", ""),
-                             dict(self.capabilities), dict(self.firmware_info)))
-            if self.capabilities.get("AUTOREPORT_TEMP"):
-                interval = max(1, round(self.liveness.poll_interval))
-                self.outbox.add(f"M155 S{interval}", Origin.HOST)
-                self.liveness.autoreport = True
+              and self.state is State.CONNECTING) and not self._handshake_answered(job):
+            return
         self._emit(Confirmed(sent))
         self._maybe_finish()
 

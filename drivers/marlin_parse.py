@@ -115,7 +115,7 @@ class OkReply:
     temperatures: dict[str, tuple[float, float | None]] | None = None
 
 
-_PLAIN_OK = OkReply()  # immutable: one for every plain `ok`
+PLAIN_OK = _PLAIN_OK = OkReply()  # immutable: one for every plain `ok`, nothing after it
 _ADVANCED_OK = re.compile(r"\bN(\d+)\s+P(\d+)\s+B(\d+)")
 
 

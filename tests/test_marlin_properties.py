@@ -14,7 +14,7 @@ from __future__ import annotations
 from hypothesis import HealthCheck, assume, event, example, given, settings
 from hypothesis import strategies as st
 
-from drivers.marlin import JobEnded, MarlinProtocol
+from drivers.marlin import SAFE_STOP_COMMANDS, JobEnded, MarlinProtocol
 from drivers.marlin_parse import parse_resend
 from marlin_model import FirmwareModel, numbered
 
@@ -220,17 +220,31 @@ def test_random_faults_never_duplicate_skip_or_overrun(steps, buffer, rx, firmwa
     executed = run.firmware.job_commands()
     event(f"ended {end.state}, {'with' if end.resends else 'without'} resends")
     assert not run.firmware.rx_overflow, "the host overran the receive buffer"
-    # Marlin 2 runs a cut tail that begins at its command, unchecked and saying only ok: a
-    # fault of the firmware's protocol no host can see (tests/marlin_model.py)
-    assume(run.firmware.unchecked_runs == 0)
+    # replies lost or made up change the count of oks as a tail's extra one does
+    evened = {kind for kind, _ in steps} & {"lose_reply", "garble_reply", "noise",
+                                            "stale_resend", "duplicate_resend"}
+    if run.firmware.unchecked_runs:
+        # Marlin 2 ran a cut tail, unchecked and saying only ok (tests/marlin_model.py): no
+        # host can prevent it, but its extra ok comes where only an M105's answer can
+        # (drivers/flush_tails.py), unless a lost or invented reply evens the count out
+        event("a cut tail ran unchecked" + (" (with replies lost or made up)" if evened else ""))
+        if not evened:
+            assert end.state == "cancelled" and "never sent as a numbered line" in end.reason, end
+        return
     if end.state == "done":
         assert executed == EXPECTED
         assert end.last_confirmed_line == len(JOB)
     else:
-        # only long silences or repeated stale requests may stop a job, and safely
+        # only long silences or repeated stale requests may stop a job, and safely; and a
+        # lost M105 answer after a line error, which looks like a tail's extra ok
         assert (end.state == "connection_lost" and run.silences >= 3) or \
-               (end.state == "reset" and run.stale >= 3), end
+               (end.state == "reset" and run.stale >= 3) or \
+               (end.state == "cancelled" and "never sent as a numbered line" in end.reason
+                and evened), end
         assert end.reason
+        if end.state == "cancelled":
+            assert executed[-3:] == list(SAFE_STOP_COMMANDS)  # heaters and motors off
+            executed = executed[:-3]
         assert executed == EXPECTED[:len(executed)]
 
 

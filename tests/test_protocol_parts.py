@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from drivers.acks import Acks
+from drivers.flush_tails import FlushTails
 from drivers.flow import FlowWindow
 from drivers.liveness import Liveness
 from drivers.marlin_deadlines import Deadlines, Stall
@@ -128,7 +129,7 @@ def window_with(*commands_and_origins) -> tuple[FlowWindow, LineNumbers]:
 def test_acks_a_plain_ok_retires_the_oldest_unless_owed_elsewhere():
     window, _ = window_with(("G1 X1", Origin.JOB), ("G1 X2", Origin.JOB))
     resends = ResendPolicy()
-    acks = Acks(window, resends)
+    acks = Acks(window, resends, FlushTails())
     acks.owe()
     assert acks.retire(False) == ()  # the unchecked command's ok
     resends.on_request_line()
@@ -139,13 +140,29 @@ def test_acks_a_plain_ok_retires_the_oldest_unless_owed_elsewhere():
 
 def test_acks_ok_t_retires_through_the_oldest_m105_and_never_the_fence_on_a_plain_ok():
     window, _ = window_with(("G1 X1", Origin.JOB), ("M105", Origin.POLL), ("G1 X2", Origin.JOB))
-    acks = Acks(window, ResendPolicy())
+    acks = Acks(window, ResendPolicy(), FlushTails())
     assert [s.command for s in acks.retire(True)] == ["G1 X1", "M105"]
     assert acks.retire(True) == () and "no M105 in flight" in acks.take_note()
     fenced, _ = window_with(("M105", Origin.FENCE))
-    acks = Acks(fenced, ResendPolicy())
-    assert acks.retire(False) == () and "closing M105" in acks.take_note()
+    acks = Acks(fenced, ResendPolicy(), FlushTails())
+    assert acks.retire(False) == () and "not its answer" in acks.take_note()
+    assert not acks.take_extra()  # with no rewind since the last proof, it proves nothing
     assert len(fenced) == 1
+
+
+def test_acks_an_extra_plain_ok_after_a_rewind_is_counted_never_a_garbled_answer():
+    tails = FlushTails()
+    tails.unproven_from = 2  # a rewind to line 2, its M105 not yet answered
+    window, _ = window_with(("M105", Origin.POLL), ("G1 X2", Origin.JOB))
+    acks = Acks(window, ResendPolicy(), tails)
+    garbled = acks.retire(False, plain=False)  # "ok T#..": taken for the M105's answer
+    assert [s.command for s in garbled] == ["M105"] and not acks.take_extra()
+    window, _ = window_with(("M105", Origin.POLL), ("G1 X2", Origin.JOB))
+    acks = Acks(window, ResendPolicy(), tails)
+    assert acks.retire(False) == () and acks.take_extra()  # exactly "ok": not the M105's
+    assert [s.command for s in window] == ["M105", "G1 X2"]  # nothing retired
+    tails.doubt()  # once the host's own count was found off, it proves nothing
+    assert [s.command for s in acks.retire(False)] == ["M105"] and not acks.take_extra()
 
 
 def deadlines_for(window: FlowWindow, numbers: LineNumbers, live: Liveness,

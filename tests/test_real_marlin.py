@@ -242,8 +242,18 @@ def test_a_heater_wait_says_busy_and_a_cancel_ends_it_through_the_emergency_pars
 def test_lost_lines_are_asked_for_again_and_run_once(marlin):
     lines, expected = relative_moves(90, start=(30.0, 70.0))
     outcome, events, relay, _ = run_through_relay(marlin, lines, drop_every=11)
+    assert len(relay.dropped) >= 5 and outcome.resends >= 1
+    if outcome.state == "cancelled":
+        # Seen on CI once: the flush after a lost line cut the line behind it just before its
+        # G1, and this firmware ran the rest unchecked (a move run twice, counts one line
+        # long). No host can prevent that; it must stop and say so (drivers/flush_tails.py).
+        assert "never sent as a numbered line" in outcome.reason, outcome
+        sent = [e.text for e in events if isinstance(e, LogLine) and e.direction == "sent"]
+        assert [c for c in ("M104 S0", "M140 S0", "M84") if any(f" {c}*" in s for s in sent)] \
+            == ["M104 S0", "M140 S0", "M84"]  # heaters and motors off
+        return
     assert outcome.state == "done", outcome
-    assert len(relay.dropped) >= 5 and outcome.resends >= 5
+    assert outcome.resends >= 5
     assert counts(received(events)) == expected
 
 
