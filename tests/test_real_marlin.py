@@ -86,6 +86,22 @@ def protocol_state(proto) -> str:
             f"queued {list(getattr(proto, '_host_queue', []))}, stats {proto.stats}")
 
 
+def stopped_for_a_cut_tail(outcome: JobOutcome, events: list) -> bool:
+    """Whether the job stopped, safely, because the firmware ran a line's rest unchecked.
+
+    Seen on CI once: the flush after a lost line cut the line behind it just before its G1,
+    and this firmware ran the rest unchecked (a move run twice: counts one line long). No
+    host that keeps lines in flight can prevent it; it must stop, say so and switch the
+    heaters off (drivers/flush_tails.py)."""
+    if outcome.state != "cancelled":
+        return False
+    assert "never sent as a numbered line" in outcome.reason, outcome
+    sent = [e.text for e in events if isinstance(e, LogLine) and e.direction == "sent"]
+    assert [c for c in ("M104 S0", "M140 S0", "M84") if any(f" {c}*" in s for s in sent)] \
+        == ["M104 S0", "M140 S0", "M84"]
+    return True
+
+
 def received(events: list) -> list[str]:
     return [e.text for e in events if isinstance(e, LogLine) and e.direction == "received"]
 
@@ -243,14 +259,7 @@ def test_lost_lines_are_asked_for_again_and_run_once(marlin):
     lines, expected = relative_moves(90, start=(30.0, 70.0))
     outcome, events, relay, _ = run_through_relay(marlin, lines, drop_every=11)
     assert len(relay.dropped) >= 5 and outcome.resends >= 1
-    if outcome.state == "cancelled":
-        # Seen on CI once: the flush after a lost line cut the line behind it just before its
-        # G1, and this firmware ran the rest unchecked (a move run twice, counts one line
-        # long). No host can prevent that; it must stop and say so (drivers/flush_tails.py).
-        assert "never sent as a numbered line" in outcome.reason, outcome
-        sent = [e.text for e in events if isinstance(e, LogLine) and e.direction == "sent"]
-        assert [c for c in ("M104 S0", "M140 S0", "M84") if any(f" {c}*" in s for s in sent)] \
-            == ["M104 S0", "M140 S0", "M84"]  # heaters and motors off
+    if stopped_for_a_cut_tail(outcome, events):
         return
     assert outcome.state == "done", outcome
     assert outcome.resends >= 5

@@ -9,7 +9,8 @@ from __future__ import annotations
 import pytest
 
 from real_marlin import CorruptingRelay, RealMarlin, skip_reason
-from test_real_marlin import counts, received, relative_moves, run, session_on
+from test_real_marlin import (counts, received, relative_moves, run, session_on,
+                              stopped_for_a_cut_tail)
 
 pytestmark = [pytest.mark.firmware, pytest.mark.xdist_group("real_marlin"),
               pytest.mark.skipif(skip_reason() is not None, reason=skip_reason() or "")]
@@ -45,6 +46,8 @@ def test_each_line_runs_exactly_once_with_more_lines_in_flight_than_bufsize(marl
     with CorruptingRelay(marlin.port, **faults) as relay:
         outcome, events, most = run_queued(relay.port, lines)
     assert most > 4  # beyond BUFSIZE: the rule was exercised
+    if faults and stopped_for_a_cut_tail(outcome, events):
+        return
     assert (outcome.state, outcome.last_confirmed_line) == ("done", len(lines)), outcome
     assert counts(received(events)) == expected
     if faults:
