@@ -2,8 +2,8 @@
 
 The fault matrix (the stopping faults are in test_print_stopping_faults.py):
 
-- every shared model, sliced with the default settings, prints over a real pseudo-terminal
-  with ALL the recoverable faults switched on together, at rates scaled to the job so each
+- every shared model, sliced with the default settings, prints (its job's first 30,000 lines)
+  over a real pseudo-terminal with ALL the recoverable faults switched on together, at rates scaled to the job so each
   fires about a dozen times (the FaultWatch proves each did);
 - each recoverable fault on its own, at stress rates, on the smallest model on the generic
   Marlin and the Ultimaker 2+ firmware (whose replies and line reading differ most);
@@ -11,8 +11,8 @@ The fault matrix (the stopping faults are in test_print_stopping_faults.py):
   shipped bracket (the two that need no ../shared).
 
 The simulator's record is the judge: every job line executed exactly once and in order.
-Budget: the shared models are 560,000 job lines, printed once each wherever pytest-xdist runs
-their test (two prints at a time with `-n 2`), which is most of this file's time.
+Budget: the shared models' job heads (at most 30,000 lines each, about 150,000 in all), printed
+once each wherever pytest-xdist runs their test (two at a time), most of this file's time.
 """
 from __future__ import annotations
 
@@ -35,6 +35,11 @@ __all__ = ["sliced"]  # the session fixture, imported to be found
 SPEEDUP = 2000
 EVENTS_PER_FAULT = 12  # expected firings of each fault per job (P(none) = e**-12 each)
 PTY_WORKERS = 2  # prints at once: each waits on the link about half the time
+# The shared models' jobs are 9,000-205,000 lines (577,000 in all, a third of the whole suite's
+# CPU printed whole). A fault is handled the same whichever line it hits, and its rate is
+# scaled to the job printed, so each model's first 30,000 lines (its start, heating and first
+# layers; the whole job when shorter) carry each fault its dozen times at a quarter of the cost.
+MIXED_FAULT_LINES = 30_000
 
 
 def mixed_fault_rates(gcode) -> dict[str, float]:
@@ -59,17 +64,31 @@ def print_with_mixed_faults(gcode):
                           **mixed_fault_rates(gcode))
 
 
+def job_head(gcode, folder, lines: int = MIXED_FAULT_LINES):
+    """The first `lines` lines of a job (the whole job when shorter), as a file of its own."""
+    with gcode.open("rb") as source:
+        head = [raw for _, raw in zip(range(lines), source)]
+    if len(head) < lines:
+        return gcode
+    path = folder / f"{gcode.stem}-head.gcode"
+    path.write_bytes(b"".join(head))
+    return path
+
+
 @pytest.fixture(scope="module")
-def mixed_fault_prints(sliced):
-    """start(stl) -> Future of its PrintRun: a model prints over the pty with all recoverable
-    faults when its own test asks, never for a model another xdist worker takes, so each
-    model prints once per run (starting them all here printed every model on every worker)."""
+def mixed_fault_prints(sliced, tmp_path_factory):
+    """start(stl) -> (the job printed, Future of its PrintRun): a model's job head prints over
+    the pty with all recoverable faults when its own test asks, never for a model another
+    xdist worker takes, so each prints once per run (starting them all here printed every
+    model on every worker)."""
     pool = ThreadPoolExecutor(PTY_WORKERS, thread_name_prefix="pty-print")
+    folder = tmp_path_factory.mktemp("heads")
     futures = {}
 
     def start(stl):
         if stl not in futures:
-            futures[stl] = pool.submit(print_with_mixed_faults, sliced(stl))
+            job = job_head(sliced(stl), folder)
+            futures[stl] = (job, pool.submit(print_with_mixed_faults, job))
         return futures[stl]
     try:
         yield start
@@ -79,9 +98,9 @@ def mixed_fault_prints(sliced):
 
 @pytest.mark.parametrize("stl", shared_model_params())
 def test_every_shared_model_prints_exactly_once_through_all_recoverable_faults(
-        stl, sliced, mixed_fault_prints):
-    gcode = sliced(stl)
-    run = mixed_fault_prints(stl).result()
+        stl, mixed_fault_prints):
+    gcode, started = mixed_fault_prints(stl)
+    run = started.result()
     assert run.outcome.state == "done", run.outcome
     assert run.outcome.last_confirmed_line == count_lines(gcode)
     assert_exactly_once_in_order(run.sim, gcode)
