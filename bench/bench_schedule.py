@@ -207,7 +207,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("stls", nargs="*", type=Path)
     parser.add_argument("--no-slice", action="store_true",
-                        help="skip the full-pipeline slicing (no % of slice, no print time)")
+                        help="skip the full-pipeline slicing (no %% of slice, no print time)")
     parser.add_argument("--no-exact", action="store_true",
                         help="skip the exact staircase (symmetric differences, the slow one)")
     parser.add_argument("--samples", type=int, default=4,

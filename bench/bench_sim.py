@@ -4,8 +4,8 @@
 """
 from __future__ import annotations
 
+import argparse
 import math
-import sys
 import time
 
 from drivers.sim import run_gcode
@@ -21,7 +21,10 @@ def spiral(n: int) -> list[str]:
 
 
 def main() -> None:
-    n = int(sys.argv[1]) if len(sys.argv) > 1 else 50000
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("lines", nargs="?", type=int, default=50000,
+                        help="G1 lines in the spiral job (default 50000)")
+    n = parser.parse_args().lines
     lines = spiral(n)
     for printer in ("generic_marlin", "ultimaker2plus"):
         t0 = time.perf_counter()
