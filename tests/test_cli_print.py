@@ -130,8 +130,8 @@ def test_flow_option_reaches_the_session_and_a_wrong_one_is_one_line(monkeypatch
     code, _, stderr = run(monkeypatch, capsys, "print", job, "--port", port, "--flow",
                           "conservative")
     assert code == exitcodes.OK, stderr
-    # without --flow the profile's rule (generic_marlin: queue); the option overrides it
-    assert rules == ["queue", "queue", "conservative"]
+    # without --flow the profile's rule (generic_marlin: conservative); the option overrides it
+    assert rules == ["queue", "conservative", "conservative"]
     code, _, stderr = run(monkeypatch, capsys, "print", job, "--port", port, "--flow", "fast")
     assert code == exitcodes.BAD_INPUT and len(rules) == 3
     assert stderr.splitlines()[-1].startswith("adahost: error: --flow fast: must be one of")

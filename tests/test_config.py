@@ -37,7 +37,7 @@ def test_unknown_key_in_profile_names_file_and_key(tmp_path):
 def test_a_profile_may_choose_the_flow_rule_and_only_a_known_one(tmp_path):
     text = (load_printer.__globals__["CONFIG_DIR"] / "printers" / "raise3d_n2.toml").read_text()
     assert load_printer("raise3d_n2").serial.flow is None  # the firmware's own rule
-    assert load_printer("generic_marlin").serial.flow == "queue"  # Marlin 2 reads while busy
+    assert load_printer("generic_marlin").serial.flow == "conservative"  # chosen, see its file
     chosen = tmp_path / "queue.toml"
     chosen.write_text(text.replace("[serial]", '[serial]\nflow = "queue"'))
     assert load_printer(chosen).serial.flow == "queue"
