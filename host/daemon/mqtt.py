@@ -39,6 +39,7 @@ class MqttPublisher:
         self.station, self.settings = station, settings
         self._lock = threading.Lock()
         self._before: dict[int, JobState] = {}
+        self._done_job: dict[str, int] = {}  # printer -> the job whose 100 % went out last
         self._state_payload: dict[str, dict[str, Any]] = {}
         self._temps_at: dict[str, float] = {}
         self._connected = False
@@ -139,13 +140,20 @@ class MqttPublisher:
                 self._before.pop(job.id, None)
             else:
                 self._before[job.id] = job.state
+        if job.state == JobState.DONE:
+            # before PrintDone, so a subscriber that sees the event finds the retained 100
+            self._progress(job.printer, job, 100)
         self._printer_state(job.printer, job, use_row=True)
         for kind, payload in print_events(self.station, before, job):
             self._event(job.printer, kind, payload)
-        if job.state == JobState.DONE:
-            self._progress(job.printer, job, 100)
 
     def _progress(self, printer: str, job: Job, percent: int) -> None:
+        with self._lock:
+            # a streaming thread's last figure can come after the job's own 100: not retained
+            if percent < 100 and self._done_job.get(printer) == job.id:
+                return
+            if percent == 100:
+                self._done_job[printer] = job.id
         self._publish(f"{self.base(printer)}progress/printing",
                       {"progress": percent, "location": "local",
                        "path": job_file(self.station, job, None)["path"],
