@@ -57,9 +57,9 @@ class Acks:
             self.stray -= 1
             return _NONE
         oldest = window.oldest()
-        extra = plain and self.tails.suspect()
-        if oldest is not None and oldest.origin in QUERIES and (
-                oldest.origin is Origin.FENCE or extra):
+        extra = oldest is not None and oldest.origin in QUERIES and plain and \
+            self.tails.suspect()
+        if extra or (oldest is not None and oldest.origin is Origin.FENCE):
             # Only M105 answers `ok T:`, so this plain ok is not the M105's: the firmware
             # acknowledged one command more than the host counted. Either a recount ran the
             # host ahead, or a command ran that was never sent as a numbered line (the rest of
